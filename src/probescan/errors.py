@@ -39,3 +39,8 @@ class IllConditionedError(EstimationError):
 
 class FrameMismatchError(ProbescanError, ValueError):
     """Transforms or points combined across frames that do not match."""
+
+
+class HardwareError(ProbescanError):
+    """A device failed: a camera timed out, a port vanished, a window could not open,
+    or the disk refused a write (the message names the device or file and what to check)."""
