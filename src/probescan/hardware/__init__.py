@@ -1,0 +1,1 @@
+"""Adapters to devices (cameras, projector window, trigger), each behind a typing.Protocol."""
