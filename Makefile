@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench lock clean
+.PHONY: demo test test-slow lint bench lock clean firmware
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON_SYSTEM) -c 'import sys; assert sys.version_info >= (3, 11), "probescan needs Python >= 3.11"'
@@ -17,7 +17,22 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/probescan demo
 
-test: $(STAMP)
+# The trigger firmware (firmware/): installs Debian's AVR toolchain and simavr when missing,
+# builds both sketches for the ATmega328P (printing flash/RAM use), runs the logic's host
+# unit tests and builds the simavr rig that tests/firmware runs.
+FIRMWARE_PACKAGES := g++ gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+firmware:
+	@if ! command -v avr-gcc >/dev/null || ! command -v g++ >/dev/null \
+	    || [ ! -f /usr/share/arduino/Arduino.mk ] || [ ! -f /usr/include/simavr/sim_avr.h ]; then \
+	  echo "installing the firmware toolchain: $(FIRMWARE_PACKAGES)"; \
+	  $(SUDO) apt-get install -y $(FIRMWARE_PACKAGES) \
+	    || { $(SUDO) apt-get update && $(SUDO) apt-get install -y $(FIRMWARE_PACKAGES); }; \
+	fi
+	$(MAKE) -C firmware test
+
+test: $(STAMP) firmware
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(PY) -m pytest -m "not slow"
 
