@@ -31,6 +31,7 @@ COMMAND_MODULES = (
     "reconstruct",
     "scan",
     "acceptance",
+    "trigger",
 )
 """Modules of ``probescan.cli`` that register subcommands, in the order of ``--help``."""
 
