@@ -16,7 +16,7 @@ from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import IO, Protocol
+from typing import IO, Protocol, runtime_checkable
 
 from probescan.errors import InputError
 from probescan.hardware.trigger_protocol import (
@@ -57,6 +57,7 @@ class TriggerEvent:
     wall_time: str = field(default_factory=_wall_time_now)
 
 
+@runtime_checkable
 class TriggerSource(Protocol):
     """What the acquisition loop needs from a trigger."""
 
