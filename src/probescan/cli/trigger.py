@@ -85,7 +85,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     print(
         f"probescan: trigger: {len(result.events)} press(es) in {result.seconds:.1f} s; "
         f"dropped {stats.duplicates} duplicate(s), {stats.lost} lost, "
-        f"{stats.bad_lines} bad line(s)",
+        f"{stats.bad_lines} bad line(s); {stats.late_copies} heard from a repeat copy only",
         file=sys.stderr,
     )
     return 0
