@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from probescan.errors import HardwareError
 from probescan.hardware.camera import CameraTimeoutError, Clock, Frame
+from probescan.hardware.projector import VirtualProjector
 
 Render = Callable[[int, float], np.ndarray]
 """``render(seq, time_s) -> image (H, W)``: the frame taken at ``time_s``."""
@@ -97,3 +98,49 @@ class VirtualCamera:
 
     def close(self) -> None:
         self._t0 = None
+
+
+def pattern_lit_render(
+    patterns: Sequence[np.ndarray],
+    images: Sequence[np.ndarray],
+    projector: VirtualProjector,
+    *,
+    exposure_s: float,
+    dark: np.ndarray,
+) -> Render:
+    """A render function for a :class:`VirtualCamera` that sees what ``projector`` shows.
+
+    The camera's view of each pattern is rendered beforehand (``images[k]`` under
+    ``patterns[k]``, e.g. one camera of :func:`~probescan.sim.scan.render_scan`); a frame
+    is the blend of the views of the patterns on the wall during its exposure
+    (``[time_s - exposure_s, time_s]``, :meth:`VirtualProjector.on_during`), weighted by
+    the time each was on, and ``dark`` for the time nothing was: the scene's light is
+    linear in the projected light, so a pattern that changes during an exposure gives
+    the mix a real camera would record.
+
+    Raises
+    ------
+    HardwareError
+        (at a grab) The projector shows an image that is none of ``patterns``.
+    """
+    if len(patterns) != len(images):
+        raise ValueError(f"{len(patterns)} patterns but {len(images)} images")
+    views = {
+        np.asarray(p).tobytes(): np.asarray(im, np.float64)
+        for p, im in zip(patterns, images, strict=True)
+    }
+    dark_f = np.asarray(dark, np.float64)
+    dtype = np.asarray(dark).dtype
+    top = np.iinfo(dtype).max
+
+    def render(seq: int, time_s: float) -> np.ndarray:
+        parts = projector.on_during(time_s - exposure_s, time_s)
+        total = dark_f * (1.0 - sum(w for _, w in parts))
+        for pattern, weight in parts:
+            view = views.get(pattern.tobytes())
+            if view is None:
+                raise HardwareError("virtual camera: the projector shows an unknown pattern")
+            total = total + weight * view
+        return np.clip(np.rint(total), 0, top).astype(dtype)
+
+    return render

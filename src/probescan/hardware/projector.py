@@ -232,5 +232,22 @@ class VirtualProjector:
         on = [img for t, img in self.shown if t + self.latency_s <= time_s]
         return on[-1] if on else None
 
+    def on_during(self, start_s: float, end_s: float) -> list[tuple[np.ndarray, float]]:
+        """The images on the wall during ``[start_s, end_s]`` (a camera's exposure), each
+        with the fraction of the interval it was on (the fractions sum to less than 1
+        when nothing was on for part of it). ``end_s == start_s``: the image at that time.
+        """
+        if end_s <= start_s:
+            image = self.image_at(end_s)
+            return [] if image is None else [(image, 1.0)]
+        on = [(t + self.latency_s, img) for t, img in self.shown]
+        parts = []
+        for k, (t_on, img) in enumerate(on):
+            t_off = on[k + 1][0] if k + 1 < len(on) else np.inf
+            overlap = min(t_off, end_s) - max(t_on, start_s)
+            if overlap > 0:
+                parts.append((img, overlap / (end_s - start_s)))
+        return parts
+
     def close(self) -> None:
         self.closed = True
