@@ -10,6 +10,7 @@ frames are paired against.
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from collections import deque
@@ -42,7 +43,8 @@ class TriggerEvent:
     Attributes
     ----------
     seq : int
-        The source's press counter, 1 for the first press, modulo 65536.
+        The source's press counter: 1 for the first press, +1 per press, 65535 wraps to 0
+        (the handle's firmware counts so too).
     time_s : float
         ``time.monotonic()`` when the event reached this process, seconds.
     source : str
@@ -150,7 +152,7 @@ class VirtualTrigger:
 
     def _emit(self, time_s: float) -> TriggerEvent:
         with self._lock:
-            self._seq = self._seq % (SEQ_MODULUS - 1) + 1
+            self._seq = (self._seq + 1) % SEQ_MODULUS
             event = TriggerEvent(seq=self._seq, time_s=time_s, source=self.source)
         self._queue.put(event)
         return event
@@ -164,8 +166,6 @@ class KeyboardTrigger:
     """
 
     def __init__(self, stream: IO[str] | None = None, *, source: str = "keyboard"):
-        import sys
-
         self._stream = sys.stdin if stream is None else stream
         self._queue = _EventQueue()
         self._seq = 0
@@ -183,7 +183,7 @@ class KeyboardTrigger:
         for _line in iter(self._stream.readline, ""):
             if self._queue.closed:
                 return
-            self._seq = self._seq % (SEQ_MODULUS - 1) + 1
+            self._seq = (self._seq + 1) % SEQ_MODULUS
             self._queue.put(
                 TriggerEvent(seq=self._seq, time_s=time.monotonic(), source=self.source)
             )
