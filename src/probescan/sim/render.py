@@ -20,6 +20,7 @@ an albedo-1 Lambertian surface under unit irradiance into electrons.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -106,16 +107,26 @@ class SceneObject:
         Pose, ``dst="world"``.
     material : Material
     name : str
+    motion : tuple of RigidTransform
+        Poses over the exposure (motion blur), ``dst="world"``; empty for an object at
+        rest. The renderer spreads each pixel's sub-pixel samples over them (sample s of
+        pixel p sees time ``(s + p) mod K``), so a moving object is blurred at no extra
+        cost; every moving object of a scene has the same number K of poses.
+        ``T_world_obj`` stays the pose of the ground truth (e.g. mid-exposure).
     """
 
     mesh: trimesh.Trimesh
     T_world_obj: RigidTransform
     material: Material = Material()
     name: str = ""
+    motion: tuple[RigidTransform, ...] = ()
 
     def __post_init__(self) -> None:
         if self.T_world_obj.dst != "world":
             raise ValueError(f"object pose must map into 'world', got {self.T_world_obj.name}")
+        if any(T.dst != "world" for T in self.motion):
+            raise ValueError(f"object {self.name!r}: motion poses must map into 'world'")
+        object.__setattr__(self, "motion", tuple(self.motion))
         if len(self.mesh.faces) == 0:
             raise ValueError(f"object {self.name!r} has an empty mesh")
         if self.material.uv is not None and len(self.material.uv) != len(self.mesh.vertices):
@@ -149,6 +160,11 @@ class Lamp:
         panel (Lambertian emitter), larger values a spot.
     shadows : bool
         Test each lit point with a ray to the lamp (objects cast shadows).
+    specular : bool
+        The lamp also lights the Blinn-Phong lobe of glossy materials (a highlight of
+        ``material.specular * E * cos(n, h)^shininess``, E the lamp's irradiance at the
+        point, shadowed as its diffuse light): the spot a lamp makes on a laminated print.
+        Off by default, so only the projector makes highlights.
     """
 
     position_world: np.ndarray
@@ -156,6 +172,7 @@ class Lamp:
     irradiance: float = 1.0
     beam_exponent: float = 1.0
     shadows: bool = True
+    specular: bool = False
 
     def __post_init__(self) -> None:
         p = np.asarray(self.position_world, dtype=np.float64).reshape(3)
@@ -623,6 +640,7 @@ def _shade(
         spec[m] = obj.material.specular
         shin[m] = obj.material.shininess
     irradiance = np.full(len(tri), float(lighting.ambient))
+    radiance_spec = np.zeros(len(tri))
     for lamp in lighting.lamps:
         e = lamp.irradiance_at(p_world, n)
         if lamp.shadows:
@@ -630,7 +648,15 @@ def _shade(
             o = p_rel[lit] + _SHADOW_OFFSET_MM * n[lit]
             e[lit[scene.blocked(o, lamp.position_world - scene.origin - o)]] = 0.0
         irradiance += e
-    radiance_spec = np.zeros(len(tri))
+        if lamp.specular:
+            s = np.flatnonzero((e > 0) & (spec > 0))
+            if len(s):
+                to_lamp = lamp.position_world - scene.origin - p_rel[s]
+                h = to_lamp / np.linalg.norm(to_lamp, axis=1, keepdims=True)
+                h -= d[s] / np.linalg.norm(d[s], axis=1, keepdims=True)
+                h /= np.linalg.norm(h, axis=1, keepdims=True)
+                nh = np.clip(_rowdot(n[s], h), 0, 1)
+                radiance_spec[s] += spec[s] * e[s] * nh ** shin[s]
     if light is not None:
         to_proj = light.projector.T_world_proj.t - scene.origin - p_rel
         dist = np.linalg.norm(to_proj, axis=1)
@@ -656,7 +682,7 @@ def _shade(
             h = l_dir[s] + v_dir
             h /= np.linalg.norm(h, axis=1, keepdims=True)
             nh = np.clip(_rowdot(n[s], h), 0, 1)
-            radiance_spec[s] = spec[s] * e[has_spec] * nh ** shin[s]
+            radiance_spec[s] += spec[s] * e[has_spec] * nh ** shin[s]
     return albedo * irradiance + radiance_spec, albedo, irradiance, n
 
 
@@ -718,33 +744,48 @@ class _Samples:
 
 def _trace(
     cam: SimCamera,
-    scene: _Scene,
+    scene: _Scene | Sequence[_Scene],
     lighting: Lighting,
     light: _ProjectorLight | None,
     pixels: np.ndarray,
     offsets: np.ndarray,
 ) -> _Samples:
-    """Trace and shade the samples ``offsets`` (P, S, 2) of ``pixels``."""
+    """Trace and shade the samples ``offsets`` (P, S, 2) of ``pixels``.
+
+    ``scene`` may be a sequence of K scenes, the same objects at K instants of the
+    exposure: sample s of pixel p is traced in scene ``(s + p) mod K`` (motion blur)."""
+    scenes = [scene] if isinstance(scene, _Scene) else list(scene)
     n_pix, n_s = offsets.shape[:2]
     d = _world_rays(cam, pixels, offsets)
     valid = np.isfinite(d[:, 0])
     d[~valid] = (0.0, 0.0, 1.0)
-    o_rel = cam.T_world_cam.t - scene.origin
-    tri, t = scene.first_hit(o_rel, d)
-    hit = (tri >= 0) & (t > 0) & valid
     rad = np.full(len(d), float(lighting.background))
     albedo = np.zeros(len(d))
     irradiance = np.zeros(len(d))
     normal = np.zeros((len(d), 3))
     obj = np.full(len(d), -1)
-    idx = np.flatnonzero(hit)
-    if len(idx):
-        rad[idx], albedo[idx], irradiance[idx], normal[idx] = _shade(
-            scene, tri[idx], o_rel + t[idx, None] * d[idx], d[idx], lighting, light
-        )
-        obj[idx] = scene.object_of(tri[idx])
-    # v has z = 1, so t is the camera-frame depth
-    depth = np.where(hit, t, np.nan)
+    depth = np.full(len(d), np.nan)
+    hit = np.zeros(len(d), bool)
+    if len(scenes) == 1:
+        groups = [np.arange(len(d))]
+    else:
+        when = ((np.arange(n_s)[None, :] + pixels[:, None]) % len(scenes)).ravel()
+        groups = [np.flatnonzero(when == k) for k in range(len(scenes))]
+    for sc, rows in zip(scenes, groups, strict=True):
+        o_rel = cam.T_world_cam.t - sc.origin
+        dk = d[rows]
+        tri, t = sc.first_hit(o_rel, dk)
+        hit_k = (tri >= 0) & (t > 0) & valid[rows]
+        idx = np.flatnonzero(hit_k)
+        if len(idx):
+            g = rows[idx]
+            rad[g], albedo[g], irradiance[g], normal[g] = _shade(
+                sc, tri[idx], o_rel + t[idx, None] * dk[idx], dk[idx], lighting, light
+            )
+            obj[g] = sc.object_of(tri[idx])
+            # v has z = 1, so t is the camera-frame depth
+            depth[g] = t[idx]
+        hit[rows] = hit_k
     shape = (n_pix, n_s)
     return _Samples(
         rad.reshape(shape),
@@ -791,18 +832,24 @@ def _refine_set(geometric, albedo_spread, albedo, light, h, w) -> np.ndarray:
     return np.flatnonzero((geo | tex | sharp).ravel())
 
 
-def _render_camera(
+def _render_signal(
     cam: SimCamera,
-    scene: _Scene,
+    scene: _Scene | Sequence[_Scene],
     lighting: Lighting,
     light: _ProjectorLight | None,
-    rng: np.random.Generator,
-    noise_scale: float,
     n: int,
     n_refine: int,
-) -> Render:
-    w, h = cam.camera.image_size
+    window: tuple[int, int, int, int] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Expected electrons, depth and coverage of the pixels of ``window`` (x0, y0, x1,
+    y1; the whole image when None), each of shape (y1 - y0, x1 - x0)."""
+    W, H = cam.camera.image_size
+    x0, y0, x1, y1 = (0, 0, W, H) if window is None else window
+    w, h = x1 - x0, y1 - y0
     n_pix = w * h
+    all_pixels = None
+    if window is not None:
+        all_pixels = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).ravel()
     radiance = np.empty(n_pix)
     depth = np.full(n_pix, np.nan)
     coverage = np.empty(n_pix)
@@ -814,32 +861,35 @@ def _render_camera(
     # renders to the same noise-free signal every time
     sampler = np.random.default_rng(_SAMPLER_SEED)
 
-    def store(pixels, smp: _Samples):
-        radiance[pixels] = smp.radiance.mean(axis=1)
+    def store(rows, smp: _Samples):
+        radiance[rows] = smp.radiance.mean(axis=1)
         cnt = smp.hit.sum(axis=1)
-        coverage[pixels] = cnt / smp.hit.shape[1]
+        coverage[rows] = cnt / smp.hit.shape[1]
         with np.errstate(invalid="ignore"):
-            depth[pixels] = np.where(
+            depth[rows] = np.where(
                 cnt > 0, np.nansum(smp.depth, axis=1) / np.maximum(cnt, 1), np.nan
             )
 
+    def pix(rows):
+        return rows if all_pixels is None else all_pixels[rows]
+
     chunk = max(1, _CHUNK_RAYS // (n * n))
     for p0 in range(0, n_pix, chunk):
-        pixels = np.arange(p0, min(n_pix, p0 + chunk))
-        smp = _trace(cam, scene, lighting, light, pixels, _stratified(sampler, len(pixels), n))
-        store(pixels, smp)
-        albedo[pixels] = smp.albedo.mean(axis=1)
-        irradiance[pixels] = smp.irradiance.mean(axis=1)
-        geometric[pixels], albedo_spread[pixels] = _needs_refinement(smp)
+        rows = np.arange(p0, min(n_pix, p0 + chunk))
+        smp = _trace(cam, scene, lighting, light, pix(rows), _stratified(sampler, len(rows), n))
+        store(rows, smp)
+        albedo[rows] = smp.albedo.mean(axis=1)
+        irradiance[rows] = smp.irradiance.mean(axis=1)
+        geometric[rows], albedo_spread[rows] = _needs_refinement(smp)
     if n_refine > n:
         # adaptive supersampling: pixels on edges are integrated again with n_refine^2
         # stratified samples
         todo = _refine_set(geometric, albedo_spread, albedo, irradiance, h, w)
         chunk = max(1, _CHUNK_RAYS // (n_refine * n_refine))
         for p0 in range(0, len(todo), chunk):
-            pixels = todo[p0 : p0 + chunk]
-            offsets = _stratified(sampler, len(pixels), n_refine)
-            store(pixels, _trace(cam, scene, lighting, light, pixels, offsets))
+            rows = todo[p0 : p0 + chunk]
+            offsets = _stratified(sampler, len(rows), n_refine)
+            store(rows, _trace(cam, scene, lighting, light, pix(rows), offsets))
     radiance = radiance.reshape(h, w).astype(np.float32)
     depth = depth.reshape(h, w)
     focus = cam.config.optics.focus_distance_mm
@@ -848,22 +898,137 @@ def _render_camera(
     sensor = cam.config.sensor
     signal = blurred.astype(np.float64) * sensor.exposure_e
     if sensor.vignetting:
-        signal *= camera_ray_maps(cam.camera)[2]
-    image = sensor_readout(sensor, signal, rng=rng, noise_scale=noise_scale)
+        signal *= camera_ray_maps(cam.camera)[2][y0:y1, x0:x1]
+    return signal, depth, coverage.reshape(h, w)
+
+
+def _render_camera(
+    cam: SimCamera,
+    scene: _Scene | Sequence[_Scene],
+    lighting: Lighting,
+    light: _ProjectorLight | None,
+    rng: np.random.Generator,
+    noise_scale: float,
+    n: int,
+    n_refine: int,
+) -> Render:
+    signal, depth, coverage = _render_signal(cam, scene, lighting, light, n, n_refine)
+    image = sensor_readout(cam.config.sensor, signal, rng=rng, noise_scale=noise_scale)
     return Render(
-        image,
-        signal.astype(np.float32),
-        depth.astype(np.float32),
-        coverage.reshape(h, w).astype(np.float32),
+        image, signal.astype(np.float32), depth.astype(np.float32), coverage.astype(np.float32)
     )
 
 
+def _motion_scenes(objects: Sequence[SceneObject], origin: np.ndarray) -> list[_Scene]:
+    """One scene per instant of the exposure (a single scene when nothing moves)."""
+    counts = {len(o.motion) for o in objects if o.motion}
+    if not counts:
+        return [_Scene(objects, origin)]
+    if len(counts) > 1:
+        raise ValueError(f"moving objects must share one number of poses, got {sorted(counts)}")
+    n_poses = counts.pop()
+    return [
+        _Scene(
+            [
+                dataclasses.replace(o, T_world_obj=o.motion[k], motion=()) if o.motion else o
+                for o in objects
+            ],
+            origin,
+        )
+        for k in range(n_poses)
+    ]
+
+
 def _prepare(sim_rig: SimRig, objects: Sequence[SceneObject], lighting: Lighting):
-    scene = _Scene(objects, sim_rig.rig_centre_world)
+    scenes = _motion_scenes(objects, sim_rig.rig_centre_world)
     light = None
     if lighting.pattern is not None:
-        light = _ProjectorLight(sim_rig.projector, lighting.pattern, scene)
-    return scene, light
+        light = _ProjectorLight(sim_rig.projector, lighting.pattern, scenes[0])
+    return (scenes[0] if len(scenes) == 1 else scenes), light
+
+
+@dataclass(frozen=True, eq=False)
+class SignalWindow:
+    """The noise-free signal of a window of one camera's pixels.
+
+    Parameters
+    ----------
+    signal_e : ndarray of shape (h, w), float64
+        Expected electrons (optics, defocus and vignetting applied; no noise, no clip).
+    depth_mm : ndarray of shape (h, w), float32
+        Mean camera-frame z of the sub-pixel hits; NaN where nothing was hit.
+    coverage : ndarray of shape (h, w), float32
+        Fraction of each pixel's sub-pixel rays that hit the scene.
+    window : (int, int, int, int)
+        ``(x0, y0, x1, y1)``: these are the pixels ``[y0:y1, x0:x1]`` of the full image.
+    """
+
+    signal_e: np.ndarray
+    depth_mm: np.ndarray
+    coverage: np.ndarray
+    window: tuple[int, int, int, int]
+
+
+_WINDOW_BLUR_MARGIN_PX = 12
+
+
+def render_signal(
+    sim_rig: SimRig,
+    which: str,
+    objects: Sequence[SceneObject],
+    lighting: Lighting | None = None,
+    *,
+    window: tuple[int, int, int, int] | None = None,
+    samples_per_side: int = 2,
+    refine_samples_per_side: int = 6,
+) -> SignalWindow:
+    """The noise-free signal of one camera, of the whole image or of a window of it.
+
+    What :func:`render_view` reads out through :func:`sensor_readout`. A window lets a
+    small moving object (a hand-held probe) be rendered again and again over a
+    background rendered once: paste the window's signal into the background's and read
+    the sensor out. The window is traced with a margin of 12 px on each side (inside the
+    image), so the optics' blur at its border sees real neighbours, then cropped.
+
+    Parameters
+    ----------
+    sim_rig, which, objects, lighting, samples_per_side, refine_samples_per_side
+        As :func:`render_view`.
+    window : (int, int, int, int), optional
+        ``(x0, y0, x1, y1)`` pixel bounds, end exclusive, clipped to the image; the whole
+        image when None.
+
+    Returns
+    -------
+    SignalWindow
+
+    Raises
+    ------
+    ValueError
+        When the window lies outside the image.
+    """
+    lighting = lighting or Lighting()
+    scene, light = _prepare(sim_rig, objects, lighting)
+    cam = _camera(sim_rig, which)
+    W, H = cam.camera.image_size
+    if window is None:
+        win, traced = (0, 0, W, H), None
+    else:
+        x0, y0, x1, y1 = (int(v) for v in window)
+        win = (max(x0, 0), max(y0, 0), min(x1, W), min(y1, H))
+        if win[2] <= win[0] or win[3] <= win[1]:
+            raise ValueError(f"window {window} lies outside the {W}x{H} image")
+        m = _WINDOW_BLUR_MARGIN_PX
+        traced = (max(win[0] - m, 0), max(win[1] - m, 0), min(win[2] + m, W), min(win[3] + m, H))
+    signal, depth, coverage = _render_signal(
+        cam, scene, lighting, light, samples_per_side, refine_samples_per_side, traced
+    )
+    if traced is not None:
+        crop = np.s_[
+            win[1] - traced[1] : win[3] - traced[1], win[0] - traced[0] : win[2] - traced[0]
+        ]
+        signal, depth, coverage = signal[crop], depth[crop], coverage[crop]
+    return SignalWindow(signal, depth.astype(np.float32), coverage.astype(np.float32), win)
 
 
 def _camera(sim_rig: SimRig, which: str) -> SimCamera:

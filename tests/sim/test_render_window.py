@@ -1,0 +1,113 @@
+"""The renderer's additions for moving, glossy, small objects: windowed signals, motion
+blur from time-sampled poses, lamp highlights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from probescan.geometry.transform import RigidTransform
+from probescan.sim.render import (
+    Lamp,
+    Lighting,
+    Material,
+    SceneObject,
+    render_signal,
+    render_view,
+)
+from probescan.sim.rig import paper_rig
+
+
+@pytest.fixture(scope="module")
+def rig4():
+    return paper_rig(binning=4.0)
+
+
+def _card(T, albedo_fn=None, material=None, motion=()):
+    mesh = trimesh.creation.box(
+        extents=(120.0, 90.0, 2.0), transform=trimesh.transformations.translation_matrix([0, 0, 1])
+    )
+    material = material or Material(albedo_fn=albedo_fn)
+    return SceneObject(mesh, T, material, "card", motion)
+
+
+def _checker(p_obj, n_obj):
+    i = np.floor(p_obj[:, 0] / 10.0) + np.floor(p_obj[:, 1] / 10.0)
+    return np.where(i % 2 == 0, 0.05, 0.85)
+
+
+def _pose(x=0.0, z=700.0):
+    return RigidTransform(np.eye(3), [x, 0.0, z], "world", "card")
+
+
+def test_a_window_equals_the_full_render_inside_it(rig4):
+    objects = [_card(_pose(), _checker)]
+    full = render_view(rig4, "left", objects, seed=0, noise_scale=0.0)
+    win = render_signal(rig4, "left", objects, window=(100, 60, 300, 200))
+    assert win.window == (100, 60, 300, 200)
+    assert win.signal_e.shape == (140, 200)
+    ref = full.signal_e[60:200, 100:300]
+    # the sub-pixel samples differ (drawn for the window's pixels), the scene does not:
+    # away from edges the signals agree exactly, on edges within the sampling noise
+    diff = np.abs(win.signal_e - ref) / ref.max()
+    assert np.median(diff) < 1e-4
+    assert np.percentile(diff, 99) < 0.1
+    assert win.signal_e.mean() == pytest.approx(ref.mean(), rel=2e-3)
+    assert np.nanmax(np.abs(win.depth_mm - full.depth_mm[60:200, 100:300])) < 0.01
+
+
+def test_a_window_outside_the_image_is_refused(rig4):
+    with pytest.raises(ValueError, match="outside"):
+        render_signal(rig4, "left", [_card(_pose(), _checker)], window=(500, 0, 600, 10))
+
+
+def test_motion_blur_spreads_an_edge_over_the_path(rig4):
+    half = lambda p, n: np.where(p[:, 0] < 0, 0.05, 0.85)  # noqa: E731
+    still = render_signal(rig4, "left", [_card(_pose(), half)], samples_per_side=4)
+    path = tuple(_pose(x) for x in np.linspace(-3.0, 3.0, 4))  # 8 mm of travel in 4 steps
+    moving = render_signal(rig4, "left", [_card(_pose(), half, motion=path)], samples_per_side=4)
+    row = still.signal_e.shape[0] // 2
+
+    def width(profile):
+        lo, hi = profile.min(), profile.max()
+        inside = (profile > lo + 0.1 * (hi - lo)) & (profile < hi - 0.1 * (hi - lo))
+        return np.count_nonzero(inside)
+
+    w_still = width(still.signal_e[row, 150:250])
+    w_moving = width(moving.signal_e[row, 150:250])
+    px_per_mm = rig4.left.camera.K[0, 0] / 700.0
+    # four poses 2 mm apart spread the edge over about 6 mm of the image
+    assert w_moving > w_still + 0.6 * 6.0 * px_per_mm
+    # the mean signal (the light collected) is the same
+    assert moving.signal_e[row, 150:250].mean() == pytest.approx(
+        still.signal_e[row, 150:250].mean(), rel=0.02
+    )
+
+
+def test_motion_poses_must_agree_in_number(rig4):
+    a = _card(_pose(-60.0), _checker, motion=(_pose(-60.0), _pose(-59.0)))
+    b = _card(_pose(60.0), _checker, motion=(_pose(60.0), _pose(61.0), _pose(62.0)))
+    with pytest.raises(ValueError, match="number of poses"):
+        render_signal(rig4, "left", [a, b])
+
+
+def test_a_specular_lamp_makes_a_highlight_at_the_mirror_point(rig4):
+    lamp_pos = np.array([60.0, -40.0, 0.0])  # its mirror point (30, -20, 700) is on the card
+    aim = np.array([0.0, 0.0, 700.0])
+    card = [_card(_pose(), material=Material(albedo=0.3, specular=0.6, shininess=300.0))]
+    matte = [_card(_pose(), material=Material(albedo=0.3))]
+    lights = {
+        s: Lighting(ambient=0.0, background=0.0, lamps=(Lamp(lamp_pos, aim, 1.0, 0.0, False, s),))
+        for s in (False, True)
+    }
+    glossy = render_signal(rig4, "left", card, lights[True]).signal_e
+    plain = render_signal(rig4, "left", card, lights[False]).signal_e
+    assert np.allclose(plain, render_signal(rig4, "left", matte, lights[True]).signal_e)
+    lobe = glossy - plain
+    assert lobe.min() >= -1e-6 and lobe.max() > 0.2 * plain.max()
+    # the highlight lies where the lamp's mirror image (in the card's plane) is seen
+    mirrored = np.array([lamp_pos[0], lamp_pos[1], 2 * 700.0 - lamp_pos[2]])
+    q = rig4.left.camera.project((mirrored * 700.0 / mirrored[2])[None])[0]
+    peak = np.unravel_index(np.argmax(lobe), lobe.shape)
+    assert np.hypot(peak[1] - q[0], peak[0] - q[1]) < 2.0
