@@ -1,0 +1,254 @@
+"""One probed point: the tip in the world frame from one stereo acquisition, with its covariance.
+
+The chain is pixels -> ``T_world_flag`` -> ``p_tip_world``. Every face seen in both cameras
+(and usable with the calibration) enters one pose fit (:func:`probescan.probe.pose.fit_pose`,
+reprojection error in both cameras); the pose's covariance, from the corner noise, is
+carried to the tip through the lever arm: ``p_tip_world = R (Exp(omega) p_tip_flag + tau) + t``
+moves by ``R (-[p_tip_flag]_x omega + tau)``. The tip calibration's own covariance adds
+``R cov_flag R^T`` (a bias shared by every point measured with that calibration, kept apart
+in ``cov_calibration``).
+
+An acquisition whose predicted tip uncertainty, fit residual or corner count fails the
+limits is returned with ``accepted=False`` and the reason: the operator's live feedback.
+One that cannot give a tip at all (no face in both cameras, only uncalibrated faces)
+raises :class:`~probescan.errors.EstimationError` with the reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from probescan.camera.model import StereoRig
+from probescan.errors import EstimationError, InputError
+from probescan.flag.model import FlagModel
+from probescan.flag.records import FaceDetection
+from probescan.probe.pose import FaceObservation, PoseEstimate, estimate_flag_pose, match_detections
+from probescan.probe.tip_calibration import ProbeCalibration, TipSpec
+
+
+@dataclass(frozen=True)
+class MeasureLimits:
+    """When an acquisition is rejected.
+
+    Parameters
+    ----------
+    max_tip_std_mm : float
+        Largest predicted 3-D standard deviation of the tip (``sqrt(trace(cov_tracking))``);
+        one face at 0.1 px of corner noise gives about 0.1 mm 160 mm from the flag, two
+        faces about half.
+    max_fit_rms_mm : float
+        Largest RMS distance of the triangulated corners to the posed flag model (about
+        0.06 mm at 0.1 px of corner noise on the paper's rig, mostly in depth: a larger
+        figure means a bad corner or a wrong model).
+    max_reprojection_rms_px : float
+        Largest RMS reprojection residual per image coordinate.
+    min_corners : int
+        Fewest corners in the pose fit.
+    """
+
+    max_tip_std_mm: float = 0.1
+    max_fit_rms_mm: float = 0.2
+    max_reprojection_rms_px: float = 0.5
+    min_corners: int = 12
+
+
+@dataclass(frozen=True, eq=False)
+class TipMeasurement:
+    """The tip (a ball tip's centre) in the world frame from one acquisition.
+
+    Parameters
+    ----------
+    p_world : ndarray of shape (3,), float64, mm
+    cov : ndarray of shape (3, 3), mm^2
+        ``cov_tracking + cov_calibration``.
+    cov_tracking : ndarray of shape (3, 3), mm^2
+        From the corner noise of this acquisition.
+    cov_calibration : ndarray of shape (3, 3), mm^2
+        From the tip calibration (the same for every point measured with it).
+    pose : PoseEstimate
+        ``T_world_flag`` and its covariance.
+    face_ids : tuple of int
+        Faces used.
+    faces_ignored : tuple of int
+        Faces seen in both cameras but not calibrated (nominal flag only).
+    accepted : bool
+    reason : str
+        Why it was rejected, with the figures ("" when accepted).
+    tip : TipSpec
+    """
+
+    p_world: np.ndarray
+    cov: np.ndarray
+    cov_tracking: np.ndarray
+    cov_calibration: np.ndarray
+    pose: PoseEstimate
+    face_ids: tuple[int, ...]
+    faces_ignored: tuple[int, ...]
+    accepted: bool
+    reason: str
+    tip: TipSpec
+
+    @property
+    def std_mm(self) -> float:
+        """3-D standard deviation, ``sqrt(trace(cov))``, mm."""
+        return float(np.sqrt(np.trace(self.cov)))
+
+    @property
+    def std_tracking_mm(self) -> float:
+        """3-D standard deviation from this acquisition's corner noise alone, mm."""
+        return float(np.sqrt(np.trace(self.cov_tracking)))
+
+
+def check_calibration(calibration: ProbeCalibration, flag: FlagModel) -> None:
+    """InputError unless the calibration was made with this flag model."""
+    if calibration.flag_fingerprint != flag.fingerprint:
+        raise InputError(
+            "probe calibration",
+            f"made with flag {calibration.flag_fingerprint}, but the flag model in use is "
+            f"{flag.fingerprint}{' (measured)' if flag.measured else ''}: calibrate the tip "
+            "again with this flag, or load its own flag model",
+        )
+
+
+def measure_tip(
+    observations: Sequence[FaceObservation],
+    rig: StereoRig,
+    flag: FlagModel,
+    calibration: ProbeCalibration,
+    *,
+    sigma_px: float | None = None,
+    limits: MeasureLimits = MeasureLimits(),
+) -> TipMeasurement:
+    """The tip from the faces seen in both cameras of one acquisition.
+
+    Parameters
+    ----------
+    observations : sequence of FaceObservation
+        Matched corners of each face seen in both cameras (:func:`match_detections`).
+    rig : StereoRig
+    flag : FlagModel
+        The model the calibration was made with (checked by fingerprint).
+    calibration : ProbeCalibration
+    sigma_px : float, optional
+        Corner noise, pixels per coordinate, for the covariance; estimated from the pose
+        fit's residuals when omitted.
+    limits : MeasureLimits
+
+    Returns
+    -------
+    TipMeasurement
+        ``accepted`` False, with ``reason``, when the limits are not met.
+
+    Raises
+    ------
+    InputError
+        A calibration from another flag model.
+    EstimationError
+        No face seen in both cameras, or none of them calibrated.
+    """
+    check_calibration(calibration, flag)
+    if not observations:
+        raise EstimationError("no face of the flag is seen in both cameras: no tip")
+    seen = tuple(o.face_id for o in observations)
+    usable = calibration.usable_faces(seen)
+    if not usable:
+        raise EstimationError(
+            f"faces {', '.join(map(str, seen))} seen in both cameras, but none was calibrated "
+            f"(calibrated faces: {', '.join(map(str, calibration.face_ids))})"
+        )
+    used = [o for o in observations if o.face_id in usable]
+    pose = estimate_flag_pose(used, rig, flag, sigma_px=sigma_px)
+    p_tip_flag, cov_tip_flag = calibration.tip_flag(usable)
+    p_world = pose.T.apply(p_tip_flag)
+    cov_tracking = pose.point_cov(p_tip_flag)
+    R = pose.T.R
+    cov_cal = R @ cov_tip_flag @ R.T
+    problems = []
+    std = float(np.sqrt(np.trace(cov_tracking)))
+    if pose.n_corners < limits.min_corners:
+        problems.append(f"{pose.n_corners} corners (need {limits.min_corners})")
+    if std > limits.max_tip_std_mm:
+        problems.append(f"tip std {std:.3f} mm > {limits.max_tip_std_mm:g} mm")
+    if pose.fit_rms_mm > limits.max_fit_rms_mm:
+        problems.append(f"flag fit rms {pose.fit_rms_mm:.3f} mm > {limits.max_fit_rms_mm:g} mm")
+    if pose.reprojection_rms_px > limits.max_reprojection_rms_px:
+        problems.append(
+            f"reprojection rms {pose.reprojection_rms_px:.2f} px > "
+            f"{limits.max_reprojection_rms_px:g} px"
+        )
+    for a in (p_world, cov_tracking, cov_cal):
+        a.setflags(write=False)
+    cov = cov_tracking + cov_cal
+    cov.setflags(write=False)
+    return TipMeasurement(
+        p_world=p_world,
+        cov=cov,
+        cov_tracking=cov_tracking,
+        cov_calibration=cov_cal,
+        pose=pose,
+        face_ids=tuple(usable),
+        faces_ignored=tuple(k for k in seen if k not in usable),
+        accepted=not problems,
+        reason="; ".join(problems),
+        tip=calibration.tip,
+    )
+
+
+def measure_tip_from_detections(
+    detections_left: Sequence[FaceDetection],
+    detections_right: Sequence[FaceDetection],
+    rig: StereoRig,
+    flag: FlagModel,
+    calibration: ProbeCalibration,
+    *,
+    sigma_px: float | None = None,
+    limits: MeasureLimits = MeasureLimits(),
+) -> TipMeasurement:
+    """:func:`measure_tip` from the detector's faces in each image.
+
+    Raises
+    ------
+    EstimationError
+        No face accepted in both images; the message says which faces each camera saw.
+    """
+    observations = match_detections(detections_left, detections_right)
+    if not observations:
+
+        def names(dets: Sequence[FaceDetection]) -> str:
+            ids = sorted(d.face_id for d in dets if d.accepted)
+            return ", ".join(map(str, ids)) if ids else "none"
+
+        raise EstimationError(
+            "no face of the flag is seen in both cameras (left: faces "
+            f"{names(detections_left)}; right: faces {names(detections_right)}): turn the "
+            "probe so that a face faces both cameras"
+        )
+    return measure_tip(observations, rig, flag, calibration, sigma_px=sigma_px, limits=limits)
+
+
+def ball_contact_point(
+    p_centre_world: np.ndarray, normal_world: np.ndarray, radius_mm: float
+) -> np.ndarray:
+    """Where a ball tip touches the surface: its centre moved by the radius against the normal.
+
+    Parameters
+    ----------
+    p_centre_world : ndarray of shape (3,) or (N, 3), mm
+        Ball centre(s).
+    normal_world : ndarray of shape (3,) or (N, 3)
+        The surface's outward normal at the contact (pointing out of the material,
+        towards the ball); normalised here.
+    radius_mm : float
+
+    Returns
+    -------
+    ndarray of the same shape as ``p_centre_world``, mm
+    """
+    n = np.asarray(normal_world, dtype=np.float64)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    if np.any(~(length > 0)):
+        raise InputError("normal_world", "a surface normal of zero length")
+    return np.asarray(p_centre_world, dtype=np.float64) - radius_mm * n / length
