@@ -1,0 +1,172 @@
+"""The probing loop and the probe/session commands: end to end on the virtual rig, UVC
+cameras (fake VideoCapture) with a camera that stops, a disk that fills up."""
+
+from __future__ import annotations
+
+import csv
+import errno
+import json
+import time
+
+import numpy as np
+import pytest
+
+from probescan.app.probe_session import (
+    SIM_PERIOD_S,
+    parse_cameras,
+    parse_trigger,
+    probe_session,
+    sim_board_views,
+)
+from probescan.cli.main import main
+from probescan.errors import HardwareError, InputError
+from probescan.hardware.camera import StereoCapture
+from probescan.hardware.camera_opencv import OpenCVCamera
+from probescan.hardware.trigger import VirtualTrigger
+from probescan.session import files as session_files
+from probescan.session.journal import read_acquisitions, verify_session
+
+
+def test_probe_sim_end_to_end_then_show_and_export(tmp_path, capsys):
+    session = tmp_path / "session"
+    argv = ["probe", "--session", str(session), "--cameras", "sim", "--trigger", "sim",
+            "--count", "2", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [x["acquisition"] for x in lines] == [1, 2] and [x["trigger_seq"] for x in lines] == [
+        1,
+        2,
+    ]
+    assert all(not x["measured"] and "frames only" in x["note"] for x in lines)
+    for x in lines:  # the pair kept is the one nearest the press
+        assert abs(x["delay_s"]) <= SIM_PERIOD_S / 2 + 1e-6 and abs(x["skew_s"]) <= 0.002
+    acqs = read_acquisitions(session)
+    assert [a.trigger_seq for a in acqs] == [1, 2] and verify_session(session).ok
+    views = sim_board_views()
+    import cv2
+
+    for a in acqs:
+        left = cv2.imread(str(session / a.frames[0].path), cv2.IMREAD_UNCHANGED)
+        assert any(np.array_equal(left, v[0]) for v in views)  # a rendered board view
+    # a second run adds to the same session
+    assert main(argv[:-1]) == 0
+    out = capsys.readouterr()
+    assert out.out.count("acquisition ") == 2 and "acquisition 3:" in out.out
+    assert "not measured" in out.out and "frames only" in out.err
+    assert main(["session", "show", str(session), "--json", "--verify"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["acquisitions"] == {"probe": 4} and summary["n_frames"] == 8
+    assert summary["verify"]["ok"] and summary["verify"]["n_files"] == 8
+    assert main(["session", "show", str(session)]) == 0
+    assert "4 (4 probe)" in capsys.readouterr().out
+    out_csv = tmp_path / "points.csv"
+    assert main(["session", "export", str(session), "--csv", str(out_csv)]) == 0
+    with open(out_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["acquisition_id"] for r in rows] == ["1", "2", "3", "4"]
+
+
+class _TimedCapture:
+    """A UVC camera at about 100 Hz (read blocks 10 ms) that stops after ``stop_after``."""
+
+    def __init__(self, index, stop_after=None):
+        self.index, self.stop_after, self.reads = index, stop_after, 0
+
+    def isOpened(self):
+        return True
+
+    def set(self, prop, value):
+        return True
+
+    def read(self):
+        time.sleep(0.01)
+        self.reads += 1
+        if self.stop_after is not None and self.reads > self.stop_after:
+            return False, None
+        return True, np.full((8, 8, 3), self.reads % 256, np.uint8)
+
+    def release(self):
+        pass
+
+
+def _uvc_stereo(stop_after=None):
+    left = OpenCVCamera(0, name="left", capture_factory=lambda i: _TimedCapture(i))
+    right = OpenCVCamera(1, name="right",
+                         capture_factory=lambda i: _TimedCapture(i, stop_after))  # fmt: skip
+    return StereoCapture(left, right, tolerance_s=0.03, timeout_s=0.05, retries=2, buffer_size=30)
+
+
+def test_uvc_probe_loop_keeps_the_pair_of_each_press(tmp_path):
+    trigger = VirtualTrigger([0.2, 0.4, 0.6])
+    result = probe_session(tmp_path / "s", _uvc_stereo(), trigger, count=3)
+    assert len(result.acquisitions) == 3
+    for a in result.acquisitions:
+        assert abs(a.delay_s) <= 0.03  # one pair every ~20 ms
+        assert a.record.time_s == a.event.time_s
+    assert verify_session(tmp_path / "s").ok
+
+
+def test_camera_that_stops_fails_the_loop_clearly_keeping_what_was_stored(tmp_path):
+    trigger = VirtualTrigger([0.15, 0.3, 2.0])
+    with pytest.raises(HardwareError, match=r"camera 'right': no frame in 3 tries"):
+        probe_session(tmp_path / "s", _uvc_stereo(stop_after=40), trigger, count=3)
+    acqs = read_acquisitions(tmp_path / "s")
+    assert [a.trigger_seq for a in acqs] == [1, 2] and verify_session(tmp_path / "s").ok
+
+
+def test_disk_full_stops_probing_with_a_clear_error(tmp_path, monkeypatch, capsys):
+    real = session_files._write_all
+    writes = {"n": 0}
+
+    def fill_up(fd, data):
+        writes["n"] += 1
+        if writes["n"] > 2:  # the second acquisition's first frame
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(fd, data)
+
+    monkeypatch.setattr(session_files, "_write_all", fill_up)
+    argv = ["probe", "--session", str(tmp_path / "s"), "--cameras", "sim", "--trigger", "sim",
+            "--count", "3"]  # fmt: skip
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert "acquisition 1:" in captured.out and "acquisition 2" not in captured.out
+    assert "the disk is full; acquiring stopped, the 1 acquisition(s) committed" in captured.err
+    monkeypatch.undo()
+    assert len(read_acquisitions(tmp_path / "s")) == 1 and verify_session(tmp_path / "s").ok
+
+
+@pytest.mark.parametrize(
+    "text,expected",
+    [
+        ("sim", ("sim", None, None)),
+        ("opencv:0,2", ("opencv", (0, 2), None)),
+        ("genicam:/opt/x.cti", ("genicam", None, "/opt/x.cti")),
+    ],  # fmt: skip
+)
+def test_camera_specs(text, expected):
+    spec = parse_cameras(text)
+    assert (spec.kind, spec.indices, spec.cti_file) == expected
+
+
+@pytest.mark.parametrize("text", ["opencv:1,1", "opencv:0", "uvc:0,1", "genicam:", "sim:1"])
+def test_bad_camera_specs(text):
+    with pytest.raises(InputError, match="--cameras"):
+        parse_cameras(text)
+
+
+def test_trigger_specs():
+    assert parse_trigger("serial:/dev/ttyACM0").port == "/dev/ttyACM0"
+    assert parse_trigger("keyboard").kind == "keyboard"
+    with pytest.raises(InputError, match="--trigger"):
+        parse_trigger("serial")
+
+
+def test_cli_errors(tmp_path, capsys):
+    base = ["probe", "--session", str(tmp_path / "s"), "--trigger", "sim"]
+    assert main([*base, "--cameras", "webcam"]) == 1
+    assert "--cameras: 'webcam' is not one of" in capsys.readouterr().err
+    assert main([*base, "--cameras", "sim", "--count", "0"]) == 2
+    assert main([*base, "--cameras", f"genicam:{tmp_path / 'none.cti'}", "--count", "1"]) == 1
+    assert "GenTL producer" in capsys.readouterr().err
+    assert main(["session", "show", str(tmp_path / "nothing")]) == 1
+    assert "no such session folder" in capsys.readouterr().err
