@@ -32,6 +32,8 @@ COMMAND_MODULES = (
     "scan",
     "acceptance",
     "trigger",
+    "probe",
+    "session",
 )
 """Modules of ``probescan.cli`` that register subcommands, in the order of ``--help``."""
 
