@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from probescan.hardware.trigger_protocol import TriggerLine, parse_line, press_latency_s
+
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware"
 BUILD = FIRMWARE / "build"
 NEEDED = {
@@ -137,3 +139,43 @@ def test_every_press_arrives_once_in_order(built, rig_args, from_repeats):
     assert "receiver probescan-rx 1.0.0, protocol 1" in err
     assert "dropped 0 duplicate(s), 0 lost, 0 bad line(s)" in err
     assert f"{from_repeats} heard from a repeat copy only" in err
+
+
+@pytest.mark.parametrize(
+    "dropped", [(), (0,), (0, 1)], ids=["copy-0-heard", "copy-1-heard", "copy-2-heard"]
+)
+def test_the_firmware_timing_matches_the_latency_model(built, dropped):
+    """rx_ms (the receiver's clock, started with the handle's) minus the press's last bounce is
+    what press_latency_s predicts, for presses heard from their first and from a later copy."""
+    import serial
+
+    first_press_ms, interval_ms, bounce_ms = 300, 200, 2  # trigger_rig's schedule
+    rig = subprocess.Popen(
+        [str(BUILD / "trigger_rig"), str(BUILD / "handle" / "handle.elf"),
+         str(BUILD / "receiver" / "receiver.elf"), "--wait-stdin", "--fast", "--presses", "4",
+         "--interval-ms", str(interval_ms),
+         *(arg for k in dropped for arg in ("--drop-copy", str(k)))],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        pty = rig.stdout.readline().split(maxsplit=1)[1].strip()
+        with serial.Serial(pty, 115200, timeout=30) as port:
+            rig.stdin.write("go\n")
+            rig.stdin.flush()
+            lines = [port.readline() for _ in range(5)]
+    finally:
+        rig.kill()
+        rig.wait()
+    presses = [parse_line(line) for line in lines[1:]]
+    assert all(isinstance(p, TriggerLine) for p in presses)
+    assert [p.seq for p in presses] == [1, 2, 3, 4]
+    assert [p.copy for p in presses] == [len(dropped)] * 4
+    # millis() ticks by 1 ms (sometimes 2) on both boards: each press within 3 ms, the mean
+    # within 1.5 ms.
+    predicted_ms = 1000 * press_latency_s(len(dropped), 0, 115200)  # rx_ms: the line's start
+    errors_ms = [
+        press.receiver_ms - (first_press_ms + k * interval_ms + bounce_ms) - predicted_ms
+        for k, press in enumerate(presses)
+    ]
+    assert max(abs(e) for e in errors_ms) <= 3.0, errors_ms
+    assert abs(sum(errors_ms) / len(errors_ms)) <= 1.5, errors_ms

@@ -112,6 +112,7 @@ def test_virtual_trigger_presses_at_scripted_times_and_on_demand():
 def test_trigger_event_is_a_frozen_record_with_wall_time():
     event = TriggerEvent(seq=1, time_s=2.5, source="virtual")
     assert event.wall_time.endswith("+00:00")
+    assert event.latency_s == 0.0
     with pytest.raises(AttributeError):
         event.seq = 2  # type: ignore[misc]
 
@@ -142,6 +143,9 @@ def test_serial_trigger_reads_presses_and_the_hello(serial_rig):
     first, second = trigger.wait(2.0), trigger.wait(2.0)
     assert (first.seq, second.seq) == (1, 2)
     assert first.source.startswith("serial:")
+    # The press happened before the line: debounce, air time (one more copy for the second).
+    assert first.latency_s == pytest.approx(0.020 + 0.040 + len(trg(1)) * 10 / 115200)
+    assert second.latency_s - first.latency_s == pytest.approx(0.048)
     assert before <= first.time_s <= time.monotonic()
     assert trigger.stats.hello.firmware_version == "1.0.0"
     assert trigger.stats.late_copies == 1

@@ -15,6 +15,7 @@ from probescan.hardware.trigger_protocol import (
     checksum,
     format_line,
     parse_line,
+    press_latency_s,
     seq_step,
 )
 
@@ -102,3 +103,13 @@ def test_seq_steps_wrap_at_16_bits():
     assert seq_step(65535, 0) == 1
     assert seq_step(5, 5) == 0
     assert seq_step(10, 13) == 3
+
+
+def test_press_latency_adds_debounce_air_time_gaps_and_the_line():
+    line_bytes = len(LINES[0]["line"])  # 20 bytes: 1.74 ms at 115200 baud
+    assert press_latency_s(0, line_bytes, 115200) == pytest.approx(0.020 + 0.040 + 0.001736, 1e-3)
+    # Each lost copy costs its 40 ms of air time and the 8 ms gap after it.
+    assert press_latency_s(2, line_bytes, 115200) - press_latency_s(0, line_bytes, 115200) == (
+        pytest.approx(2 * 0.048)
+    )
+    assert press_latency_s(0, line_bytes, 9600) > press_latency_s(0, line_bytes, 115200)

@@ -31,6 +31,7 @@ def event_to_dict(event: TriggerEvent) -> dict[str, Any]:
     return {
         "seq": event.seq,
         "time": event.time_s,
+        "latency": event.latency_s,
         "wall_time": event.wall_time,
         "source": event.source,
     }

@@ -44,7 +44,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     mon.add_argument(
         "--json",
         action="store_true",
-        help="one JSON object per line: seq, time, wall_time, source",
+        help="one JSON object per line: seq, time, latency (s from the press to time), "
+        "wall_time, source",
     )
     add_debug_option(mon)
     mon.set_defaults(run=run_monitor)

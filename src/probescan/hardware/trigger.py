@@ -26,6 +26,7 @@ from probescan.hardware.trigger_protocol import (
     SEQ_MODULUS,
     HelloLine,
     parse_line,
+    press_latency_s,
     seq_step,
 )
 
@@ -51,12 +52,17 @@ class TriggerEvent:
         Which source: ``"serial:/dev/ttyACM0"``, ``"keyboard"``, ``"virtual"``.
     wall_time : str
         The same moment as ISO 8601 UTC wall-clock time, for journals and humans.
+    latency_s : float
+        Estimated seconds from the press itself to ``time_s`` (the button was pressed at
+        ``time_s - latency_s``): for the radio button debounce, air time and serial line,
+        62 ms or 110 ms and more when the first copies were lost; 0 for the other sources.
     """
 
     seq: int
     time_s: float
     source: str
     wall_time: str = field(default_factory=_wall_time_now)
+    latency_s: float = 0.0
 
 
 @runtime_checkable
@@ -354,7 +360,10 @@ class SerialTrigger:
             self.stats.late_copies += 1
         self._last = (message.seq, now)
         self.stats.events += 1
-        self._queue.put(TriggerEvent(seq=message.seq, time_s=now, source=self.source))
+        latency_s = press_latency_s(message.copy, len(raw) - start + 1, self.baud)
+        self._queue.put(
+            TriggerEvent(seq=message.seq, time_s=now, source=self.source, latency_s=latency_s)
+        )
 
 
 def _reason(exc: BaseException) -> str:

@@ -29,6 +29,15 @@ SEQ_MODULUS = 1 << 16
 MAX_LINE_LENGTH = 82
 """Longest valid line in bytes, ``$`` to ``\\n`` (NMEA's limit); longer input is garbage."""
 
+DEBOUNCE_S = 0.020
+"""The handle sends a press once the button has held still this long."""
+
+FRAME_S = 0.040
+"""Air time of one radio copy (80 bits at 2000 bit/s)."""
+
+COPY_GAP_S = 0.008
+"""Carrier-off time between two copies of a press."""
+
 
 @dataclass(frozen=True)
 class TriggerLine:
@@ -112,6 +121,16 @@ def parse_line(line: str | bytes) -> TriggerLine | HelloLine:
             name=name, firmware_version=version, protocol=_number(where, "protocol", protocol, 256)
         )
     raise InputError(where, f"unknown sentence {sentence!r}")
+
+
+def press_latency_s(copy: int, line_bytes: int, baud: int) -> float:
+    """Seconds from the button's last contact bounce to the end of its serial line.
+
+    Debounce, the air time of copies 0 to ``copy`` with their gaps (the receiver reports a
+    press when its first good copy ends) and the line's bytes at ``baud`` (10 bits each).
+    Checked against the firmware on the simavr rig (tests/firmware).
+    """
+    return DEBOUNCE_S + (copy + 1) * FRAME_S + copy * COPY_GAP_S + line_bytes * 10 / baud
 
 
 def seq_step(previous: int, seq: int) -> int:
