@@ -1,0 +1,471 @@
+"""Flag faces in one image: finder triplets, the face frame, the chessboard grid, the bar.
+
+The paper's steps (§3.1), each made safe against a wrong answer:
+
+1. **Finders** (:mod:`probescan.flag.finder`): 1:1:3:1:1 markers on local-mean
+   binarisations at two window sizes (the "several thresholds"), merged.
+2. **Triplets**: every ordered triple (O, X, Y) of markers whose sides O-X and O-Y are in
+   the layout's ratio (``finder_dy_mm / finder_dx_mm``, with room for perspective), turn
+   the right way (a face is never seen mirrored), make a plausible angle and match the
+   markers' module size; each gives the face frame.
+3. **Grid**, grown from the origin: the affine map of the three finders predicts the
+   corner (0, 0) nearest O; ``cornerSubPix`` pulls it in and its saddle's polarity must be
+   the one the index requires. Then ring by ring (corners with max(i, j) = k), a
+   homography fitted to the finders and every corner found so far predicts the next
+   corners, which are pulled in and checked the same way (coarse-fine, as the paper's
+   Fig. 6b). Corners that do not land near their prediction with the right polarity are
+   left out, never re-indexed.
+4. **Sub-pixel**: all corners refined at once by the blurred saddle-model fit
+   (:mod:`probescan.flag.corners`).
+5. **Numbering bar**: its 8 cells sampled through the corners' homography, each cell
+   compared with the black and white squares of the same face; a cell that is neither
+   clearly black nor clearly white, or a bar that is not exactly a code word, gives no
+   face at all.
+6. **Safety**: the corners' homography must put the three finders where they were seen
+   (a grid shifted by a square would miss them by a square); otherwise no face.
+7. **Quality** (the paper's grid-quality check): homography RMS, straightness of rows
+   and columns, equidistance of the rectified grid and the share of corners found give
+   a score in [0, 1] and pass/fail with the reason.
+8. **Merging**: the same id found twice at one place keeps the better; the same id at two
+   places is contradictory, so both are rejected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from probescan.errors import InputError
+from probescan.flag.codes import CODE_LENGTH, decode_face_code
+from probescan.flag.corners import (
+    bilinear,
+    coarse_corners,
+    fine_corners,
+    saddle_polarity,
+)
+from probescan.flag.finder import Finders, as_grey_float, binarise, find_finders, noise_sigma
+from probescan.flag.layout import FaceLayout
+from probescan.flag.model import FlagModel
+from probescan.flag.records import FaceDetection
+
+# Perspective can shorten one face axis against the other by up to ~2 (60 degrees).
+_RATIO_SLACK = 2.2
+_MIN_SIN_ANGLE = np.sin(np.deg2rad(25.0))
+_MODULE_SLACK = 2.5
+_MIN_SADDLE_CONTRAST = 1.5
+_MAX_TRIPLETS = 200
+
+
+@dataclass(frozen=True)
+class QualityLimits:
+    """Pass limits of the grid-quality check.
+
+    Attributes
+    ----------
+    homography_rms_px : float
+        RMS of the corners about their best homography.
+    line_rms_px : float
+        Worst RMS distance of a row's or column's corners to their straight line.
+    spacing_rel : float
+        Worst relative error of a rectified grid step (equidistance).
+    min_corner_fraction : float
+        Share of the face's corners that must be found.
+    """
+
+    homography_rms_px: float = 0.25
+    line_rms_px: float = 0.3
+    spacing_rel: float = 0.03
+    min_corner_fraction: float = 0.6
+
+
+def detect_faces(
+    image: np.ndarray,
+    flag: FlagModel,
+    *,
+    limits: QualityLimits | None = None,
+    windows_px: tuple[int, ...] | None = None,
+    row_step: int = 1,
+) -> list[FaceDetection]:
+    """Every flag face in one image, with its corners, id and grid quality.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W) or (H, W, 3), uint8, uint16 or float
+        The image (colour is converted to grey; BGR order).
+    flag : FlagModel
+        The flag; its layout says where finders, corners and bar cells are printed, its
+        faces' ``grid_ij`` which corners exist.
+    limits : QualityLimits, optional
+        Pass limits of the grid-quality check.
+    windows_px : tuple of int, optional
+        Local-mean window sizes of the binarisations (see :func:`~probescan.flag.finder.
+        binarise`).
+    row_step : int
+        Scan every ``row_step``-th row for finders.
+
+    Returns
+    -------
+    list of FaceDetection
+        In face-id order; rejected faces too (``accepted`` False, with the reason). An
+        image without a flag gives an empty list.
+
+    Raises
+    ------
+    InputError
+        When ``image`` is not a 2-D grey or 3-channel array of numbers.
+    """
+    limits = limits or QualityLimits()
+    try:
+        grey = as_grey_float(image)
+    except ValueError as exc:
+        raise InputError("image", str(exc)) from None
+    if min(grey.shape) < 16:
+        raise InputError("image", f"too small to hold a flag face: {grey.shape}")
+    layout = flag.layout
+    finders = find_finders(grey, masks=binarise(grey, windows_px=windows_px), row_step=row_step)
+    found = []
+    used: set[int] = set()
+    for triplet in _screen(grey, finders, _triplets(finders, layout), layout):
+        if used.intersection(triplet):  # a marker belongs to one face at most
+            continue
+        detection = _face_from_triplet(grey, finders, triplet, flag, limits)
+        if detection is not None:
+            found.append(detection)
+            used.update(triplet)
+    return _merge(found)
+
+
+# triplets -------------------------------------------------------------------------------
+def _triplets(finders: Finders, layout: FaceLayout) -> list[tuple[int, int, int]]:
+    """Ordered (O, X, Y) marker triples that could be one face, most plausible first."""
+    n = len(finders)
+    if n < 3:
+        return []
+    q = finders.q_px
+    m = finders.module_px
+    d = q[None, :, :] - q[:, None, :]  # d[o, k] = q[k] - q[o]
+    length = np.linalg.norm(d, axis=2)
+    o, x, y = np.meshgrid(np.arange(n), np.arange(n), np.arange(n), indexing="ij")
+    distinct = (o != x) & (o != y) & (x != y)
+    o, x, y = o[distinct], x[distinct], y[distinct]
+    a, b = d[o, x], d[o, y]
+    la, lb = length[o, x], length[o, y]
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    ratio0 = layout.finder_dy_mm / layout.finder_dx_mm
+    ratio = lb / np.maximum(la, 1e-9)
+    mods = np.stack([m[o], m[x], m[y]], 1)
+    mod_mean = mods.mean(axis=1)
+    dx_mod = layout.finder_dx_mm / layout.module_mm
+    dy_mod = layout.finder_dy_mm / layout.module_mm
+    ok = (
+        (cross > _MIN_SIN_ANGLE * la * lb)
+        & (ratio > ratio0 / _RATIO_SLACK)
+        & (ratio < ratio0 * _RATIO_SLACK)
+        & (mods.max(axis=1) < _MODULE_SLACK * mods.min(axis=1))
+        & (la > dx_mod * mod_mean / _MODULE_SLACK / 1.5)
+        & (la < dx_mod * mod_mean * _MODULE_SLACK)
+        & (lb > dy_mod * mod_mean / _MODULE_SLACK / 1.5)
+        & (lb < dy_mod * mod_mean * _MODULE_SLACK)
+    )
+    o, x, y = o[ok], x[ok], y[ok]
+    # Most plausible first: ratio and right angle nearest the design.
+    sin_angle = cross[ok] / (la[ok] * lb[ok])
+    badness = np.abs(np.log(ratio[ok] / ratio0)) + (1.0 - sin_angle)
+    order = np.argsort(badness)[:_MAX_TRIPLETS]
+    return [(int(o[k]), int(x[k]), int(y[k])) for k in order]
+
+
+def _screen(
+    grey: np.ndarray, finders: Finders, triplets: list[tuple[int, int, int]], layout: FaceLayout
+) -> list[tuple[int, int, int]]:
+    """The triplets whose affine frame finds the chessboard's colours where the layout has
+    them: the 3 x 3 squares nearest O sampled at their centres (far from any edge, so the
+    affine guess is good enough), black and white each side of their mean. Cheap, and
+    most clutter triplets fail it."""
+    if not triplets:
+        return []
+    t = np.array(triplets)
+    q = finders.q_px
+    f_mm = layout.finder_centres_mm()
+    J = np.stack(
+        [
+            (q[t[:, 1]] - q[t[:, 0]]) / layout.finder_dx_mm,
+            (q[t[:, 2]] - q[t[:, 0]]) / layout.finder_dy_mm,
+        ],
+        axis=2,
+    )  # (T, 2, 2): face mm -> px
+    x0, y0 = layout.board_origin_mm
+    jj, ii = np.mgrid[0:3, 0:3]
+    centres = np.stack([x0 + (ii.ravel() + 0.5) * layout.square_mm,
+                        y0 + (jj.ravel() + 0.5) * layout.square_mm], 1)  # fmt: skip
+    black = ((ii + jj).ravel() % 2) == 0
+    pts = q[t[:, 0]][:, None, :] + np.einsum("tij,kj->tki", J, centres - f_mm[0])
+    v = bilinear(grey, pts)  # (T, 9)
+    mid = 0.5 * (np.nanmean(np.where(black, v, np.nan), axis=1)
+                 + np.nanmean(np.where(black, np.nan, v), axis=1))  # fmt: skip
+    ok = np.all(np.where(black, v < mid[:, None], v > mid[:, None]), axis=1)
+    contrast = np.nanmin(np.where(black, np.nan, v), 1) - np.nanmax(np.where(black, v, np.nan), 1)
+    ok &= contrast > 4.0 * noise_sigma(grey)
+    return [triplets[k] for k in np.flatnonzero(ok)]
+
+
+# one face ---------------------------------------------------------------------------------
+def _homography(src_mm: np.ndarray, dst_px: np.ndarray) -> np.ndarray | None:
+    """Least-squares homography face mm -> pixels (affine from exactly 3 points)."""
+    if src_mm.shape[0] == 3:
+        A = cv2.getAffineTransform(src_mm.astype(np.float32), dst_px.astype(np.float32))
+        return np.vstack([A, [0.0, 0.0, 1.0]])
+    if src_mm.shape[0] < 4:
+        return None
+    H, _ = cv2.findHomography(src_mm, dst_px, 0)
+    return H
+
+
+def _apply(H: np.ndarray, p: np.ndarray) -> np.ndarray:
+    p = np.asarray(p, dtype=np.float64).reshape(-1, 2)
+    r = p @ H[:, :2].T + H[:, 2]
+    return r[:, :2] / r[:, 2:]
+
+
+def _steps(H: np.ndarray, p_mm: np.ndarray, square_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-square image steps along i and j at face points: (N, 2) each, pixels."""
+    h = 0.5 * square_mm
+    ex = _apply(H, p_mm + [h, 0.0]) - _apply(H, p_mm - [h, 0.0])
+    ey = _apply(H, p_mm + [0.0, h]) - _apply(H, p_mm - [0.0, h])
+    return ex, ey
+
+
+def _face_from_triplet(
+    grey: np.ndarray,
+    finders: Finders,
+    triplet: tuple[int, int, int],
+    flag: FlagModel,
+    limits: QualityLimits,
+) -> FaceDetection | None:
+    layout = flag.layout
+    finder_mm = layout.finder_centres_mm()
+    finder_px = finders.q_px[list(triplet)]
+    grid_ij = layout.grid_indices()
+    p_mm = layout.corners_mm(grid_ij)
+    q = _grow_grid(grey, layout, finder_mm, finder_px, grid_ij, p_mm)
+    if q is None:
+        return None
+    found = np.all(np.isfinite(q), axis=1)
+    H = _homography(p_mm[found], q[found])
+    if H is None:
+        return None
+    e_x, e_y = _steps(H, p_mm[found], layout.square_mm)
+    q_fine, fitted = fine_corners(grey, q[found], e_x, e_y)
+    idx = np.flatnonzero(found)[fitted]
+    if idx.size < 4:
+        return None
+    q_out = q_fine[fitted]
+    H = _homography(p_mm[idx], q_out)
+    # A grid grown one square off would put the finders a square away from where they are.
+    square_px = float(np.median(np.hypot(*_steps(H, p_mm[idx], layout.square_mm)[0].T)))
+    finder_err = np.linalg.norm(_apply(H, finder_mm) - finder_px, axis=1)
+    if finder_err.max() > 0.3 * square_px:
+        return None
+    face_id = _read_bar(grey, H, layout, grid_ij, p_mm)
+    if face_id is None:
+        return None
+    face = flag.face(face_id)
+    known = face.corner_index(grid_ij[idx]) >= 0
+    idx, q_out = idx[known], q_out[known]
+    quality, accepted, reason, h_rms = _grid_quality(
+        q_out, grid_ij[idx], p_mm[idx], len(face.grid_ij), square_px, limits
+    )
+    return FaceDetection(
+        face_id=face_id,
+        q_px=q_out,
+        grid_ij=grid_ij[idx].astype(np.int64),
+        quality=quality,
+        accepted=accepted,
+        reason=reason,
+        homography_rms_px=h_rms,
+        finder_px=finder_px.copy(),
+    )
+
+
+def _grow_grid(
+    grey: np.ndarray,
+    layout: FaceLayout,
+    finder_mm: np.ndarray,
+    finder_px: np.ndarray,
+    grid_ij: np.ndarray,
+    p_mm: np.ndarray,
+) -> np.ndarray | None:
+    """Corners grown ring by ring from (0, 0): (M, 2) pixels, NaN where not found; None
+    when the corner at the origin is not there (the triplet is no face)."""
+    m = grid_ij.shape[0]
+    q = np.full((m, 2), np.nan)
+    tried = np.zeros(m, bool)
+    # Rings max(i, j) = k, taken as waves {0}, {1}, {2, 3}, {4, ...}: each wave's
+    # homography is good enough to reach twice as far as it has grown.
+    ring = grid_ij.max(axis=1)
+    wave_of = np.minimum(np.ceil(np.log2(ring + 1)), 3).astype(int)
+    square_mm = layout.square_mm
+    # Black squares: (i + j) even; the corner (i, j) has square (i, j) up-left of it.
+    dark_main = (grid_ij.sum(axis=1) % 2) == 0
+    for k in range(int(wave_of.max()) + 1):
+        found = np.all(np.isfinite(q), axis=1)
+        src = np.concatenate([finder_mm, p_mm[found]])
+        dst = np.concatenate([finder_px, q[found]])
+        if found.sum() >= 8:  # enough corners: the finders only guide the first rings
+            src, dst = p_mm[found], q[found]
+        H = _homography(src, dst)
+        if H is None:
+            return None
+        wave = np.flatnonzero((wave_of == k) & ~tried)
+        tried[wave] = True
+        pred = _apply(H, p_mm[wave])
+        e_x, e_y = _steps(H, p_mm[wave], square_mm)
+        step = np.minimum(np.linalg.norm(e_x, axis=1), np.linalg.norm(e_y, axis=1))
+        if not np.all(np.isfinite(step)) or step.min() < 3.0:
+            return None if k == 0 else q
+        half = int(np.clip(np.round(0.35 * step.min()), 2, 12))
+        got = coarse_corners(grey, pred, half)
+        off = np.linalg.norm(got - pred, axis=1)
+        tol = (0.3 if found.sum() < 4 else 0.2) * step
+        polarity, contrast = saddle_polarity(grey, got, e_x, e_y)
+        ok = (
+            np.isfinite(off)
+            & (off <= tol)
+            & (contrast >= _MIN_SADDLE_CONTRAST)
+            & ((polarity < 0) == dark_main[wave])
+        )
+        if k == 0 and not ok.all():
+            return None
+        q[wave[ok]] = got[ok]
+    return q
+
+
+def _read_bar(
+    grey: np.ndarray, H: np.ndarray, layout: FaceLayout, grid_ij: np.ndarray, p_mm: np.ndarray
+) -> int | None:
+    """The face id the numbering bar reads, or None when any cell is unclear."""
+    s = layout.square_mm
+    # Centres of the chessboard squares (i, j): the corner (i, j) less half a square each way.
+    x0, y0 = layout.board_origin_mm
+    jj, ii = np.mgrid[0 : layout.squares_y, 0 : layout.squares_x]
+    centres = np.stack([x0 + (ii.ravel() + 0.5) * s, y0 + (jj.ravel() + 0.5) * s], 1)
+    is_black = ((ii + jj).ravel() % 2) == 0
+    u = np.linspace(-0.2, 0.2, 3)
+    du, dv = np.meshgrid(u, u)
+    offsets = np.stack([du.ravel(), dv.ravel()], 1)  # fractions of a cell
+    square_vals = bilinear(grey, _apply(H, (centres[:, None, :] + offsets * s).reshape(-1, 2)))
+    square_vals = square_vals.reshape(len(centres), -1)
+    if np.isnan(square_vals).any():
+        return None
+    black = np.median(square_vals[is_black])
+    white = np.median(square_vals[~is_black])
+    if not white - black > 0:
+        return None
+    cells = layout.bar_cells_mm()
+    size = np.stack([cells[:, 2] - cells[:, 0], cells[:, 3] - cells[:, 1]], 1)
+    mid = 0.5 * (cells[:, :2] + cells[:, 2:])
+    pts = mid[:, None, :] + offsets[None, :, :] * size[:, None, :]
+    vals = bilinear(grey, _apply(H, pts.reshape(-1, 2))).reshape(CODE_LENGTH, -1)
+    if np.isnan(vals).any():
+        return None
+    level = (vals - black) / (white - black)
+    dark = level < 0.35
+    light = level > 0.65
+    if not np.all(dark.all(axis=1) | light.all(axis=1)):
+        return None
+    return decode_face_code(dark.all(axis=1))
+
+
+# quality ----------------------------------------------------------------------------------
+def _line_rms(q: np.ndarray, key: np.ndarray) -> float:
+    """Worst RMS distance of the points sharing each key value to their fitted line."""
+    worst = 0.0
+    for value in np.unique(key):
+        pts = q[key == value]
+        if pts.shape[0] < 3:
+            continue
+        c = pts - pts.mean(axis=0)
+        # Smallest singular value / sqrt(n): RMS distance to the total-least-squares line.
+        sv = np.linalg.svd(c, compute_uv=False)
+        worst = max(worst, float(sv[-1] / np.sqrt(pts.shape[0])))
+    return worst
+
+
+def _grid_quality(
+    q: np.ndarray,
+    grid_ij: np.ndarray,
+    p_mm: np.ndarray,
+    n_total: int,
+    square_px: float,
+    limits: QualityLimits,
+) -> tuple[float, bool, str, float]:
+    """(quality score, accepted, reason, homography RMS px) of a grid."""
+    n = q.shape[0]
+    fraction = n / n_total
+    H = _homography(p_mm, q) if n >= 4 else None
+    if H is None:
+        return 0.0, False, f"only {n} corners", float("nan")
+    h_rms = float(np.sqrt(np.mean(np.sum((_apply(H, p_mm) - q) ** 2, axis=1))))
+    line = max(_line_rms(q, grid_ij[:, 0]), _line_rms(q, grid_ij[:, 1]))
+    # Equidistance: the grid rectified by its homography, steps against the square.
+    Hinv = np.linalg.inv(H)
+    r = _apply(Hinv, q)
+    lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(grid_ij)}
+    rel = [0.0]
+    square_mm = np.median(np.abs(np.diff(np.unique(p_mm[:, 0])))) if n > 1 else 1.0
+    for k, (i, j) in enumerate(grid_ij):
+        for di, dj in ((1, 0), (0, 1)):
+            other = lookup.get((int(i) + di, int(j) + dj))
+            if other is not None:
+                rel.append(abs(np.linalg.norm(r[other] - r[k]) / square_mm - 1.0))
+    spacing = float(max(rel))
+    terms = {
+        "homography RMS": (h_rms, limits.homography_rms_px, "px"),
+        "row/column straightness RMS": (line, limits.line_rms_px, "px"),
+        "spacing error": (spacing, limits.spacing_rel, ""),
+    }
+    score = fraction
+    reasons = []
+    if fraction < limits.min_corner_fraction:
+        reasons.append(f"{n} of {n_total} corners found")
+    for name, (value, limit, unit) in terms.items():
+        score *= max(0.0, 1.0 - 0.5 * value / limit)
+        if not value <= limit:
+            reasons.append(f"{name} {value:.3g}{unit} > {limit:.3g}{unit}")
+    return float(np.clip(score, 0.0, 1.0)), not reasons, "; ".join(reasons), h_rms
+
+
+# merging ----------------------------------------------------------------------------------
+def _merge(found: list[FaceDetection]) -> list[FaceDetection]:
+    """One detection per id: duplicates at one place keep the better; an id seen at two
+    places (a copy of the flag, or a misread) rejects both."""
+    by_id: dict[int, list[FaceDetection]] = {}
+    for det in found:
+        by_id.setdefault(det.face_id, []).append(det)
+    out = []
+    for face_id in sorted(by_id):
+        dets = sorted(by_id[face_id], key=lambda d: (d.accepted, len(d.q_px), d.quality))[::-1]
+        best = dets[0]
+        others = [d for d in dets[1:] if not _same_place(best, d)]
+        if others:
+            out.append(
+                FaceDetection(
+                    face_id,
+                    best.q_px,
+                    best.grid_ij,
+                    best.quality,
+                    False,
+                    f"face {face_id} seen at {len(others) + 1} places in one image",
+                    best.homography_rms_px,
+                    best.finder_px,
+                )  # fmt: skip
+            )
+        else:
+            out.append(best)
+    return out
+
+
+def _same_place(a: FaceDetection, b: FaceDetection) -> bool:
+    return bool(np.max(np.linalg.norm(a.finder_px - b.finder_px, axis=1)) < 0.1 * np.ptp(a.q_px))
