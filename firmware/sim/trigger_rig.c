@@ -109,7 +109,8 @@ static void on_tx_pin(struct avr_irq_t* irq, uint32_t value, void* param) {
   value = value ? 1 : 0;
   if (value == (uint32_t)g_tx_level) return;
   if (value && !g_in_copy) {  /* a rising edge after a quiet spell starts a copy */
-    g_copy_index = (t - g_copy_start_us > 60000 || g_copy_index < 0) ? 0 : g_copy_index + 1;
+    /* every press is sent as 3 copies: count them modulo 3 (bursts may follow back to back) */
+    g_copy_index = (t - g_copy_start_us > 60000 || g_copy_index < 0) ? 0 : (g_copy_index + 1) % 3;
     g_copy_start_us = t;
     g_in_copy = 1;
     if (opt.verbose) fprintf(stderr, "trigger_rig: %.3f s copy %d on air\n", t / 1e6, g_copy_index);
