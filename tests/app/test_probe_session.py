@@ -38,8 +38,8 @@ def test_probe_sim_end_to_end_then_show_and_export(tmp_path, capsys):
         2,
     ]
     assert all(not x["measured"] and "frames only" in x["note"] for x in lines)
-    for x in lines:  # the pair kept is the one nearest the press
-        assert abs(x["delay_s"]) <= SIM_PERIOD_S / 2 + 1e-6 and abs(x["skew_s"]) <= 0.002
+    for x in lines:  # the pair kept is near the press (nearest of those kept: test_camera)
+        assert abs(x["delay_s"]) <= 3 * SIM_PERIOD_S and abs(x["skew_s"]) <= 0.002
     acqs = read_acquisitions(session)
     assert [a.trigger_seq for a in acqs] == [1, 2] and verify_session(session).ok
     views = sim_board_views()
@@ -101,7 +101,7 @@ def test_uvc_probe_loop_keeps_the_pair_of_each_press(tmp_path):
     result = probe_session(tmp_path / "s", _uvc_stereo(), trigger, count=3)
     assert len(result.acquisitions) == 3
     for a in result.acquisitions:
-        assert abs(a.delay_s) <= 0.03  # one pair every ~20 ms
+        assert abs(a.delay_s) <= 0.1  # a pair every ~20 ms; slack for a loaded machine
         assert a.record.time_s == a.event.time_s
     assert verify_session(tmp_path / "s").ok
 

@@ -17,6 +17,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from probescan.session.journal import open_session, read_acquisitions, verify_session
 
@@ -78,3 +79,73 @@ def test_kill_9_loses_at_most_the_acquisition_in_flight(tmp_path):
     assert report.n_files == 2 * len(acqs)
     on_disk = sorted(p.name for p in (folder / "frames").iterdir())
     assert on_disk == sorted(f.path.split("/")[1] for a in acqs for f in a.frames)
+
+
+STALLED_WRITER = r"""
+import sys, time
+import numpy as np
+from probescan.session import files, journal
+from probescan.session.journal import RawFrame, open_session
+
+stall = sys.argv[2]
+real_write, real_fsync_dir = files._write_all, journal.fsync_dir
+writes = {"n": 0}
+
+
+def stall_now():
+    print("stalled", flush=True)
+    time.sleep(60)
+
+
+def write_all(fd, data):
+    writes["n"] += 1
+    if stall == "write" and writes["n"] == 4:  # half of the second acquisition's right frame
+        real_write(fd, data[: len(data) // 2])
+        stall_now()
+    real_write(fd, data)
+
+
+def fsync_dir(folder):
+    real_fsync_dir(folder)
+    if stall == "commit" and writes["n"] == 4:  # both frames renamed, rows not committed
+        stall_now()
+
+
+files._write_all, journal.fsync_dir = write_all, fsync_dir
+rng = np.random.default_rng(0)
+with open_session(sys.argv[1], create=True) as s:
+    for _ in range(3):
+        frames = [RawFrame(c, rng.integers(0, 256, (48, 64), dtype=np.uint8))
+                  for c in ("left", "right")]
+        print(s.add_acquisition("probe", frames).id, flush=True)
+"""
+
+
+@pytest.mark.parametrize("stall", ["write", "commit"])
+def test_kill_9_inside_a_frame_write_or_before_the_commit_is_recovered(tmp_path, stall):
+    folder = tmp_path / "session"
+    proc = subprocess.Popen([sys.executable, "-c", STALLED_WRITER, str(folder), stall],
+                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    lines = []
+    for line in proc.stdout:  # kill when the writer says it is stuck mid-acquisition
+        lines.append(line.strip())
+        if line.strip() == "stalled":
+            os.kill(proc.pid, signal.SIGKILL)
+            break
+    proc.wait()
+    assert lines == ["1", "stalled"]
+    frames = sorted(p.name for p in (folder / "frames").iterdir())
+    with open_session(folder) as s:
+        recovery = s.recovery
+    if stall == "write":  # the left frame renamed, the right one a half-written temporary
+        assert any(name.endswith(".tmp") for name in frames)
+        assert len(recovery.removed_temporaries) == 1 and len(recovery.orphan_frames) == 1
+    else:  # both frames complete under their final names, no row for them
+        assert "a000002_left_000.png" in frames and "a000002_right_000.png" in frames
+        assert recovery.removed_temporaries == ()
+        assert recovery.orphan_frames == ("orphans/a000002_left_000.png",
+                                          "orphans/a000002_right_000.png")  # fmt: skip
+    assert [a.id for a in read_acquisitions(folder)] == [1]
+    assert verify_session(folder).ok
+    assert sorted(p.name for p in (folder / "frames").iterdir()) == [
+        "a000001_left_000.png", "a000001_right_000.png"]  # fmt: skip
