@@ -22,6 +22,7 @@ from probescan.cli.main import main
 from probescan.errors import HardwareError, InputError
 from probescan.hardware.camera import StereoCapture
 from probescan.hardware.camera_opencv import OpenCVCamera
+from probescan.hardware.camera_virtual import VirtualCamera
 from probescan.hardware.trigger import VirtualTrigger
 from probescan.session import files as session_files
 from probescan.session.journal import read_acquisitions, verify_session
@@ -170,3 +171,16 @@ def test_cli_errors(tmp_path, capsys):
     assert "GenTL producer" in capsys.readouterr().err
     assert main(["session", "show", str(tmp_path / "nothing")]) == 1
     assert "no such session folder" in capsys.readouterr().err
+
+
+def test_triggered_cameras_pair_by_frame_number_in_the_loop(tmp_path):
+    def cam(name):
+        return VirtualCamera(lambda seq, t: np.full((4, 4), seq % 256, np.uint8), name=name,
+                             period_s=0.02)  # fmt: skip
+
+    stereo = StereoCapture(cam("left"), cam("right"), pair_by="sequence", timeout_s=0.5)
+    result = probe_session(tmp_path / "s", stereo, VirtualTrigger([0.1, 0.2]), count=2)
+    for a in result.acquisitions:
+        left, right = a.record.frames
+        assert left.camera_seq == right.camera_seq and a.pair.left.seq == a.pair.right.seq
+    assert verify_session(tmp_path / "s").ok
