@@ -59,18 +59,11 @@ def test_the_host_unit_tests_pass(built):
 
 
 def test_both_sketches_fit_the_atmega328p(built):
+    """`make all` prints the flash and static RAM of both sketches (avr-size)."""
     sizes = dict(
         (m.group(1), (int(m.group(2)), int(m.group(3))))
         for m in re.finditer(r"(\w+)\s+flash\s+(\d+) bytes.*RAM\s+(\d+) bytes", built)
     )
-    if not sizes:  # already built: ask for the figures
-        out = subprocess.run(
-            ["make", "-s", "-C", str(FIRMWARE), "size"], capture_output=True, text=True
-        ).stdout
-        sizes = dict(
-            (m.group(1), (int(m.group(2)), int(m.group(3))))
-            for m in re.finditer(r"(\w+)\s+flash\s+(\d+) bytes.*RAM\s+(\d+) bytes", out)
-        )
     assert set(sizes) == {"handle", "receiver"}
     for flash, ram in sizes.values():
         assert flash < 30720  # the Nano's flash less its bootloader (the Uno's is larger)
