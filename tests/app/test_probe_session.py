@@ -169,8 +169,20 @@ def test_cli_errors(tmp_path, capsys):
     assert main([*base, "--cameras", "sim", "--count", "0"]) == 2
     assert main([*base, "--cameras", f"genicam:{tmp_path / 'none.cti'}", "--count", "1"]) == 1
     assert "GenTL producer" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()  # no empty session left by a camera that failed
     assert main(["session", "show", str(tmp_path / "nothing")]) == 1
     assert "no such session folder" in capsys.readouterr().err
+
+
+def test_session_show_verify_fails_on_an_altered_frame(tmp_path, capsys):
+    session = tmp_path / "s"
+    assert main(["probe", "--session", str(session), "--cameras", "sim", "--trigger", "sim",
+                 "--count", "1"]) == 0  # fmt: skip
+    (frame,) = [f for f in read_acquisitions(session)[0].frames if f.camera == "right"]
+    (session / frame.path).write_bytes(b"not the frame")
+    capsys.readouterr()
+    assert main(["session", "show", str(session), "--verify"]) == 1
+    assert f"0 missing, 1 altered of 2: {frame.path}" in capsys.readouterr().out
 
 
 def test_triggered_cameras_pair_by_frame_number_in_the_loop(tmp_path):

@@ -257,10 +257,10 @@ def probe_session(
     done: list[ProbeAcquisition] = []
     session = None
     try:
+        stereo.open()  # first: a camera that is not there leaves no empty session behind
         session = open_session(session_dir, create=True)
         if on_open is not None:
             on_open(session.recovery)
-        stereo.open()
         free_running = stereo.pair_by == "timestamp"
         if free_running:
             stereo.start()
