@@ -49,6 +49,8 @@ def test_acquisitions_points_calibrations_round_trip(tmp_path):
                               meta={"note": "first"})  # fmt: skip
         pid = s.add_point(a.id, [1.0, 2.0, 3.0], cov_mm2=np.eye(3) * 0.01, calibration_id=cal.id)
         b = s.add_acquisition("probe", _pair(2))
+        assert [x.id for x in s.acquisitions()] == [a.id, b.id]  # the writer's own view
+        assert s.summary().n_frames == 4 and s.verify().ok
     acqs = read_acquisitions(tmp_path / "s")
     assert [x.id for x in acqs] == [a.id, b.id] == [1, 2]
     first = acqs[0]
@@ -206,3 +208,21 @@ def test_bad_folders_and_inputs(tmp_path):
     db.close()
     with pytest.raises(InputError, match="newer than this probescan"):
         read_summary(tmp_path / "s")
+
+
+def test_scans_are_copied_in_and_verified(tmp_path):
+    cloud = tmp_path / "cloud.ply"
+    cloud.write_bytes(b"ply\nformat binary_little_endian 1.0\nend_header\n" + bytes(120))
+    with Session.create(tmp_path / "s") as s:
+        a = s.add_acquisition("scan", [RawFrame("left", np.zeros((4, 4), np.uint8), k)
+                                       for k in range(3)])  # fmt: skip
+        s.add_scan(a.id, cloud, n_points=10, meta={"sequence": "default"})
+    summary = read_summary(tmp_path / "s")
+    assert summary.n_scans == 1 and summary.acquisitions == {"scan": 1}
+    assert [f.index for f in read_acquisitions(tmp_path / "s")[0].frames] == [0, 1, 2]
+    report = verify_session(tmp_path / "s")
+    assert report.ok and report.n_files == 4
+    stored = next((tmp_path / "s" / "scans").iterdir())
+    assert stored.read_bytes() == cloud.read_bytes()
+    stored.write_bytes(b"changed")
+    assert verify_session(tmp_path / "s").mismatched == (f"scans/{stored.name}",)

@@ -25,7 +25,3 @@ class VirtualClock:
             raise ValueError(f"cannot sleep a negative time ({duration_s} s)")
         with self._lock:
             self._t += float(duration_s)
-
-    def sleep_until(self, time_s: float) -> None:
-        with self._lock:
-            self._t = max(self._t, float(time_s))
