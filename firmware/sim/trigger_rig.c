@@ -226,6 +226,8 @@ int main(int argc, char** argv) {
   clock_gettime(CLOCK_MONOTONIC, &t0);
   int button_level = 1, rx_level = 0, noise_left = 0, noise_level = 0;
   uint64_t next_sample_us = 0, next_pace_us = 0;
+  avr_cycle_count_t irq_off[2] = {0, 0}, irq_off_max[2] = {0, 0};
+  int irq_seen[2] = {0, 0};
   int last_reported_press = -1;
 
   for (;;) {
@@ -235,6 +237,16 @@ int main(int argc, char** argv) {
       fprintf(stderr, "trigger_rig: the %s AVR stopped (state %d) at %.3f s\n",
               avr == handle ? "handle" : "receiver", state, now_us(avr) / 1e6);
       return 1;
+    }
+    /* The longest stretch with interrupts off bounds how late a timer tick can be served
+       (counted once init() has enabled them: the C start-up runs with them off). */
+    int who = avr == handle ? 0 : 1;
+    if (avr->sreg[S_I]) irq_seen[who] = 1;
+    if (!avr->sreg[S_I]) {
+      if (!irq_off[who] && irq_seen[who]) irq_off[who] = avr->cycle;
+    } else if (irq_off[who]) {
+      if (avr->cycle - irq_off[who] > irq_off_max[who]) irq_off_max[who] = avr->cycle - irq_off[who];
+      irq_off[who] = 0;
     }
     uint64_t t = now_us(handle) < now_us(receiver) ? now_us(handle) : now_us(receiver);
     if (t >= end_us) break;
@@ -290,7 +302,11 @@ int main(int argc, char** argv) {
       sleep_until_wall(t, &t0);
     }
   }
-  if (opt.verbose) fprintf(stderr, "trigger_rig: done, %d presses\n", opt.presses);
+  /* Budgets: one timer period, 4000 cycles (handle, 4 kHz) and 800 (receiver, 20 kHz). */
+  fprintf(stderr,
+          "trigger_rig: done, %d presses; longest interrupts-off stretch: handle %llu cycles "
+          "(budget 4000), receiver %llu cycles (budget 800)\n",
+          opt.presses, (unsigned long long)irq_off_max[0], (unsigned long long)irq_off_max[1]);
   if (opt.wait_stdin) {
     char line[64];
     while (fgets(line, sizeof line, stdin)) {

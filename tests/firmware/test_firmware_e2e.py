@@ -70,7 +70,9 @@ def test_both_sketches_fit_the_atmega328p(built):
         assert ram < 1024  # static RAM: at least half of the 2 KiB left for the stack
 
 
-def _run_chain(rig_args: list[str], count: int) -> tuple[list[dict], str]:
+def _run_chain(rig_args: list[str], count: int) -> tuple[list[dict], str, str]:
+    """Run the rig and ``probescan trigger monitor`` on its pty: (events, monitor's stderr,
+    rig's stderr)."""
     rig = subprocess.Popen(
         [str(BUILD / "trigger_rig"), str(BUILD / "handle" / "handle.elf"),
          str(BUILD / "receiver" / "receiver.elf"), "--wait-stdin", *rig_args],
@@ -105,7 +107,10 @@ def _run_chain(rig_args: list[str], count: int) -> tuple[list[dict], str]:
         monitor.wait(timeout=30)
         reader.join(timeout=5)
         assert monitor.returncode == 0, "".join(err_lines)
-        return [json.loads(line) for line in out.splitlines()], "".join(err_lines)
+        rig.stdin.close()  # the rig finishes its schedule, reports and exits
+        rig_err = rig.stderr.read()
+        assert rig.wait(timeout=60) == 0, rig_err
+        return [json.loads(line) for line in out.splitlines()], "".join(err_lines), rig_err
     finally:
         for process in (monitor, rig):
             if process is not None and process.poll() is None:
@@ -123,7 +128,7 @@ def _run_chain(rig_args: list[str], count: int) -> tuple[list[dict], str]:
     ],
 )
 def test_every_press_arrives_once_in_order(built, rig_args, from_repeats):
-    events, err = _run_chain(
+    events, err, rig_err = _run_chain(
         [*rig_args, "--presses", "5", "--interval-ms", "200", "--fast"], count=5
     )
     assert [e["seq"] for e in events] == [1, 2, 3, 4, 5]
@@ -132,6 +137,10 @@ def test_every_press_arrives_once_in_order(built, rig_args, from_repeats):
     assert "receiver probescan-rx 1.0.0, protocol 1" in err
     assert "dropped 0 duplicate(s), 0 lost, 0 bad line(s)" in err
     assert f"{from_repeats} heard from a repeat copy only" in err
+    # No timer tick is lost: interrupts are never off for a whole sampling period.
+    found = re.search(r"handle (\d+) cycles \(budget 4000\), receiver (\d+) cycles", rig_err)
+    assert found, rig_err
+    assert int(found.group(1)) < 4000 and int(found.group(2)) < 800
 
 
 @pytest.mark.parametrize(
