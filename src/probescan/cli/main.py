@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "trigger",
     "probe",
     "session",
+    "flag",
 )
 """Modules of ``probescan.cli`` that register subcommands, in the order of ``--help``."""
 
