@@ -315,8 +315,10 @@ def probe_poses(
     The tip is drawn uniformly in the rig's measuring volume
     (:func:`~probescan.sim.objects.measuring_volume`); the flag's axis (top face up)
     within ``max_tilt_deg`` of the rig's up direction (uniform over that cap of
-    directions); any rotation about the axis; the hand's grip at any azimuth, reaching
-    over the flag's lower edge in ``occluding_grip_fraction`` of the poses. Poses whose
+    directions); any rotation about the axis; the hand's grip with the palm and forearm
+    on the far side of the handle from the rig (the operator's arm comes from behind the
+    probe) and the thumb towards the rig, reaching over the flag's lower edge in
+    ``occluding_grip_fraction`` of the poses. Poses whose
     flag (its 12 prism vertices, ``margin_px`` inside) does not lie in both images are
     drawn again: with the flag 150 mm above the tip, that keeps mostly the lower and
     tilted part of the volume's tips.
@@ -363,7 +365,13 @@ def probe_poses(
             thumb = rng.uniform(-42.0, -24.0)
         else:
             thumb = rng.uniform(-72.0, -52.0)
-        grip = Grip(float(rng.uniform(0, 360)), float(thumb), float(rng.uniform(20, 60)))
+        # the arm comes from the operator, on the far side of the probe from the rig
+        for _ in range(100):
+            azimuth = rng.uniform(0, 360)
+            a = np.radians(azimuth)
+            if R @ np.array([np.cos(a), np.sin(a), 0.0]) @ forward >= 0.0:
+                break
+        grip = Grip(float(azimuth), float(thumb), float(rng.uniform(20, 60)))
         poses.append(ProbePose(T, grip, float(rng.uniform(*SKIN_ALBEDO)), _unit(rng), _unit(rng)))
     if len(poses) < n:
         raise ValueError(f"found only {len(poses)} of {n} poses with the flag in both images")
