@@ -31,7 +31,7 @@ def overlay(
         The image the faces were found in (grey or BGR).
     detections : sequence of FaceDetection
     dot_px : float, optional
-        Dot radius (default: about 1/250 of the image's short side, at least 2 px).
+        Dot radius (default: about 1/400 of the image's short side, at least 2 px).
 
     Returns
     -------
@@ -45,7 +45,7 @@ def overlay(
     grey8 = np.clip((grey - lo) * scale, 0, 255).astype(np.uint8)
     rgb = np.repeat(grey8[:, :, None], 3, axis=2)
     h, w = grey8.shape
-    radius = dot_px if dot_px is not None else max(2.0, min(h, w) / 250.0)
+    radius = dot_px if dot_px is not None else max(1.5, min(h, w) / 400.0)
     r16 = max(1, int(round(radius * (1 << _SHIFT))))
     thick = max(1, int(round(radius / 2)))
     for det in detections:
