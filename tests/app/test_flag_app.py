@@ -72,10 +72,11 @@ def test_every_face_is_detected_in_the_printed_artwork(raster):
         assert d.accepted, d.reason
         assert len(d.q_px) == FLAG.layout.n_corners
         # Each corner where the page layout puts it (pixel i covers page mm (i..i+1) / px),
-        # to 0.05 mm: pdfium's rasteriser snaps some path edges by up to ~0.04 mm.
+        # within pdfium's snapping: it fills axis-aligned rectangles without anti-aliasing,
+        # each edge on the nearest pixel boundary (0.5 px each way, 0.71 px at a corner).
         expected = (FLAG.layout.corners_mm(d.grid_ij) + page.face_origin_mm[d.face_id]) * px_per_mm
         err = np.linalg.norm(d.q_px + 0.5 - expected, axis=1)
-        assert err.max() < 0.05 * px_per_mm
+        assert err.max() < 0.75
 
 
 def test_pdf_is_well_formed():
