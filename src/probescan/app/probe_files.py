@@ -1,0 +1,230 @@
+"""The probe's files: ``probe.json`` (tip calibration), ``probe_points.csv``, ``report.html``.
+
+``probe.json`` is versioned JSON (``format`` ``probescan.probe_calibration``, ``version``
+1) bound to the flag model it was made with by that model's fingerprint: reading it for
+another flag is an :class:`~probescan.errors.InputError` that says so. ``probe_points.csv``
+holds one row per probed point; the whole file is rewritten after each point (atomically,
+through :func:`probescan.app.files.write_atomic`), so an interruption never loses a point
+already written nor leaves half a file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from probescan.app.files import read_text, write_text_atomic
+from probescan.errors import InputError
+from probescan.flag.model import FlagModel
+from probescan.inspection.probed import ProbedPoint
+from probescan.probe.tip_calibration import (
+    FaceTipCalibration,
+    PlaneReport,
+    ProbeCalibration,
+    TipSpec,
+)
+
+PROBE_FORMAT = "probescan.probe_calibration"
+PROBE_VERSION = 1
+CSV_COLUMNS = (
+    "id", "x_mm", "y_mm", "z_mm", "std_mm", "faces",
+    "distance_scan_mm", "distance_mesh_mm", "status",
+)  # fmt: skip
+
+
+def probe_calibration_to_dict(cal: ProbeCalibration) -> dict[str, Any]:
+    """The calibration as a JSON-ready dict of the ``probescan.probe_calibration`` format."""
+    return {
+        "format": PROBE_FORMAT,
+        "version": PROBE_VERSION,
+        "units": "mm",
+        "flag_fingerprint": cal.flag_fingerprint,
+        "flag_measured": cal.flag_measured,
+        "tip": {"kind": cal.tip.kind, "radius_mm": cal.tip.radius_mm},
+        "method": cal.method,
+        "faces": [
+            {
+                "id": f.face_id,
+                "method": f.method,
+                "p_tip_face": f.p_tip_face.tolist(),
+                "cov_face": np.asarray(f.cov_face).tolist(),
+                "p_tip_flag": f.p_tip_flag.tolist(),
+                "cov_flag": np.asarray(f.cov_flag).tolist(),
+                "std_mm": f.std_mm,
+                "rms_mm": f.rms_mm,
+                "angle_deg": f.angle_deg,
+                "n_used": f.n_used,
+                "planes": [
+                    {
+                        "n_points": p.n_points,
+                        "n_near": p.n_near,
+                        "n_inliers": p.n_inliers,
+                        "rms_mm": p.rms_mm,
+                        "normal_world": np.asarray(p.normal_world).tolist(),
+                    }
+                    for p in f.planes
+                ],
+            }
+            for f in cal.faces
+        ],
+    }
+
+
+def _vector(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be finite numbers of shape {shape}")
+    return a
+
+
+def probe_calibration_from_dict(
+    d: Mapping[str, Any], *, source: str = "probe calibration", flag: FlagModel | None = None
+) -> ProbeCalibration:
+    """A calibration from its dict; InputError naming ``source`` when malformed.
+
+    Parameters
+    ----------
+    d : mapping
+    source : str
+        The file's name, for messages.
+    flag : FlagModel, optional
+        The flag in use: a calibration made with another flag model is refused.
+    """
+    if d.get("format") != PROBE_FORMAT:
+        raise InputError(source, f"not a probescan probe calibration (format {d.get('format')!r})")
+    if d.get("version") != PROBE_VERSION:
+        raise InputError(source, f"unsupported probe calibration version {d.get('version')!r}")
+    try:
+        tip = TipSpec(str(d["tip"]["kind"]), float(d["tip"]["radius_mm"]))
+        faces = []
+        for e in d["faces"]:
+            planes = tuple(
+                PlaneReport(
+                    int(p["n_points"]), int(p["n_near"]), int(p["n_inliers"]),
+                    float(p["rms_mm"]), _vector(p["normal_world"], (3,), "normal_world"),
+                )
+                for p in e.get("planes", [])
+            )  # fmt: skip
+            faces.append(
+                FaceTipCalibration(
+                    face_id=int(e["id"]),
+                    method=str(e["method"]),
+                    p_tip_face=_vector(e["p_tip_face"], (3,), "p_tip_face"),
+                    cov_face=_vector(e["cov_face"], (3, 3), "cov_face"),
+                    p_tip_flag=_vector(e["p_tip_flag"], (3,), "p_tip_flag"),
+                    cov_flag=_vector(e["cov_flag"], (3, 3), "cov_flag"),
+                    rms_mm=float(e["rms_mm"]),
+                    planes=planes,
+                    angle_deg=float(e["angle_deg"]),
+                    n_used=int(e["n_used"]),
+                )
+            )
+        if not faces:
+            raise ValueError("no face")
+        fingerprint = str(d["flag_fingerprint"])
+        cal = ProbeCalibration(
+            faces=tuple(sorted(faces, key=lambda f: f.face_id)),
+            flag_fingerprint=fingerprint,
+            flag_measured=bool(d["flag_measured"]),
+            tip=tip,
+        )
+    except InputError as exc:
+        raise InputError(source, exc.problem) from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(source, f"malformed probe calibration: {exc}") from None
+    if flag is not None and fingerprint != flag.fingerprint:
+        raise InputError(
+            source,
+            f"calibrated with flag {fingerprint}, but the flag in use is {flag.fingerprint} "
+            f"({flag.name}{', measured' if flag.measured else ', nominal'}): this probe.json "
+            "belongs to another flag; calibrate the tip with this one",
+        )
+    return cal
+
+
+def write_probe_calibration(path: str | os.PathLike, cal: ProbeCalibration) -> None:
+    """Write ``probe.json`` (atomically)."""
+    write_text_atomic(path, json.dumps(probe_calibration_to_dict(cal), indent=2) + "\n")
+
+
+def read_probe_calibration(
+    path: str | os.PathLike, *, flag: FlagModel | None = None
+) -> ProbeCalibration:
+    """Read ``probe.json``; InputError when missing, malformed or of another flag."""
+    text = read_text(path, what="a probe calibration")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(str(path), f"not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(d, dict):
+        raise InputError(str(path), "not a probescan probe calibration (not a JSON object)")
+    return probe_calibration_from_dict(d, source=str(path), flag=flag)
+
+
+def _num(x: float, digits: int) -> str:
+    return "" if not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def probe_points_csv(points: Sequence[ProbedPoint]) -> str:
+    """The text of ``probe_points.csv``: a header, then one row per point (NaN as empty)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for p in points:
+        w.writerow(
+            [
+                p.point_id, _num(p.p_world[0], 4), _num(p.p_world[1], 4), _num(p.p_world[2], 4),
+                _num(p.std_mm, 4), " ".join(map(str, p.face_ids)),
+                _num(p.distance_scan_mm, 4), _num(p.distance_mesh_mm, 4), p.status,
+            ]
+        )  # fmt: skip
+    return buf.getvalue()
+
+
+def write_probe_points(path: str | os.PathLike, points: Sequence[ProbedPoint]) -> None:
+    """Write ``probe_points.csv`` (atomically: rewrite it with every point after each press)."""
+    write_text_atomic(path, probe_points_csv(points))
+
+
+def read_probe_points(path: str | os.PathLike) -> tuple[ProbedPoint, ...]:
+    """Read ``probe_points.csv`` back (to resume a session); InputError naming the row."""
+    text = read_text(path, what="a probe points file")
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or tuple(rows[0]) != CSV_COLUMNS:
+        raise InputError(
+            str(path), f"not a probe points file (header must be {','.join(CSV_COLUMNS)})"
+        )
+
+    def num(s: str) -> float:
+        return float(s) if s.strip() else float("nan")
+
+    out = []
+    for n, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        try:
+            if len(row) != len(CSV_COLUMNS):
+                raise ValueError(f"{len(row)} fields, expected {len(CSV_COLUMNS)}")
+            p = np.array([num(row[1]), num(row[2]), num(row[3])])
+            p.setflags(write=False)
+            out.append(
+                ProbedPoint(
+                    int(row[0]), p, num(row[4]), tuple(int(k) for k in row[5].split()),
+                    num(row[6]), num(row[7]), row[8],
+                )
+            )  # fmt: skip
+        except ValueError as exc:
+            raise InputError(str(path), f"line {n}: {exc}") from None
+    return tuple(out)
+
+
+def write_report(path: str | os.PathLike, page: str) -> None:
+    """Write ``report.html`` (atomically)."""
+    write_text_atomic(path, page)

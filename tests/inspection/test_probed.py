@@ -1,0 +1,133 @@
+"""Probed points against a scanned cloud and a nominal mesh; alignment; summaries."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from probescan.errors import EstimationError, InputError
+from probescan.geometry.transform import RigidTransform
+from probescan.inspection.probed import (
+    MeshIndex,
+    _closest_on_triangles,
+    align_mesh,
+    deviations_from_cloud,
+    deviations_from_mesh,
+    inspect_points,
+    summarize,
+)
+
+CENTRE = np.array([0.0, 0.0, 700.0])
+R = 50.0
+
+
+def _unit(rng, n):
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1)[:, None]
+
+
+@pytest.fixture(scope="module")
+def sphere_cloud():
+    """The half of a 50 mm sphere the scanner (at the origin) sees, 0.01 mm noise."""
+    rng = np.random.default_rng(0)
+    u = _unit(rng, 100000)
+    u = u[u[:, 2] < 0]
+    return CENTRE + R * u + rng.normal(0, 0.01, (len(u), 3))
+
+
+def test_quadric_fits_measure_a_curved_scan_without_bias(sphere_cloud):
+    rng = np.random.default_rng(1)
+    u = _unit(rng, 80)
+    u = u[u[:, 2] < -0.3]  # facing the scanner
+    offset = rng.uniform(-0.2, 0.2, len(u))
+    p = CENTRE + (R + offset)[:, None] * u
+    quad = deviations_from_cloud(p, sphere_cloud, model="quadric")
+    np.testing.assert_allclose(quad.distance_mm, offset, atol=0.008)
+    # normals point out of the sphere, towards the scanner
+    assert np.all(np.einsum("ij,ij->i", quad.normal_world, u) > 0.999)
+    assert np.all(quad.n_neighbours > 40) and quad.status == ("ok",) * len(u)
+    assert np.all(np.abs(quad.fit_rms_mm - 0.01) < 0.004)
+    # a plane over a 3 mm radius of a 50 mm sphere is biased by about r^2 / (4 R)
+    plane = deviations_from_cloud(p, sphere_cloud, model="plane")
+    bias = np.mean(plane.distance_mm - offset)
+    assert 0.035 < bias < 0.055
+
+
+def test_hidden_points_have_no_scan_distance(sphere_cloud):
+    p = np.array([CENTRE + [0, 0, R], CENTRE - [0, 0, R]])  # back (hidden) and front
+    dev = deviations_from_cloud(p, sphere_cloud)
+    assert np.isnan(dev.distance_mm[0]) and dev.status[0] == "no scan: 0 points within 3 mm"
+    assert abs(dev.distance_mm[1]) < 0.06 and dev.status[1] == "ok"
+    with pytest.raises(InputError, match="model"):
+        deviations_from_cloud(p, sphere_cloud, model="spline")
+
+
+def test_closest_points_on_triangles_match_brute_force():
+    rng = np.random.default_rng(2)
+    a, b, c = rng.normal(size=(3, 200, 3))
+    p = rng.normal(size=(200, 3)) * 2
+    q = _closest_on_triangles(p, a, b, c)
+    # brute force over a fine barycentric grid
+    s = np.linspace(0, 1, 101)
+    uu, vv = np.meshgrid(s, s)
+    keep = uu + vv <= 1
+    uu, vv = uu[keep], vv[keep]
+    grid = a[:, None] + (b - a)[:, None] * uu[None, :, None] + (c - a)[:, None] * vv[None, :, None]
+    brute = np.min(np.linalg.norm(grid - p[:, None], axis=2), axis=1)
+    exact = np.linalg.norm(q - p, axis=1)
+    assert np.all(exact <= brute + 1e-9)
+    assert np.all(brute - exact < 0.05)
+
+
+def test_mesh_distances_are_signed_outside_positive():
+    box = trimesh.creation.box(extents=[60.0, 40.0, 30.0])
+    p = np.array([[0, 0, 15.2], [0, 0, 14.9], [31.0, 0, 0], [0, -19.5, 0], [30.3, 20.4, 0]])
+    dev = deviations_from_mesh(p, box)
+    np.testing.assert_allclose(dev.distance_mm[:4], [0.2, -0.1, 1.0, -0.5], atol=1e-9)
+    assert abs(dev.distance_mm[4] - np.hypot(0.3, 0.4)) < 1e-9  # beyond an edge
+    np.testing.assert_allclose(dev.foot_world[0], [0, 0, 15.0], atol=1e-9)
+    T = RigidTransform.from_rt([0.1, 0.2, -0.3, 5, 6, 700], "world", "mesh")
+    moved = deviations_from_mesh(T.apply(p), MeshIndex(box), T_world_mesh=T)
+    np.testing.assert_allclose(moved.distance_mm, dev.distance_mm, atol=1e-9)
+    np.testing.assert_allclose(moved.normal_world, T.rotate(dev.normal_world), atol=1e-12)
+
+
+def test_icp_aligns_a_mesh_to_points_with_outliers():
+    rng = np.random.default_rng(3)
+    box = trimesh.creation.box(extents=[60.0, 40.0, 30.0])
+    T_true = RigidTransform.from_rt([0.05, -0.04, 0.03, 2.0, -3.0, 1.5], "world", "mesh")
+    pts, _ = trimesh.sample.sample_surface(box, 1500, seed=1)
+    p = T_true.apply(pts) + rng.normal(0, 0.01, pts.shape)
+    p[:30] += rng.normal(0, 3.0, (30, 3))  # stray points
+    al = align_mesh(box, p)
+    angle, dist = al.T_world_mesh.distance_to(T_true)
+    assert angle < 1e-4 and dist < 3e-3
+    assert 0.007 < al.rms_mm < 0.013
+    assert np.count_nonzero(~al.inliers) >= 20
+    # points on the top face only: the box slides along it
+    flat = rng.uniform(-20, 20, (200, 3))
+    flat[:, 2] = 15.0
+    with pytest.raises(EstimationError, match="do not fix the mesh's pose"):
+        align_mesh(box, flat)
+
+
+def test_summary_and_inspection(sphere_cloud):
+    s = summarize([0.1, -0.1, 0.3, np.nan])
+    assert (s.count, s.n_missing) == (3, 1)
+    assert s.mean_mm == pytest.approx(0.1) and s.max_abs_mm == pytest.approx(0.3)
+    assert s.std_mm == pytest.approx(0.2) and s.rms_mm == pytest.approx(np.sqrt(0.11 / 3))
+    assert summarize([np.nan]).count == 0
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=R)
+    sphere.apply_translation(CENTRE)
+    p = np.array([CENTRE - [0, 0, R + 0.1], CENTRE + [0, 0, R - 0.05]])
+    res = inspect_points(
+        p, std_mm=[0.02, 0.03], face_ids=[(1, 2), (3,)], point_ids=[7, 8],
+        cloud_world=sphere_cloud, mesh=sphere, model="quadric",
+    )  # fmt: skip
+    a, b = res.points
+    assert (a.point_id, a.face_ids, a.status) == (7, (1, 2), "ok")
+    assert abs(a.distance_scan_mm - 0.1) < 0.01 and abs(a.distance_mesh_mm - 0.1) < 0.01
+    assert np.isnan(b.distance_scan_mm) and b.status.startswith("no scan")
+    assert abs(b.distance_mesh_mm + 0.05) < 0.01
+    assert res.scan.count == 1 and res.mesh.count == 2
