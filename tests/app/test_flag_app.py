@@ -50,8 +50,14 @@ def _crossings(profile: np.ndarray, level: float) -> np.ndarray:
     return k + (level - p[k]) / (p[k + 1] - p[k])
 
 
+def _px_per_mm(raster) -> np.ndarray:
+    """(x, y) scale of the raster: pdfium stretches the page to whole pixels."""
+    return np.array([raster.shape[1] / 210.0, raster.shape[0] / 297.0])
+
+
 def test_check_bar_prints_50_mm(raster):
     x0, y0, x1, y1 = artwork_page(FLAG).check_bar_mm
+    assert _px_per_mm(raster) == pytest.approx(DPI / 25.4, rel=1e-3)
     px_per_mm = DPI / 25.4
     row = int(round(0.5 * (y0 + y1) * px_per_mm))
     # The edges of pixel areas: pixel i covers [i - 0.5, i + 0.5] of the page.
@@ -67,16 +73,16 @@ def test_every_face_is_detected_in_the_printed_artwork(raster):
     dets = detect_faces(raster, FLAG)
     assert [d.face_id for d in dets] == list(FACE_IDS)
     page = artwork_page(FLAG)
-    px_per_mm = DPI / 25.4
+    px_per_mm = _px_per_mm(raster)
     for d in dets:
         assert d.accepted, d.reason
         assert len(d.q_px) == FLAG.layout.n_corners
         # Each corner where the page layout puts it (pixel i covers page mm (i..i+1) / px),
         # within pdfium's snapping: it fills axis-aligned rectangles without anti-aliasing,
-        # on whole pixels (up to ~0.9 px at a corner, where four snapped squares meet).
+        # on whole pixels (up to 0.71 px at a corner).
         expected = (FLAG.layout.corners_mm(d.grid_ij) + page.face_origin_mm[d.face_id]) * px_per_mm
         err = np.linalg.norm(d.q_px + 0.5 - expected, axis=1)
-        assert err.max() < 1.0 and np.median(err) < 0.5
+        assert err.max() < 0.75
 
 
 def test_pdf_is_well_formed():
