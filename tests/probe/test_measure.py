@@ -43,9 +43,9 @@ def test_predicted_tip_std_matches_monte_carlo(rig, flag):
     tips, origins = [], []
     for _ in range(200):
         obs = observe_flag(rig, flag, T, sigma_px=SIGMA_PX, rng=rng)
-        m = measure_tip(obs, rig, flag, cal, sigma_px=SIGMA_PX)
+        m = measure_tip(obs, rig, flag, cal, sigma_px=SIGMA_PX, mode="joint")
         tips.append(m.p_world - truth)
-        origins.append(m.pose.T.t - T.t)
+        origins.append(m.poses[0].T.t - T.t)
     tips = np.array(tips)
     assert len(m.face_ids) >= 2
     ratio = tips.std(axis=0) / np.sqrt(np.diag(m.cov_tracking))
@@ -55,7 +55,7 @@ def test_predicted_tip_std_matches_monte_carlo(rig, flag):
     assert 3 * 0.85 < d2.mean() < 3 * 1.15
     assert np.all(np.abs(tips.mean(axis=0)) < 4 * tips.std(axis=0) / np.sqrt(len(tips)))
     # the lever arm: 160 mm from the flag, the tip is far less certain than the flag's origin
-    origin_std = np.sqrt(np.trace(m.pose.point_cov(np.zeros(3))))
+    origin_std = np.sqrt(np.trace(m.poses[0].point_cov(np.zeros(3))))
     assert m.std_tracking_mm > 1.5 * origin_std
     assert 0.85 < np.sqrt(np.sum(np.var(origins, axis=0))) / origin_std < 1.15
 
@@ -66,7 +66,7 @@ def test_an_estimated_noise_gives_nearly_the_same_covariance(rig, flag):
     cal = _exact_calibration(flag, range(1, 8))
     obs = observe_flag(rig, flag, T, sigma_px=SIGMA_PX, rng=rng)
     m = measure_tip(obs, rig, flag, cal)
-    assert 0.8 < m.pose.sigma_px / SIGMA_PX < 1.2
+    assert all(0.75 < p.sigma_px / SIGMA_PX < 1.25 for p in m.poses)
     assert m.accepted and m.reason == ""
     assert np.linalg.norm(m.p_world - T.apply(TIP_FLAG)) < 4 * m.std_mm
 
@@ -201,3 +201,38 @@ def test_a_single_face_pose_determines_the_flag(rig, flag):
     angle, dist = pose.T.distance_to(T)
     assert angle < 1e-9 and dist < 1e-7
     assert pose.reprojection_rms_px < 1e-7
+
+
+def test_per_face_fusion_is_right_where_a_nominal_joint_fit_is_biased(rig, flag):
+    """A misassembled flag, each face calibrated in its true frame against the design."""
+    rng = np.random.default_rng(10)
+    true = perturbed_flag(flag, rng)
+    faces = []
+    for k in range(1, 8):
+        # the tip in face k's true frame, stored through the nominal model's face pose
+        p_face = true.face(k).T_flag_face.inverse().apply(TIP_FLAG)
+        p_flag = flag.face(k).T_flag_face.apply(p_face)
+        cov = np.eye(3) * 1e-8
+        faces.append(
+            FaceTipCalibration(k, "three_planes", p_face, cov, p_flag, cov, 0.0, (), 60.0, 0)
+        )
+    cal = calibrate_probe(faces, flag)
+    T = pose_showing(rig, true, rng, n_faces=2)
+    truth = T.apply(TIP_FLAG)
+    per_face, joint = [], []
+    for _ in range(60):
+        obs = observe_flag(rig, true, T, sigma_px=SIGMA_PX, rng=rng)
+        m = measure_tip(obs, rig, flag, cal, sigma_px=SIGMA_PX)
+        assert m.mode == "per_face" and len(m.poses) == len(obs) >= 2
+        per_face.append(m.p_world - truth)
+        joint.append(
+            measure_tip(obs, rig, flag, cal, sigma_px=SIGMA_PX, mode="joint").p_world - truth
+        )
+    per_face, joint = np.array(per_face), np.array(joint)
+    ratio = per_face.std(axis=0) / np.sqrt(np.diag(m.cov_tracking))
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio
+    assert np.linalg.norm(per_face.mean(axis=0)) < 3 * m.std_tracking_mm / np.sqrt(60) + 0.005
+    # the joint fit of a nominal model to a misassembled flag is off by far more
+    assert np.linalg.norm(joint.mean(axis=0)) > 5 * np.linalg.norm(per_face.mean(axis=0))
+    with pytest.raises(InputError, match="mode"):
+        measure_tip(obs, rig, flag, cal, mode="best")

@@ -1,10 +1,13 @@
 """One probed point: the tip in the world frame from one stereo acquisition, with its covariance.
 
 The chain is pixels -> ``T_world_flag`` -> ``p_tip_world``. Every face seen in both cameras
-(and usable with the calibration) enters one pose fit (:func:`probescan.probe.pose.fit_pose`,
-reprojection error in both cameras); the pose's covariance, from the corner noise, is
-carried to the tip through the lever arm: ``p_tip_world = R (Exp(omega) p_tip_flag + tau) + t``
-moves by ``R (-[p_tip_flag]_x omega + tau)``. The tip calibration's own covariance adds
+(and usable with the calibration) is used: with a measured flag all of them enter one pose
+fit (:func:`probescan.probe.pose.fit_pose`, reprojection error in both cameras); with a
+nominal flag, whose faces disagree by the assembly's errors, each face gives its own pose
+and tip, and the tips are fused by their covariances. A pose's covariance, from the corner
+noise, is carried to the tip through the lever arm:
+``p_tip_world = R (Exp(omega) p_tip_flag + tau) + t`` moves by
+``R (-[p_tip_flag]_x omega + tau)``. The tip calibration's own covariance adds
 ``R cov_flag R^T`` (a bias shared by every point measured with that calibration, kept apart
 in ``cov_calibration``).
 
@@ -27,6 +30,8 @@ from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
 from probescan.probe.pose import FaceObservation, PoseEstimate, estimate_flag_pose, match_detections
 from probescan.probe.tip_calibration import ProbeCalibration, TipSpec
+
+MODES = ("joint", "per_face")
 
 
 @dataclass(frozen=True)
@@ -68,8 +73,10 @@ class TipMeasurement:
         From the corner noise of this acquisition.
     cov_calibration : ndarray of shape (3, 3), mm^2
         From the tip calibration (the same for every point measured with it).
-    pose : PoseEstimate
-        ``T_world_flag`` and its covariance.
+    poses : tuple of PoseEstimate
+        ``T_world_flag`` and its covariance: one joint pose, or one per face.
+    mode : str
+        ``"joint"`` or ``"per_face"`` (:func:`measure_tip`).
     face_ids : tuple of int
         Faces used.
     faces_ignored : tuple of int
@@ -84,7 +91,8 @@ class TipMeasurement:
     cov: np.ndarray
     cov_tracking: np.ndarray
     cov_calibration: np.ndarray
-    pose: PoseEstimate
+    poses: tuple[PoseEstimate, ...]
+    mode: str
     face_ids: tuple[int, ...]
     faces_ignored: tuple[int, ...]
     accepted: bool
@@ -121,6 +129,7 @@ def measure_tip(
     *,
     sigma_px: float | None = None,
     limits: MeasureLimits = MeasureLimits(),
+    mode: str | None = None,
 ) -> TipMeasurement:
     """The tip from the faces seen in both cameras of one acquisition.
 
@@ -136,6 +145,12 @@ def measure_tip(
         Corner noise, pixels per coordinate, for the covariance; estimated from the pose
         fit's residuals when omitted.
     limits : MeasureLimits
+    mode : str, optional
+        ``"joint"``: one pose fit of all the faces' corners, the tip from the flag frame
+        (right for a measured flag, whose faces agree); ``"per_face"``: one pose per face
+        with that face's own calibration, the tips fused by their covariances (right for a
+        nominal flag, whose faces disagree by the assembly's errors). Default: joint for a
+        measured flag, per face otherwise.
 
     Returns
     -------
@@ -152,6 +167,10 @@ def measure_tip(
     check_calibration(calibration, flag)
     if not observations:
         raise EstimationError("no face of the flag is seen in both cameras: no tip")
+    if mode is None:
+        mode = "joint" if calibration.flag_measured else "per_face"
+    if mode not in MODES:
+        raise InputError("mode", f"must be one of {MODES}, got {mode!r}")
     seen = tuple(o.face_id for o in observations)
     usable = calibration.usable_faces(seen)
     if not usable:
@@ -160,25 +179,29 @@ def measure_tip(
             f"(calibrated faces: {', '.join(map(str, calibration.face_ids))})"
         )
     used = [o for o in observations if o.face_id in usable]
-    pose = estimate_flag_pose(used, rig, flag, sigma_px=sigma_px)
-    p_tip_flag, cov_tip_flag = calibration.tip_flag(usable)
-    p_world = pose.T.apply(p_tip_flag)
-    cov_tracking = pose.point_cov(p_tip_flag)
-    R = pose.T.R
-    cov_cal = R @ cov_tip_flag @ R.T
+    if mode == "joint":
+        poses = (estimate_flag_pose(used, rig, flag, sigma_px=sigma_px),)
+        p_tip_flag, cov_tip_flag = calibration.tip_flag(usable)
+        p_world = poses[0].T.apply(p_tip_flag)
+        cov_tracking = poses[0].point_cov(p_tip_flag)
+        R = poses[0].T.R
+        cov_cal = R @ cov_tip_flag @ R.T
+    else:
+        poses = tuple(estimate_flag_pose([o], rig, flag, sigma_px=sigma_px) for o in used)
+        p_world, cov_tracking, cov_cal = _fuse_faces(poses, calibration)
+    n_corners = sum(p.n_corners for p in poses)
+    fit_rms = max(p.fit_rms_mm for p in poses)
+    reproj = float(np.sqrt(sum(p.reprojection_rms_px**2 * p.n_corners for p in poses) / n_corners))
     problems = []
     std = float(np.sqrt(np.trace(cov_tracking)))
-    if pose.n_corners < limits.min_corners:
-        problems.append(f"{pose.n_corners} corners (need {limits.min_corners})")
+    if n_corners < limits.min_corners:
+        problems.append(f"{n_corners} corners (need {limits.min_corners})")
     if std > limits.max_tip_std_mm:
         problems.append(f"tip std {std:.3f} mm > {limits.max_tip_std_mm:g} mm")
-    if pose.fit_rms_mm > limits.max_fit_rms_mm:
-        problems.append(f"flag fit rms {pose.fit_rms_mm:.3f} mm > {limits.max_fit_rms_mm:g} mm")
-    if pose.reprojection_rms_px > limits.max_reprojection_rms_px:
-        problems.append(
-            f"reprojection rms {pose.reprojection_rms_px:.2f} px > "
-            f"{limits.max_reprojection_rms_px:g} px"
-        )
+    if fit_rms > limits.max_fit_rms_mm:
+        problems.append(f"flag fit rms {fit_rms:.3f} mm > {limits.max_fit_rms_mm:g} mm")
+    if reproj > limits.max_reprojection_rms_px:
+        problems.append(f"reprojection rms {reproj:.2f} px > {limits.max_reprojection_rms_px:g} px")
     for a in (p_world, cov_tracking, cov_cal):
         a.setflags(write=False)
     cov = cov_tracking + cov_cal
@@ -188,13 +211,43 @@ def measure_tip(
         cov=cov,
         cov_tracking=cov_tracking,
         cov_calibration=cov_cal,
-        pose=pose,
+        poses=poses,
+        mode=mode,
         face_ids=tuple(usable),
         faces_ignored=tuple(k for k in seen if k not in usable),
         accepted=not problems,
         reason="; ".join(problems),
         tip=calibration.tip,
     )
+
+
+def _fuse_faces(
+    poses: Sequence[PoseEstimate], calibration: ProbeCalibration
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tip, tracking and calibration covariances fused over per-face poses.
+
+    Each face's tip is weighted by the inverse of its tracking covariance (the faces'
+    corner noise is independent). The calibration's part is propagated with the same
+    weights: independent per face for a nominal flag, one shared error for a measured one.
+    """
+    tips, infos, cals = [], [], []
+    for pose in poses:
+        (k,) = pose.face_ids
+        if calibration.flag_measured:
+            p_flag, cov_flag = calibration.tip_flag()
+        else:
+            face = calibration.face(k)
+            p_flag, cov_flag = face.p_tip_flag, face.cov_flag
+        tips.append(pose.T.apply(p_flag))
+        infos.append(np.linalg.inv(pose.point_cov(p_flag)))
+        cals.append(pose.T.R @ cov_flag @ pose.T.R.T)
+    S = np.linalg.inv(sum(infos))
+    p = S @ sum(W @ t for W, t in zip(infos, tips, strict=True))
+    if calibration.flag_measured:
+        cov_cal = cals[0]
+    else:
+        cov_cal = S @ sum(W @ C @ W for W, C in zip(infos, cals, strict=True)) @ S
+    return p, S, cov_cal
 
 
 def measure_tip_from_detections(
@@ -206,6 +259,7 @@ def measure_tip_from_detections(
     *,
     sigma_px: float | None = None,
     limits: MeasureLimits = MeasureLimits(),
+    mode: str | None = None,
 ) -> TipMeasurement:
     """:func:`measure_tip` from the detector's faces in each image.
 
@@ -226,7 +280,9 @@ def measure_tip_from_detections(
             f"{names(detections_left)}; right: faces {names(detections_right)}): turn the "
             "probe so that a face faces both cameras"
         )
-    return measure_tip(observations, rig, flag, calibration, sigma_px=sigma_px, limits=limits)
+    return measure_tip(
+        observations, rig, flag, calibration, sigma_px=sigma_px, limits=limits, mode=mode
+    )
 
 
 def ball_contact_point(
