@@ -137,6 +137,8 @@ def measure_tip(
     ----------
     observations : sequence of FaceObservation
         Matched corners of each face seen in both cameras (:func:`match_detections`).
+        The faces of several frames of a probe held still may be given together (the
+        same face more than once): the covariance shrinks with the number of frames.
     rig : StereoRig
     flag : FlagModel
         The model the calibration was made with (checked by fingerprint).
@@ -213,8 +215,8 @@ def measure_tip(
         cov_calibration=cov_cal,
         poses=poses,
         mode=mode,
-        face_ids=tuple(usable),
-        faces_ignored=tuple(k for k in seen if k not in usable),
+        face_ids=tuple(dict.fromkeys(usable)),
+        faces_ignored=tuple(dict.fromkeys(k for k in seen if k not in usable)),
         accepted=not problems,
         reason="; ".join(problems),
         tip=calibration.tip,
