@@ -60,6 +60,17 @@ def test_rms_within_the_reference(result):
     assert result.rms_stereo_joint_px <= result.rms_stereo_fixed_px + 1e-9
 
 
+def test_board_shape_is_estimated_and_helps(result):
+    """The hand-held paper board is not flat: its bow is found, and the fit improves on it.
+
+    With a flat model the same set gives 0.114 / 0.114 px mono and 0.137 px stereo; the
+    shaped board 0.104 / 0.106 and 0.128 px, with a bow of about 0.02 squares.
+    """
+    assert 0.005 < result.board_flatness_pv_mm < 0.05
+    assert result.left.rms_px < 0.108 and result.right.rms_px < 0.110
+    assert result.rms_stereo_px < 0.132
+
+
 def test_rig_geometry(result):
     # Squares of 1 unit: the baseline is in squares.
     assert result.rig.baseline_mm == pytest.approx(REF_BASELINE_SQUARES, rel=0.02)

@@ -6,7 +6,10 @@ release the GIL), pair the detections (ChArUco: the corners both images see), ca
 each camera (``cv2.calibrateCameraExtended``), reject outlier views one at a time with
 the figures that condemned them, check that every pair's left and right board poses
 agree with the others (this catches a grid read in a different order on the two sides,
-and fixes it where the board's symmetry allows), then ``cv2.stereoCalibrate`` twice:
+and fixes it where the board's symmetry allows), estimate the board's bow and twist from
+all views of both cameras (:mod:`probescan.camera.board_shape`: a printed board is not
+flat, and a flat model bends the focal lengths and the baseline to absorb its shape),
+re-calibrating each camera on the shaped board, then ``cv2.stereoCalibrate`` twice:
 with the intrinsics fixed, and jointly (intrinsics, distortion and the rig refined
 together from the mono values).
 
@@ -33,6 +36,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from probescan.camera.board_shape import FLAT, BoardShape, ShapeView, refine_board_shape
 from probescan.camera.boards import BoardSpec, ChessboardSpec
 from probescan.camera.detection import BoardDetection, _grid_symmetries, detect_board
 from probescan.camera.model import Camera, StereoRig
@@ -72,6 +76,10 @@ _MAX_FOCAL_REL_STD = 0.05
 # degenerates), whatever OpenCV's standard deviations say then.
 _MIN_TILT_SPREAD_DEG = 5.0
 _COVERAGE_GRID_CELLS = 48
+# Board shape: alternate shape steps and re-calibrations until a step changes the shape by
+# less than a micrometre peak to valley.
+_SHAPE_MAX_ITERATIONS = 5
+_SHAPE_TOLERANCE_MM = 0.001
 
 
 @dataclass(frozen=True)
@@ -168,6 +176,10 @@ class StereoCalibration:
         Stereo RMS of the joint refinement.
     stereo_mode : str
         ``"joint"`` or ``"fixed_intrinsics"``: which solution ``rig`` holds (module doc).
+    board_shape : BoardShape
+        The board's estimated bow and twist (flat when not estimated).
+    board_flatness_pv_mm : float
+        Its peak-to-valley deviation over the inner corners, mm.
     """
 
     rig: StereoRig
@@ -180,6 +192,8 @@ class StereoCalibration:
     rms_stereo_fixed_px: float
     rms_stereo_joint_px: float
     stereo_mode: str
+    board_shape: BoardShape = FLAT
+    board_flatness_pv_mm: float = 0.0
 
     def to_dict(self) -> dict:
         """Figures as plain JSON-ready types (the rig itself is saved by rig_io)."""
@@ -190,6 +204,13 @@ class StereoCalibration:
             "rms_stereo_fixed_intrinsics_px": float(self.rms_stereo_fixed_px),
             "rms_stereo_joint_px": float(self.rms_stereo_joint_px),
             "stereo_mode": self.stereo_mode,
+            "board_flatness_pv_mm": float(self.board_flatness_pv_mm),
+            "board_shape_mm": {
+                name: float(c)
+                for name, c in zip(
+                    ("bow_x", "bow_y", "twist"), self.board_shape.coefficients_mm, strict=True
+                )
+            },
             "baseline_mm": self.rig.baseline_mm,
             "n_pairs_used": int(self.n_pairs_used),
             "rejected_pairs": [{"name": n, "reason": r} for n, r in self.rejected],
@@ -279,6 +300,7 @@ def calibrate_stereo(
     names: Sequence[str],
     max_view_rms_px: float | None = None,
     distortion_model: str = "standard",
+    estimate_board_shape: bool = True,
     progress: Progress | None = None,
 ) -> StereoCalibration:
     """Calibrate a stereo rig from synchronised image pairs of a board.
@@ -297,6 +319,9 @@ def calibrate_stereo(
         Also reject pairs where either view's RMS exceeds this.
     distortion_model : str
         ``"standard"`` (5 terms) or ``"rational"`` (8 terms).
+    estimate_board_shape : bool
+        Estimate the board's bow and twist from the views (:mod:`probescan.camera.board_shape`)
+        and calibrate on the shaped board; False trusts the board to be flat.
     progress : callable, optional
         ``progress(stage, done, total)``.
 
@@ -364,7 +389,10 @@ def calibrate_stereo(
         _check_conditioning(fits[side], f"{side} camera")
 
     active = sorted(pairs)
-    obj = [_object_points(spec, pairs[i]["left"]) for i in active]
+    shape = FLAT
+    if estimate_board_shape:
+        shape, fits = _fit_board_shape(spec, pairs, active, fits, sizes, flags)
+    obj = [_object_points(spec, pairs[i]["left"], shape) for i in active]
     q_left = [pairs[i]["left"].q_px.astype(np.float32) for i in active]
     q_right = [pairs[i]["right"].q_px.astype(np.float32) for i in active]
     cam_l, cam_r = fits["left"].camera, fits["right"].camera
@@ -403,7 +431,50 @@ def calibrate_stereo(
         rms_stereo_fixed_px=fixed.rms,
         rms_stereo_joint_px=joint.rms,
         stereo_mode=mode,
+        board_shape=shape,
+        board_flatness_pv_mm=shape.peak_to_valley_mm(spec),
     )
+
+
+def _fit_board_shape(
+    spec: BoardSpec,
+    pairs: dict[int, dict[str, BoardDetection]],
+    active: list[int],
+    fits: dict[str, _MonoFit],
+    sizes: dict[str, tuple[int, int]],
+    flags: int,
+) -> tuple[BoardShape, dict[str, _MonoFit]]:
+    """Alternate board-shape steps and mono re-calibrations on the shaped board."""
+    shape = FLAT
+    for _ in range(_SHAPE_MAX_ITERATIONS):
+        views = [
+            ShapeView(
+                fits[side].camera,
+                fits[side].rvecs[k],
+                fits[side].tvecs[k],
+                pairs[i][side].corner_ids,
+                pairs[i][side].q_px.astype(np.float64),
+            )
+            for side in ("left", "right")
+            for k, i in enumerate(active)
+        ]
+        new = refine_board_shape(spec, views, shape)
+        step = BoardShape(new.coefficients_mm - shape.coefficients_mm).peak_to_valley_mm(spec)
+        shape = new
+        fits = {
+            side: _fit_mono(
+                spec,
+                [pairs[i][side] for i in active],
+                sizes[side],
+                flags,
+                shape=shape,
+                guess=fits[side].camera,
+            )
+            for side in ("left", "right")
+        }
+        if step < _SHAPE_TOLERANCE_MM:
+            break
+    return shape, fits
 
 
 # detection ----------------------------------------------------------------------------
@@ -450,18 +521,28 @@ class _MonoFit:
     std: np.ndarray  # (18,) OpenCV's order
 
 
-def _object_points(spec: BoardSpec, det: BoardDetection) -> np.ndarray:
-    return spec.object_points()[det.corner_ids].astype(np.float32)
+def _object_points(spec: BoardSpec, det: BoardDetection, shape: BoardShape = FLAT) -> np.ndarray:
+    return shape.object_points(spec, det.corner_ids).astype(np.float32)
 
 
 def _fit_mono(
-    spec: BoardSpec, views: list[BoardDetection], image_size: tuple[int, int], flags: int
+    spec: BoardSpec,
+    views: list[BoardDetection],
+    image_size: tuple[int, int],
+    flags: int,
+    *,
+    shape: BoardShape = FLAT,
+    guess: Camera | None = None,
 ) -> _MonoFit:
-    obj = [_object_points(spec, d) for d in views]
+    """Calibrate one camera; a shaped (non-planar) board needs the ``guess`` to start from."""
+    obj = [_object_points(spec, d, shape) for d in views]
     q = [d.q_px.astype(np.float32) for d in views]
+    K0, dist0 = (None, None) if guess is None else (guess.K.copy(), guess.dist.copy())
+    if guess is not None:
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
     try:
         rms, K, dist, rvecs, tvecs, std, _, per_view = cv2.calibrateCameraExtended(
-            obj, q, image_size, None, None, flags=flags, criteria=_CRITERIA
+            obj, q, image_size, K0, dist0, flags=flags, criteria=_CRITERIA
         )
     except cv2.error as exc:
         raise EstimationError(f"camera calibration failed in OpenCV: {exc.msg}") from exc
