@@ -103,7 +103,7 @@ def test_uvc_probe_loop_keeps_the_pair_of_each_press(tmp_path):
     assert len(result.acquisitions) == 3
     for a in result.acquisitions:
         assert abs(a.delay_s) <= 0.1  # a pair every ~20 ms; slack for a loaded machine
-        assert a.record.time_s == a.event.time_s
+        assert a.record.time_s == a.event.time_s - a.event.latency_s
     assert verify_session(tmp_path / "s").ok
 
 

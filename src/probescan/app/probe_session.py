@@ -199,8 +199,10 @@ class ProbeAcquisition:
 
     @property
     def delay_s(self) -> float:
-        """The kept pair's time minus the press's, s (0 for hardware-triggered pairs)."""
-        return self.pair.time_s - self.event.time_s
+        """The kept pair's time minus the press's, s (0 for hardware-triggered pairs).
+
+        The press is ``event.latency_s`` before the trigger line arrived."""
+        return self.pair.time_s - (self.event.time_s - self.event.latency_s)
 
 
 @dataclass(frozen=True)
@@ -272,16 +274,19 @@ def probe_session(
                     break
                 continue
             last = time.monotonic()
-            pair = stereo.pair_at(event.time_s) if free_running else stereo.grab()
+            # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
+            pressed_s = event.time_s - event.latency_s
+            pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
             record = session.add_acquisition(
                 "probe",
                 [_raw("left", pair.left), _raw("right", pair.right)],
-                time_s=event.time_s,
+                time_s=pressed_s,
                 trigger_seq=event.seq,
                 trigger_source=event.source,
                 meta={
                     "skew_s": pair.skew_s,
-                    "delay_s": pair.time_s - event.time_s,
+                    "delay_s": pair.time_s - pressed_s,
+                    "trigger_latency_s": event.latency_s,
                     "measurement": NOT_MEASURED,
                 },  # fmt: skip
             )
