@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -131,3 +133,46 @@ def test_summary_and_inspection(sphere_cloud):
     assert np.isnan(b.distance_scan_mm) and b.status.startswith("no scan")
     assert abs(b.distance_mesh_mm + 0.05) < 0.01
     assert res.scan.count == 1 and res.mesh.count == 2
+
+
+def test_measurements_are_inspected_with_their_ids_and_faces():
+    from probescan.flag.model import nominal_flag
+    from probescan.inspection.probed import inspect_measurements
+    from probescan.probe.measure import MeasureLimits, measure_tip
+    from probescan.probe.synthetic import observe_flag, random_flag_pose, visible_faces
+    from probescan.probe.tip_calibration import FaceTipCalibration, TipSpec, calibrate_probe
+    from probescan.sim.rig import paper_rig
+
+    rig, flag = paper_rig().stereo, nominal_flag()
+    tip = np.array([0.0, 0.0, -160.0])
+    cov = np.eye(3) * 1e-8
+    cal = calibrate_probe(
+        [
+            FaceTipCalibration(
+                k, "pivot", flag.face(k).T_flag_face.inverse().apply(tip), cov, tip, cov,
+                0.0, (), 30.0, 10,
+            )
+            for k in range(1, 8)
+        ],
+        flag,
+    )  # fmt: skip
+    rng = np.random.default_rng(4)
+    ms = []
+    while len(ms) < 3:
+        T = random_flag_pose(rig, rng)
+        if visible_faces(rig, flag, T):
+            obs = observe_flag(rig, flag, T, sigma_px=0.1, rng=rng)
+            ms.append(measure_tip(obs, rig, flag, cal, limits=MeasureLimits(max_tip_std_mm=1.0)))
+    ms[1] = dataclasses.replace(ms[1], accepted=False, reason="tip std 0.2 mm > 0.1 mm")
+    plane = trimesh.creation.box(extents=[400.0, 400.0, 1.0])
+    res = inspect_measurements(
+        ms, mesh=plane, T_world_mesh=RigidTransform.identity("world", "mesh")
+    )
+    assert [p.point_id for p in res.points] == [1, 3]
+    assert res.points[1].face_ids == ms[2].face_ids and res.points[1].std_mm == ms[2].std_mm
+    assert res.mesh.count == 2 and res.scan is None
+    ball = dataclasses.replace(ms[0], tip=TipSpec("ball", 1.0))
+    with pytest.raises(InputError, match="compensate them along the surface normal"):
+        inspect_measurements([ball])
+    with pytest.raises(InputError, match="no accepted measurement"):
+        inspect_measurements([ms[1]])
