@@ -49,6 +49,7 @@ def test_the_bundle_recovers_the_true_layout(flag, scene):
         assert after < 0.03, (k, after)
         est = bundle.face(k)
         assert 0.003 < est.corner_std_mm < 0.03
+        assert np.all(est.rotation_std_deg < 0.1) and np.all(est.translation_std_mm < 0.03)
         assert after < 4 * est.corner_std_mm
         assert est.n_views >= 3
     # the gauge: the reference face stays where the design puts it

@@ -241,10 +241,12 @@ def test_per_face_fusion_is_right_where_a_nominal_joint_fit_is_biased(rig, flag)
 def test_frames_of_a_still_probe_measure_together(rig, flag):
     rng = np.random.default_rng(11)
     T = pose_showing(rig, flag, rng, n_faces=2)
-    cal = _exact_calibration(flag, range(1, 8))
+    cal = _exact_calibration(flag, range(1, 8), std_mm=0.01)
     frames = [observe_flag(rig, flag, T, sigma_px=SIGMA_PX, rng=rng) for _ in range(4)]
     one = measure_tip(frames[0], rig, flag, cal, sigma_px=SIGMA_PX)
     four = measure_tip([o for f in frames for o in f], rig, flag, cal, sigma_px=SIGMA_PX)
     assert four.face_ids == one.face_ids
     assert four.std_tracking_mm == pytest.approx(one.std_tracking_mm / 2, rel=0.02)
-    assert np.linalg.norm(four.p_world - T.apply(TIP_FLAG)) < 4 * four.std_tracking_mm
+    assert np.linalg.norm(four.p_world - T.apply(TIP_FLAG)) < 4 * four.std_mm
+    # the calibration's error is the same in every frame: it does not average out
+    assert np.trace(four.cov_calibration) == pytest.approx(np.trace(one.cov_calibration), rel=0.05)

@@ -150,6 +150,7 @@ def test_probe_calibration_names_the_faces_never_calibrated(rig, flag):
     probe = calibrate_probe(faces, flag)
     assert probe.face_ids == (1, 2) and probe.flag_fingerprint == flag.fingerprint
     assert probe.method == "three_planes" and not probe.flag_measured
+    assert probe.rms_mm == max(f.rms_mm for f in faces)
     with pytest.raises(
         EstimationError, match=r"face 5 was never calibrated \(calibrated faces: 1, 2\)"
     ):

@@ -228,27 +228,30 @@ def _fuse_faces(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tip, tracking and calibration covariances fused over per-face poses.
 
-    Each face's tip is weighted by the inverse of its tracking covariance (the faces'
-    corner noise is independent). The calibration's part is propagated with the same
-    weights: independent per face for a nominal flag, one shared error for a measured one.
+    Each pose's tip is weighted by the inverse of its tracking covariance (the corner noise
+    of faces and frames is independent). The calibration's part is propagated with the
+    same weights: one error per face for a nominal flag (shared by that face's frames), one
+    error for all faces of a measured one.
     """
-    tips, infos, cals = [], [], []
+    tips, infos = [], []
+    weight_of: dict[int, np.ndarray] = {}
+    cal_of: dict[int, np.ndarray] = {}
     for pose in poses:
         (k,) = pose.face_ids
         if calibration.flag_measured:
             p_flag, cov_flag = calibration.tip_flag()
+            k = 0  # one calibration error shared by every face
         else:
             face = calibration.face(k)
             p_flag, cov_flag = face.p_tip_flag, face.cov_flag
+        W = np.linalg.inv(pose.point_cov(p_flag))
         tips.append(pose.T.apply(p_flag))
-        infos.append(np.linalg.inv(pose.point_cov(p_flag)))
-        cals.append(pose.T.R @ cov_flag @ pose.T.R.T)
+        infos.append(W)
+        weight_of[k] = weight_of.get(k, 0) + W
+        cal_of[k] = pose.T.R @ cov_flag @ pose.T.R.T
     S = np.linalg.inv(sum(infos))
     p = S @ sum(W @ t for W, t in zip(infos, tips, strict=True))
-    if calibration.flag_measured:
-        cov_cal = cals[0]
-    else:
-        cov_cal = S @ sum(W @ C @ W for W, C in zip(infos, cals, strict=True)) @ S
+    cov_cal = S @ sum(weight_of[k] @ cal_of[k] @ weight_of[k].T for k in weight_of) @ S
     return p, S, cov_cal
 
 

@@ -202,7 +202,7 @@ class ProbeCalibration:
         if self.flag_measured or face_ids is None:
             chosen = self.faces
         else:
-            chosen = tuple(self.face(k) for k in face_ids)
+            chosen = tuple(self.face(k) for k in dict.fromkeys(face_ids))
         info = sum(np.linalg.inv(f.cov_flag) for f in chosen)
         cov = np.linalg.inv(info)
         p = cov @ sum(np.linalg.solve(f.cov_flag, f.p_tip_flag) for f in chosen)
