@@ -10,11 +10,12 @@ poses; the hand trembles during the exposure (motion blur from time-sampled pose
 lens defocuses with depth; the sensor adds its noise.
 
 Rendering a pose costs only the pixels around the probe: the room (clutter and light) of a
-:class:`FlagRoom` is rendered once without noise, each pose re-renders the window around
-the probe and hand (:func:`~probescan.sim.render.render_signal`) over it, and the sensor
-is read out over the whole frame. The probe's shadow on the room outside that window is
-left out (the room lies 0.4 m and more behind the probe, where the lamp's shadow of it
-falls well away from the probe).
+:class:`FlagRoom` is rendered once without noise; each pose renders the probe and hand
+alone in the window around them (:func:`~probescan.sim.render.render_signal`), a sample
+that misses them seeing the room's radiance and depth at its pixel (the backplate), and
+the sensor is read out over the whole frame. What the probe does to the room (its shadow,
+light it reflects) is left out: the room lies 0.4 m and more behind the probe, where the
+lamp's shadow of it falls well away from it.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ from probescan.sim.render import (
     Lighting,
     Material,
     SceneObject,
+    SignalWindow,
+    camera_ray_maps,
     render_signal,
     sensor_readout,
     visible_points,
@@ -216,13 +219,17 @@ def probe_objects(
     objects = [
         SceneObject(_prism(flag.side_mm, flag.height_mm), T, flag_material, "flag", motion),
         SceneObject(
-            _body(), T, Material(albedo=BODY_ALBEDO, specular=0.15, shininess=20.0), "probe", motion
+            _body(),
+            T,
+            Material(albedo=BODY_ALBEDO, specular=0.15, shininess=20.0, refine_edges=False),
+            "probe",
+            motion,
         ),
     ]
     if grip is not None:
-        objects.append(
-            SceneObject(hand_mesh(grip), T, Material(albedo=skin_albedo), "hand", motion)
-        )
+        # the hand's silhouette over the flag is refined (the flag's pixels are)
+        skin = Material(albedo=skin_albedo, refine_edges=False)
+        objects.append(SceneObject(hand_mesh(grip), T, skin, "hand", motion))
     return objects
 
 
@@ -461,14 +468,14 @@ class FlagRoom:
     ----------
     objects : tuple of SceneObject
     lighting : Lighting
-    signal_e : tuple of ndarray of shape (H, W)
-        Expected electrons of the empty room, left and right camera.
+    plates : tuple of SignalWindow
+        The empty room's noise-free render (whole image) by the left and right camera.
     seed : int
     """
 
     objects: tuple[SceneObject, ...]
     lighting: Lighting
-    signal_e: tuple[np.ndarray, np.ndarray]
+    plates: tuple[SignalWindow, SignalWindow]
     seed: int
 
 
@@ -516,15 +523,19 @@ def flag_room(
         objects += _decoy_objects(sim_rig, flag, rng)
     lighting = flag_lighting(sim_rig, rng)
     if not objects:
-        dark = tuple(
-            np.full(
-                (cam.camera.image_size[1], cam.camera.image_size[0]),
-                lighting.background * cam.config.sensor.exposure_e,
+        plates = []
+        for cam in sim_rig.cameras:
+            w, h = cam.camera.image_size
+            radiance = np.full((h, w), lighting.background, np.float32)
+            signal = radiance * cam.config.sensor.exposure_e
+            if cam.config.sensor.vignetting:
+                signal = signal * camera_ray_maps(cam.camera)[2]
+            nothing = np.full((h, w), np.nan, np.float32)
+            plates.append(
+                SignalWindow(signal, nothing, np.zeros((h, w), np.float32), (0, 0, w, h), radiance)
             )
-            for cam in sim_rig.cameras
-        )
-        return FlagRoom((), lighting, dark, seed)
-    signals = tuple(
+        return FlagRoom((), lighting, tuple(plates), seed)
+    plates = tuple(
         render_signal(
             sim_rig,
             which,
@@ -532,10 +543,10 @@ def flag_room(
             lighting,
             samples_per_side=realism.samples_per_side,
             refine_samples_per_side=realism.refine_samples_per_side,
-        ).signal_e
+        )
         for which in ("left", "right")
     )
-    return FlagRoom(tuple(objects), lighting, signals, seed)
+    return FlagRoom(tuple(objects), lighting, plates, seed)
 
 
 # --------------------------------------------------------------------------- views
@@ -656,13 +667,14 @@ def render_flag_view(
         sig = render_signal(
             sim_rig,
             cam.name,
-            [*probe, *room.objects],
+            probe,
             room.lighting,
             window=win,
             samples_per_side=realism.samples_per_side,
             refine_samples_per_side=realism.refine_samples_per_side,
+            backplate=room.plates[which],
         )
-        signal = room.signal_e[which].copy()
+        signal = room.plates[which].signal_e.copy()
         x0, y0, x1, y1 = sig.window
         signal[y0:y1, x0:x1] = sig.signal_e
         images.append(
@@ -693,7 +705,9 @@ def render_room_view(
     found."""
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
     left, right = (
-        sensor_readout(cam.config.sensor, room.signal_e[k], rng=rngs[k], noise_scale=noise_scale)
+        sensor_readout(
+            cam.config.sensor, room.plates[k].signal_e, rng=rngs[k], noise_scale=noise_scale
+        )
         for k, cam in enumerate(sim_rig.cameras)
     )
     return left, right

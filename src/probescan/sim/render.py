@@ -72,9 +72,15 @@ class Material:
         Texture coordinates per mesh vertex (u right, v up, in [0, 1]: OBJ's convention);
         required with ``texture``.
     specular : float
-        Weight of the Blinn-Phong lobe (of the projector's light only).
+        Weight of the Blinn-Phong lobe (of the projector's light, and of lamps with
+        ``specular`` set).
     shininess : float
         Blinn-Phong exponent.
+    refine_edges : bool
+        Pixels on this surface's edges get the adaptive supersampling; False for surfaces
+        whose edges need no accuracy (a hand, a sleeve), to save their refinement: a pixel
+        is refined only when one of its first samples hits a surface with
+        ``refine_edges`` (or none hits anything).
     """
 
     albedo: float = 0.8
@@ -83,6 +89,7 @@ class Material:
     uv: np.ndarray | None = None
     specular: float = 0.0
     shininess: float = 50.0
+    refine_edges: bool = True
 
     def __post_init__(self) -> None:
         if (self.texture is None) != (self.uv is None):
@@ -749,22 +756,29 @@ def _trace(
     light: _ProjectorLight | None,
     pixels: np.ndarray,
     offsets: np.ndarray,
+    backplate: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> _Samples:
     """Trace and shade the samples ``offsets`` (P, S, 2) of ``pixels``.
 
     ``scene`` may be a sequence of K scenes, the same objects at K instants of the
-    exposure: sample s of pixel p is traced in scene ``(s + p) mod K`` (motion blur)."""
+    exposure: sample s of pixel p is traced in scene ``(s + p) mod K`` (motion blur).
+    ``backplate`` (radiance, depth), each (H * W,), is what a sample that hits nothing
+    sees at its pixel (default: the lighting's background, no depth)."""
     scenes = [scene] if isinstance(scene, _Scene) else list(scene)
     n_pix, n_s = offsets.shape[:2]
     d = _world_rays(cam, pixels, offsets)
     valid = np.isfinite(d[:, 0])
     d[~valid] = (0.0, 0.0, 1.0)
-    rad = np.full(len(d), float(lighting.background))
+    if backplate is None:
+        rad = np.full(len(d), float(lighting.background))
+        depth = np.full(len(d), np.nan)
+    else:
+        rad = np.repeat(backplate[0][pixels].astype(np.float64), n_s)
+        depth = np.repeat(backplate[1][pixels].astype(np.float64), n_s)
     albedo = np.zeros(len(d))
     irradiance = np.zeros(len(d))
     normal = np.zeros((len(d), 3))
     obj = np.full(len(d), -1)
-    depth = np.full(len(d), np.nan)
     hit = np.zeros(len(d), bool)
     if len(scenes) == 1:
         groups = [np.arange(len(d))]
@@ -840,9 +854,11 @@ def _render_signal(
     n: int,
     n_refine: int,
     window: tuple[int, int, int, int] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Expected electrons, depth and coverage of the pixels of ``window`` (x0, y0, x1,
-    y1; the whole image when None), each of shape (y1 - y0, x1 - x0)."""
+    backplate: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Expected electrons, depth, coverage and (pre-optics) radiance of the pixels of
+    ``window`` (x0, y0, x1, y1; the whole image when None), each of shape
+    (y1 - y0, x1 - x0); ``backplate`` as :func:`_trace`'s."""
     W, H = cam.camera.image_size
     x0, y0, x1, y1 = (0, 0, W, H) if window is None else window
     w, h = x1 - x0, y1 - y0
@@ -857,14 +873,20 @@ def _render_signal(
     irradiance = np.empty(n_pix)
     geometric = np.empty(n_pix, bool)
     albedo_spread = np.empty(n_pix)
+    eligible = np.ones(n_pix, bool)
+    first_scene = scene if isinstance(scene, _Scene) else scene[0]
+    # object index + 1 (0: no hit) -> may its edges be refined
+    refinable = np.array(
+        [True] + [o.material.refine_edges for o in first_scene.objects], dtype=bool
+    )
     # the sub-pixel sample positions are fixed (not drawn from the noise seed): a scene
     # renders to the same noise-free signal every time
     sampler = np.random.default_rng(_SAMPLER_SEED)
 
     def store(rows, smp: _Samples):
         radiance[rows] = smp.radiance.mean(axis=1)
-        cnt = smp.hit.sum(axis=1)
-        coverage[rows] = cnt / smp.hit.shape[1]
+        coverage[rows] = smp.hit.sum(axis=1) / smp.hit.shape[1]
+        cnt = np.isfinite(smp.depth).sum(axis=1)
         with np.errstate(invalid="ignore"):
             depth[rows] = np.where(
                 cnt > 0, np.nansum(smp.depth, axis=1) / np.maximum(cnt, 1), np.nan
@@ -876,20 +898,26 @@ def _render_signal(
     chunk = max(1, _CHUNK_RAYS // (n * n))
     for p0 in range(0, n_pix, chunk):
         rows = np.arange(p0, min(n_pix, p0 + chunk))
-        smp = _trace(cam, scene, lighting, light, pix(rows), _stratified(sampler, len(rows), n))
+        offsets = _stratified(sampler, len(rows), n)
+        smp = _trace(cam, scene, lighting, light, pix(rows), offsets, backplate)
         store(rows, smp)
         albedo[rows] = smp.albedo.mean(axis=1)
         irradiance[rows] = smp.irradiance.mean(axis=1)
         geometric[rows], albedo_spread[rows] = _needs_refinement(smp)
+        if not refinable.all():
+            eligible[rows] = np.any(refinable[smp.obj + 1] & (smp.obj >= 0), axis=1) | np.all(
+                smp.obj < 0, axis=1
+            )
     if n_refine > n:
         # adaptive supersampling: pixels on edges are integrated again with n_refine^2
         # stratified samples
         todo = _refine_set(geometric, albedo_spread, albedo, irradiance, h, w)
+        todo = todo[eligible[todo]]
         chunk = max(1, _CHUNK_RAYS // (n_refine * n_refine))
         for p0 in range(0, len(todo), chunk):
             rows = todo[p0 : p0 + chunk]
             offsets = _stratified(sampler, len(rows), n_refine)
-            store(rows, _trace(cam, scene, lighting, light, pix(rows), offsets))
+            store(rows, _trace(cam, scene, lighting, light, pix(rows), offsets, backplate))
     radiance = radiance.reshape(h, w).astype(np.float32)
     depth = depth.reshape(h, w)
     focus = cam.config.optics.focus_distance_mm
@@ -899,7 +927,7 @@ def _render_signal(
     signal = blurred.astype(np.float64) * sensor.exposure_e
     if sensor.vignetting:
         signal *= camera_ray_maps(cam.camera)[2][y0:y1, x0:x1]
-    return signal, depth, coverage.reshape(h, w)
+    return signal, depth, coverage.reshape(h, w), radiance
 
 
 def _render_camera(
@@ -912,7 +940,7 @@ def _render_camera(
     n: int,
     n_refine: int,
 ) -> Render:
-    signal, depth, coverage = _render_signal(cam, scene, lighting, light, n, n_refine)
+    signal, depth, coverage, _ = _render_signal(cam, scene, lighting, light, n, n_refine)
     image = sensor_readout(cam.config.sensor, signal, rng=rng, noise_scale=noise_scale)
     return Render(
         image, signal.astype(np.float32), depth.astype(np.float32), coverage.astype(np.float32)
@@ -961,12 +989,16 @@ class SignalWindow:
         Fraction of each pixel's sub-pixel rays that hit the scene.
     window : (int, int, int, int)
         ``(x0, y0, x1, y1)``: these are the pixels ``[y0:y1, x0:x1]`` of the full image.
+    radiance : ndarray of shape (h, w), float32
+        Mean radiance of each pixel's samples, before the optics (blur, vignetting): what
+        a later render may use as its ``backplate``.
     """
 
     signal_e: np.ndarray
     depth_mm: np.ndarray
     coverage: np.ndarray
     window: tuple[int, int, int, int]
+    radiance: np.ndarray
 
 
 _WINDOW_BLUR_MARGIN_PX = 12
@@ -981,6 +1013,7 @@ def render_signal(
     window: tuple[int, int, int, int] | None = None,
     samples_per_side: int = 2,
     refine_samples_per_side: int = 6,
+    backplate: SignalWindow | None = None,
 ) -> SignalWindow:
     """The noise-free signal of one camera, of the whole image or of a window of it.
 
@@ -997,6 +1030,12 @@ def render_signal(
     window : (int, int, int, int), optional
         ``(x0, y0, x1, y1)`` pixel bounds, end exclusive, clipped to the image; the whole
         image when None.
+    backplate : SignalWindow, optional
+        A full-image render of what lies behind ``objects`` (a room): a sample that hits
+        none of ``objects`` sees the backplate's radiance and depth at its pixel instead
+        of the lighting's background. The objects then need not include the room, whose
+        shading is not repeated; what the objects would change in the room (shadows,
+        reflected light) is left out.
 
     Returns
     -------
@@ -1020,15 +1059,22 @@ def render_signal(
             raise ValueError(f"window {window} lies outside the {W}x{H} image")
         m = _WINDOW_BLUR_MARGIN_PX
         traced = (max(win[0] - m, 0), max(win[1] - m, 0), min(win[2] + m, W), min(win[3] + m, H))
-    signal, depth, coverage = _render_signal(
-        cam, scene, lighting, light, samples_per_side, refine_samples_per_side, traced
+    plate = None
+    if backplate is not None:
+        if backplate.window != (0, 0, W, H):
+            raise ValueError(f"a backplate must cover the whole image, got {backplate.window}")
+        plate = (backplate.radiance.ravel(), backplate.depth_mm.ravel())
+    signal, depth, coverage, radiance = _render_signal(
+        cam, scene, lighting, light, samples_per_side, refine_samples_per_side, traced, plate
     )
     if traced is not None:
         crop = np.s_[
             win[1] - traced[1] : win[3] - traced[1], win[0] - traced[0] : win[2] - traced[0]
         ]
-        signal, depth, coverage = signal[crop], depth[crop], coverage[crop]
-    return SignalWindow(signal, depth.astype(np.float32), coverage.astype(np.float32), win)
+        signal, depth, coverage, radiance = (a[crop] for a in (signal, depth, coverage, radiance))
+    return SignalWindow(
+        signal, depth.astype(np.float32), coverage.astype(np.float32), win, radiance
+    )
 
 
 def _camera(sim_rig: SimRig, which: str) -> SimCamera:

@@ -1,0 +1,397 @@
+"""The tracking campaign: the paper's 100 acquisitions, done on the virtual rig with truth.
+
+Random hand-held poses of the probe (:func:`probescan.sim.flag.probe_poses`) are rendered
+in cluttered rooms with decoys (:func:`probescan.sim.flag.flag_room`), the flag detector
+runs on both images and the tracker on its faces; every answer is scored against the
+renders' truth. The same renders serve OpenCV's corner finders as peers:
+
+- ``cornerSubPix`` on the corners our detector accepted (the same set), seeded at the
+  true corner rounded to the nearest pixel (so up to 0.5 px off per axis, as a coarse
+  detector leaves it), window half-size 0.4 of the local square (2 to 7 px), 40
+  iterations to 0.001 px;
+- ``findChessboardCornersSB`` (``EXHAUSTIVE | ACCURACY``) on a crop of each accepted face
+  whose 5 x 7 inner corners are all visible (the crop spans the corners plus 1.2 local
+  squares); its corners are matched to the truth by nearest neighbour. Its speed is
+  timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
+
+``ms_per_stereo_pair`` times our detection of both images and the tracking, not the
+rendering. False positives are counted on as many further frames of the rooms with no
+probe in them.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from probescan.errors import EstimationError, InputError
+from probescan.flag.detect import detect_faces
+from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
+from probescan.flag.tracking import track_flag_details
+from probescan.sim import flag as simflag
+from probescan.sim.probe_geometry import P_TIP_FLAG
+from probescan.sim.rig import SimRig, paper_rig
+
+POSES_PER_ROOM = 25
+"""Poses rendered in one room (a room is rendered once; its clutter and light then stay)."""
+
+WRONG_INDEX_SQUARES = 0.5
+"""A corner farther than this many local squares from the truth of the face and index it
+was given is a wrong id or index (its neighbours lie one square away)."""
+
+
+@dataclass
+class _PoseScore:
+    """What one acquisition gives."""
+
+    index: int
+    usable: bool = False
+    detected: int = 0
+    accepted: int = 0
+    wrong: int = 0
+    wrong_notes: list[str] = field(default_factory=list)
+    hidden_reported: int = 0
+    corner_err: list[np.ndarray] = field(default_factory=list)
+    subpix_err: list[np.ndarray] = field(default_factory=list)
+    sb_err: list[np.ndarray] = field(default_factory=list)
+    sb_tried: int = 0
+    sb_found: int = 0
+    pose_err_mm: float = float("nan")
+    pose_err_deg: float = float("nan")
+    tip_err_mm: float = float("nan")
+    ms: float = 0.0
+    render_s: float = 0.0
+    visible_faces: tuple[int, int] = (0, 0)
+    usable_by_truth: bool = False
+    note: str = ""
+
+
+def _square_px(q: np.ndarray, grid_ij: np.ndarray) -> np.ndarray:
+    """Local square size (px) at each corner: the median distance to its grid neighbours."""
+    lookup = {(int(i), int(j)): n for n, (i, j) in enumerate(grid_ij)}
+    out = np.empty(len(q))
+    for n, (i, j) in enumerate(grid_ij):
+        d = [
+            np.linalg.norm(q[m] - q[n])
+            for m in (lookup.get((i + di, j + dj)) for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)))
+            if m is not None
+        ]
+        out[n] = np.median(d) if d else np.nan
+    return out
+
+
+def _subpix(image: np.ndarray, q_true: np.ndarray, square_px: np.ndarray) -> np.ndarray:
+    out = np.empty_like(q_true)
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+    half = np.clip(np.round(0.4 * np.nan_to_num(square_px, nan=10.0)), 2, 7).astype(int)
+    for hw in np.unique(half):
+        m = half == hw
+        seed = np.round(q_true[m]).astype(np.float32).reshape(-1, 1, 2)
+        out[m] = cv2.cornerSubPix(image, seed, (int(hw), int(hw)), (-1, -1), crit).reshape(-1, 2)
+    return out
+
+
+def _sb_on_crop(image: np.ndarray, q_true: np.ndarray, square_px: float, shape: tuple[int, int]):
+    """OpenCV's SB finder on a crop around a face's corners; errors matched to the truth
+    (None when it finds no board or its corners do not match the truth one to one)."""
+    h, w = image.shape
+    pad = 1.2 * square_px
+    x0, y0 = np.maximum(np.floor(q_true.min(axis=0) - pad), 0).astype(int)
+    x1, y1 = np.minimum(np.ceil(q_true.max(axis=0) + pad) + 1, [w, h]).astype(int)
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    for size in (shape, shape[::-1]):
+        found, corners = cv2.findChessboardCornersSB(crop, size, flags=flags)
+        if found:
+            q = corners.reshape(-1, 2).astype(np.float64) + [x0, y0]
+            d = np.linalg.norm(q[:, None, :] - q_true[None, :, :], axis=2)
+            nearest = d.argmin(axis=1)
+            if len(set(nearest.tolist())) != len(q_true) or d.min(axis=1).max() > 1.5:
+                return None
+            return q - q_true[nearest]
+    return None
+
+
+def _score_pose(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    view: simflag.FlagView,
+    index: int,
+    *,
+    time_sb: bool,
+    sb_times: list[float],
+) -> _PoseScore:
+    score = _PoseScore(index)
+    grid = view.grid_ij
+    detections = []
+    t0 = time.perf_counter()
+    for which in (0, 1):
+        detections.append(detect_faces(view.image(which), flag))
+    try:
+        tracking = track_flag_details(detections[0], detections[1], sim_rig.stereo, flag)
+    except EstimationError as exc:
+        tracking = None
+        score.note = str(exc)
+    score.ms = 1000.0 * (time.perf_counter() - t0)
+    visible = [
+        {view.face_ids[k] for k in range(7) if view.visible[c, k].sum() >= 12} for c in (0, 1)
+    ]
+    score.visible_faces = (len(visible[0]), len(visible[1]))
+    score.usable_by_truth = bool(visible[0] & visible[1])
+    for which in (0, 1):
+        image = view.image(which)
+        image_f = image.astype(np.float32)
+        for det in detections[which]:
+            score.detected += 1
+            if not det.accepted:
+                continue
+            score.accepted += 1
+            k = view.face_ids.index(det.face_id)
+            rows = flag.face(det.face_id).corner_index(det.grid_ij)
+            truth = view.q_px[which, k][rows]
+            vis = view.visible[which, k][rows]
+            sq = _square_px(view.q_px[which, k], grid)[rows]
+            err = det.q_px - truth
+            dist = np.linalg.norm(err, axis=1)
+            bad = ~(dist <= WRONG_INDEX_SQUARES * np.nan_to_num(sq, nan=10.0))
+            if np.any(bad):
+                score.wrong += 1
+                score.wrong_notes.append(
+                    f"camera {which}: face {det.face_id}, {int(bad.sum())} of {len(bad)} corners "
+                    f"more than {WRONG_INDEX_SQUARES} squares from their truth "
+                    f"(max {np.nanmax(dist):.1f} px)"
+                )
+                continue
+            score.hidden_reported += int(np.count_nonzero(~vis))
+            good = vis
+            score.corner_err.append(err[good])
+            score.subpix_err.append(_subpix(image_f, truth[good], sq[good]) - truth[good])
+            if view.visible[which, k].all():
+                score.sb_tried += 1
+                nx, ny = flag.layout.grid_shape
+                e = _sb_on_crop(image, view.q_px[which, k], float(np.nanmedian(sq)), (nx, ny))
+                if e is not None:
+                    score.sb_found += 1
+                    score.sb_err.append(e)
+        if time_sb:
+            nx, ny = flag.layout.grid_shape
+            t = time.perf_counter()
+            cv2.findChessboardCornersSB(
+                image, (nx, ny), flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+            )
+            sb_times.append(1000.0 * (time.perf_counter() - t))
+    if tracking is not None:
+        score.usable = True
+        T = tracking.pose.T_world_flag
+        truth = view.T_world_flag
+        score.pose_err_mm = float(np.linalg.norm(T.t - truth.t))
+        c = np.clip((np.trace(T.R @ truth.R.T) - 1) / 2, -1.0, 1.0)
+        score.pose_err_deg = float(np.degrees(np.arccos(c)))
+        score.tip_err_mm = float(np.linalg.norm(T.apply(P_TIP_FLAG) - truth.apply(P_TIP_FLAG)))
+    return score
+
+
+def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
+    (binning, realism, room_seed, jobs, n_clutter, flag_dict, time_sb, failure_dir) = args
+    flag = flag_from_dict(flag_dict)
+    sim_rig = paper_rig(binning=binning)
+    t_room = time.perf_counter()
+    room = simflag.flag_room(sim_rig, flag, room_seed, realism=realism)
+    room_s = time.perf_counter() - t_room
+    scores, sb_times = [], []
+    for n, (index, pose, noise_seed) in enumerate(jobs):
+        t = time.perf_counter()
+        view = simflag.render_flag_view(sim_rig, flag, pose, room, seed=noise_seed, realism=realism)
+        render_s = time.perf_counter() - t
+        score = _score_pose(
+            sim_rig, flag, view, index, time_sb=time_sb and n == 0, sb_times=sb_times
+        )
+        score.render_s = render_s
+        if failure_dir is not None and (
+            score.wrong or (score.usable_by_truth and not score.usable)
+        ):
+            for which in (0, 1):
+                cv2.imwrite(
+                    str(Path(failure_dir) / f"pose{index:04d}_{'LR'[which]}.png"), view.image(which)
+                )
+        scores.append(score)
+    false_pos = []
+    for m in range(n_clutter):
+        left, right = simflag.render_room_view(sim_rig, room, seed=10_000 + 97 * room_seed + m)
+        count = 0
+        for image in (left, right):
+            count += sum(d.accepted for d in detect_faces(image, flag))
+        false_pos.append(count)
+    return scores, false_pos, sb_times, room_s
+
+
+def _rms(parts: list[np.ndarray]) -> float:
+    if not parts:
+        return float("nan")
+    e = np.concatenate(parts)
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if len(e) else float("nan")
+
+
+def run_tracking_bench(
+    n_poses: int,
+    *,
+    seed: int = 0,
+    binning: float = 1.0,
+    quick: bool = False,
+    workers: int = 1,
+    flag: FlagModel | None = None,
+    failure_dir: str | os.PathLike | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Render ``n_poses`` random acquisitions of the probe and score detection and tracking.
+
+    Parameters
+    ----------
+    n_poses : int
+        Acquisitions (stereo pairs with the probe); as many clutter-only pairs again are
+        searched for false positives.
+    seed : int
+        Poses, rooms and noise follow from it.
+    binning : float
+        Render with the paper rig binned by this factor (1: 1600 x 1200).
+    quick : bool
+        :data:`probescan.sim.flag.QUICK` realism instead of
+        :data:`~probescan.sim.flag.REALISTIC`.
+    workers : int
+        Processes rendering rooms in parallel (one room, :data:`POSES_PER_ROOM` poses, per
+        task).
+    flag : FlagModel, optional
+        Default the nominal flag.
+    failure_dir : path, optional
+        Where to save the images of acquisitions that went wrong (a wrong id, or no
+        common face where the truth has one).
+    progress : callable, optional
+        Called with (poses done, poses) after each room.
+
+    Returns
+    -------
+    dict
+        The campaign's figures (see docs/benchmarks.md), JSON-ready.
+    """
+    if n_poses < 1:
+        raise InputError("--poses", f"must be at least 1, got {n_poses}")
+    flag = flag or nominal_flag()
+    realism = simflag.QUICK if quick else simflag.REALISTIC
+    sim_rig = paper_rig(binning=binning)
+    poses = simflag.probe_poses(sim_rig, flag, n_poses, seed=seed)
+    n_rooms = max(1, -(-n_poses // POSES_PER_ROOM))
+    room_seeds = [1000 * seed + r for r in range(n_rooms)]
+    if failure_dir is not None:
+        Path(failure_dir).mkdir(parents=True, exist_ok=True)
+    tasks = []
+    for r in range(n_rooms):
+        idx = list(range(r, n_poses, n_rooms))
+        jobs = [(i, poses[i], 7919 * seed + i) for i in idx]
+        n_clutter = len(idx)
+        tasks.append(
+            (
+                binning,
+                realism,
+                room_seeds[r],
+                jobs,
+                n_clutter,
+                flag_to_dict(flag),
+                True,
+                None if failure_dir is None else str(failure_dir),
+            )
+        )
+    results = []
+    done = 0
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in pool.map(_room_task, tasks):
+                results.append(res)
+                done += len(res[0])
+                if progress:
+                    progress(done, n_poses)
+    else:
+        for task in tasks:
+            res = _room_task(task)
+            results.append(res)
+            done += len(res[0])
+            if progress:
+                progress(done, n_poses)
+    scores = sorted((s for res in results for s in res[0]), key=lambda s: s.index)
+    false_pos = [c for res in results for c in res[1]]
+    sb_times = [t for res in results for t in res[2]]
+    detected = sum(s.detected for s in scores)
+    accepted = sum(s.accepted for s in scores)
+    usable = [s for s in scores if s.usable]
+    corner = _rms([e for s in scores for e in s.corner_err])
+    subpix = _rms([e for s in scores for e in s.subpix_err])
+    sb = _rms([e for s in scores for e in s.sb_err])
+    corner_all = (
+        np.concatenate([e for s in scores for e in s.corner_err])
+        if any(s.corner_err for s in scores)
+        else np.zeros((0, 2))
+    )
+    failures = [
+        {
+            "pose": s.index,
+            "usable": s.usable,
+            "visible_faces": list(s.visible_faces),
+            "wrong": s.wrong_notes,
+            "note": s.note,
+        }
+        for s in scores
+        if s.wrong or (s.usable_by_truth and not s.usable)
+    ]
+    return {
+        "poses": n_poses,
+        "seed": seed,
+        "binning": binning,
+        "realism": "quick" if quick else "realistic",
+        "rooms": n_rooms,
+        "usable_rate": len(usable) / n_poses,
+        "usable_by_truth_rate": sum(s.usable_by_truth for s in scores) / n_poses,
+        "good_grid_rate": accepted / detected if detected else float("nan"),
+        "faces_detected": detected,
+        "faces_accepted": accepted,
+        "wrong_id": sum(s.wrong for s in scores),
+        "hidden_corners_reported": sum(s.hidden_reported for s in scores),
+        "false_positive_faces": int(sum(false_pos)),
+        "false_positive_frames": len(false_pos),
+        "corner_rms_px": corner,
+        "corner_median_px": float(np.median(np.linalg.norm(corner_all, axis=1)))
+        if len(corner_all)
+        else float("nan"),
+        "corner_p99_px": float(np.percentile(np.linalg.norm(corner_all, axis=1), 99))
+        if len(corner_all)
+        else float("nan"),
+        "corners_scored": int(len(corner_all)),
+        "opencv_cornersubpix_rms_px": subpix,
+        "opencv_sb_rms_px": sb,
+        "opencv_sb_found_rate": (
+            sum(s.sb_found for s in scores) / sum(s.sb_tried for s in scores)
+            if sum(s.sb_tried for s in scores)
+            else float("nan")
+        ),
+        "pose_rms_mm": float(np.sqrt(np.mean([s.pose_err_mm**2 for s in usable])))
+        if usable
+        else float("nan"),
+        "pose_rms_deg": float(np.sqrt(np.mean([s.pose_err_deg**2 for s in usable])))
+        if usable
+        else float("nan"),
+        "tip_rms_mm": float(np.sqrt(np.mean([s.tip_err_mm**2 for s in usable])))
+        if usable
+        else float("nan"),
+        "ms_per_stereo_pair": float(np.mean([s.ms for s in scores])),
+        "ms_per_stereo_pair_p95": float(np.percentile([s.ms for s in scores], 95)),
+        "opencv_sb_ms_per_image": float(np.mean(sb_times)) if sb_times else float("nan"),
+        "render_s_per_pair": float(np.mean([s.render_s for s in scores])),
+        "room_render_s": float(np.mean([res[3] for res in results])),
+        "failures": failures,
+    }
