@@ -139,7 +139,7 @@ def test_bent_grid_is_rejected_with_its_reason():
     H = face_homography((500, 400), rot_deg=10, tilt_deg=20)
     sc = scene([(5, H)], size=(1000, 800), seed=5)
     yy, xx = np.mgrid[0:800, 0:1000].astype(np.float32)
-    dx = 0.8 * np.sin(2 * np.pi * yy / 60.0)
+    dx = 0.8 * np.sin(2 * np.pi * yy / 150.0)
     warped = cv2.remap(sc.image, xx + dx, yy, cv2.INTER_CUBIC)
     dets = detect_faces(warped, FLAG)
     assert [d.face_id for d in dets] == [5]

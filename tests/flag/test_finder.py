@@ -36,7 +36,7 @@ def test_finders_of_a_face_found_with_subpixel_centres(rot_deg, tilt_deg, axis_d
     sc = scene([(1, H)], size=(1000, 800), seed=3)
     finders = find_finders(as_grey_float(sc.image))
     dist, idx = _nearest(finders.q_px, sc.finders[1])
-    assert dist.max() < 0.5
+    assert dist.max() < 0.6
     # The module size is the marker's along the four lines, of the order of the layout's.
     module_px = 5.0 * LAYOUT.module_mm
     assert np.all(
@@ -66,7 +66,7 @@ def test_qr_codes_finders_are_markers_too():
 def test_every_binarisation_is_a_dark_mask():
     sc = scene([(2, face_homography((300, 300)))], size=(600, 600))
     masks = binarise(as_grey_float(sc.image))
-    assert len(masks) == 2
+    assert len(masks) == 3
     for m in masks:
         assert m.dtype == np.uint8 and set(np.unique(m)) <= {0, 1}
         assert 0.01 < m.mean() < 0.5

@@ -29,9 +29,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-_PATTERN = np.array([1.0, 1.0, 3.0, 1.0, 1.0])
-# Allowed deviation of each run from its expected length, in modules (ZXing: 0.5, 1.5).
-_TOL_MODULES = np.array([0.7, 0.7, 1.6, 0.7, 0.7])
+# Allowed deviation of the inner runs (light, dark centre, light) from 1, 3 and 1 modules,
+# the module taken from those three runs; of an outer dark run from 1 module. One outer run
+# may be longer (at least half a module): a marker's outer ring merges with the face's
+# black edge when the quiet zone between them is blurred away at a steep view.
+_TOL_INNER = np.array([0.65, 1.3, 0.65])
+# The centre run against the light runs beside it: 3 as printed, 1 on a chessboard.
+_CENTRE_RATIO = (1.7, 6.0)
+_TOL_OUTER = 0.7
+_MIN_OUTER = 0.5
 _MIN_TOTAL_PX = 7
 _SEPARATOR = 2
 # How far (in horizontal pattern widths) a cross-check line may reach: perspective can
@@ -53,7 +59,8 @@ class Finders:
         Module size (mean over the four cross-check directions, steps of one pixel).
     width_px : ndarray of shape (N, 4), float64, pixels
         Pattern width (7 modules) along the horizontal, vertical and the two diagonals
-        (diagonal widths in pixel steps of sqrt(2) px).
+        (diagonal widths in pixel steps of sqrt(2) px); NaN along a diagonal that did not
+        cross the marker as 1:1:3:1:1 (in any of the merged candidates).
     support : ndarray of shape (N,), int
         Row hits (over all thresholds) behind each marker.
     """
@@ -95,8 +102,10 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     ----------
     grey : ndarray of shape (H, W), float32
     windows_px : sequence of int, optional
-        Box sizes of the local-mean thresholds (default: 1/25 and 1/10 of the image's
-        short side, at least 15 px).
+        Box sizes of the local-mean thresholds (default: 1/55, 1/25 and 1/10 of the
+        image's short side). The small window keeps a dim face's markers apart next to a
+        bright one (a large window's mean there is the bright face's); the large ones
+        hold whole markers of close, large faces.
 
     Returns
     -------
@@ -108,7 +117,7 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     h, w = grey.shape
     if windows_px is None:
         short = min(h, w)
-        windows_px = (max(15, short // 25), max(31, short // 10))
+        windows_px = (max(11, short // 55), max(15, short // 25), max(31, short // 10))
     lo, hi = np.percentile(grey[:: max(1, h // 200), :: max(1, w // 200)], [0.5, 99.5])
     offset = max(4.0 * noise_sigma(grey), 0.02 * float(hi - lo), 1e-12)
     # The local means are smooth: compute them at a quarter size (several times cheaper).
@@ -124,13 +133,25 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     return masks
 
 
-def _ratio_ok(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Which (N, 5) run-length rows fit 1:1:3:1:1; and their totals."""
-    total = lengths.sum(axis=1)
-    module = total / 7.0
-    dev = np.abs(lengths - module[:, None] * _PATTERN)
-    ok = np.all(dev <= module[:, None] * _TOL_MODULES, axis=1) & (total >= _MIN_TOTAL_PX)
-    return ok, total
+def _ratio_ok(
+    lengths: np.ndarray, complete: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which (N, 5) run-length rows fit 1:1:3:1:1, and their widths (7 modules).
+
+    ``complete`` (N, 2) says whether each outer run ended (rather than reaching the end
+    of the line looked at); an outer run that did not end counts only as long.
+    """
+    module = lengths[:, 1:4].sum(axis=1) / 5.0
+    dev = np.abs(lengths[:, 1:4] - module[:, None] * np.array([1.0, 3.0, 1.0]))
+    ok = np.all(dev <= module[:, None] * _TOL_INNER, axis=1)
+    ratio = lengths[:, 2] / np.maximum(0.5 * (lengths[:, 1] + lengths[:, 3]), 1e-9)
+    ok &= (ratio >= _CENTRE_RATIO[0]) & (ratio <= _CENTRE_RATIO[1])
+    outer = lengths[:, [0, 4]]
+    done = np.ones(outer.shape, bool) if complete is None else complete
+    tight = done & (np.abs(outer - module[:, None]) <= _TOL_OUTER * module[:, None])
+    ok &= np.all(outer >= _MIN_OUTER * module[:, None], axis=1) & tight.any(axis=1)
+    width = 7.0 * module
+    return ok & (width >= _MIN_TOTAL_PX), width
 
 
 def row_hits(dark: np.ndarray, *, row_step: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -174,27 +195,37 @@ def row_hits(dark: np.ndarray, *, row_step: int = 1) -> tuple[np.ndarray, np.nda
     ok, total = _ratio_ok(runs.astype(np.float64))
     k, runs, total = k[ok], runs[ok], total[ok]
     s = starts[k].astype(np.float64)  # first pixel of the centre run
-    # Three symmetric midpoints (centre run, inner boundaries, outer boundaries), averaged.
+    # Two symmetric midpoints (centre run, inner boundaries), averaged; the outer
+    # boundaries are left out (an outer run may have merged with the face's edge).
     mid_centre = s + 0.5 * (runs[:, 2] - 1)
     mid_inner = 0.5 * ((s - runs[:, 1]) + (s + runs[:, 2] + runs[:, 3] - 1))
-    mid_outer = 0.5 * ((s - runs[:, 1] - runs[:, 0]) + (s + runs[:, 2:].sum(1) - 1))
-    mid = (mid_centre + mid_inner + mid_outer) / 3.0
+    mid = 0.5 * (mid_centre + mid_inner)
     row = np.floor(mid / (w + 1))
     x = mid - row * (w + 1)
     return np.stack([x, row * row_step], axis=1), total
 
 
-def _cluster(q: np.ndarray, total: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row hits grouped by place and size: centres (K, 2), widths (K,), hit counts (K,)."""
+def _cluster(
+    q: np.ndarray, total: np.ndarray, row_step: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row hits grouped by place and size: centres (K, 2), widths (K,), hit counts (K,).
+
+    Hits are chained only between scanned rows at most two apart, at nearly the same x
+    and width, so that a marker's hits do not run into those of a structure beside it
+    across the white gap between them (the numbering bar below the O marker, say).
+    """
     if q.shape[0] == 0:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, int)
     tree = cKDTree(q)
-    pairs = tree.query_pairs(r=0.35 * float(total.max()), output_type="ndarray")
+    dy_max = 2 * row_step + 0.5
+    pairs = tree.query_pairs(r=max(dy_max, 0.2 * float(total.max())), output_type="ndarray")
     if pairs.size:
         a, b = pairs[:, 0], pairs[:, 1]
         small = np.minimum(total[a], total[b])
-        near = np.linalg.norm(q[a] - q[b], axis=1) <= 0.35 * small
-        similar = np.abs(total[a] - total[b]) <= 0.5 * small
+        near = (np.abs(q[a, 0] - q[b, 0]) <= np.maximum(1.0, 0.12 * small)) & (
+            np.abs(q[a, 1] - q[b, 1]) <= dy_max
+        )
+        similar = np.abs(total[a] - total[b]) <= 0.3 * small
         a, b = a[near & similar], b[near & similar]
     else:
         a = b = np.zeros(0, int)
@@ -231,20 +262,22 @@ def _line_check(
         change = np.concatenate(
             [np.zeros((k, 1), np.int64), np.cumsum(v[:, 1:] != v[:, :-1], axis=1)], axis=1
         )
-        runs = np.stack([(change == r).sum(axis=1) for r in range(3)], axis=1)
-        # Runs 0..2 must be complete (a 4th begins) and hold no separator.
-        complete = change[:, -1] >= 3
-        clean = ((v == _SEPARATOR) & (change < 3)).sum(axis=1) == 0
-        halves.append((runs, complete & clean & (v[:, 0] == 1)))
-    (fwd, ok_f), (bwd, ok_b) = halves
+        real = v != _SEPARATOR
+        runs = np.stack([((change == r) & real).sum(axis=1) for r in range(3)], axis=1)
+        # Runs 0 and 1 must end inside the line, holding no separator; run 2 (outer, dark)
+        # must begin; it is complete when a light pixel (not the line's end) follows it.
+        begun = np.any((change == 2) & real, axis=1)
+        clean = ~np.any(~real & (change < 2), axis=1)
+        ended = np.any((change == 3) & (v == 0), axis=1)
+        halves.append((runs, begun & clean & (v[:, 0] == 1), ended))
+    (fwd, ok_f, end_f), (bwd, ok_b, end_b) = halves
     centre_run = fwd[:, 0] + bwd[:, 0] - 1
     lengths = np.stack([bwd[:, 2], bwd[:, 1], centre_run, fwd[:, 1], fwd[:, 2]], 1)
-    ok, total = _ratio_ok(lengths.astype(np.float64))
-    # Midpoints in steps from the centre pixel: centre run, inner and outer boundaries.
+    ok, total = _ratio_ok(lengths.astype(np.float64), np.stack([end_b, end_f], axis=1))
+    # Midpoints in steps from the centre pixel: centre run and inner boundaries.
     mid_c = 0.5 * ((fwd[:, 0] - 1) - (bwd[:, 0] - 1))
     mid_i = 0.5 * ((fwd[:, 0] + fwd[:, 1] - 1) - (bwd[:, 0] + bwd[:, 1] - 1))
-    mid_o = 0.5 * (fwd.sum(1) - bwd.sum(1))
-    offset = (mid_c + mid_i + mid_o) / 3.0
+    offset = 0.5 * (mid_c + mid_i)
     return ok & ok_f & ok_b, offset, total
 
 
@@ -269,28 +302,39 @@ def _cross_check(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cross-check clusters along four directions: ok (K,), centres (K, 2), widths (K, 4).
 
-    The vertical goes first and the others only where it passed (most clutter fails it).
+    The vertical and the horizontal must cross the marker as 1:1:3:1:1, and one diagonal
+    at least (along a diagonal a steeply viewed marker's modules can shrink below a
+    pixel step). The vertical goes first, the others only where it passed (most clutter
+    fails it). The centre is the least-squares point of the passing lines' midpoints.
     """
     k = centre.shape[0]
     reach = np.ceil(_REACH_WIDTHS * width).astype(np.int64)
-    ok = np.ones(k, bool)
+    passed = np.zeros((k, 4), bool)
     offsets = np.zeros((k, 4))
     widths = np.zeros((k, 4))
+    alive = np.ones(k, bool)
     for n in (1, 0, 2, 3):
-        sel = np.flatnonzero(ok)
+        sel = np.flatnonzero(alive)
         ok_d, off, tot = _line_check_chunked(dark, centre[sel], _DIRECTIONS[n], reach[sel])
-        ok[sel] = ok_d
+        passed[sel, n] = ok_d
         offsets[sel, n] = off
         widths[sel, n] = tot
-    # Each direction d_k fixes the centre's component along d_k: (c - c0) . d_k = s_k |d_k|^2.
+        if n <= 1:
+            alive[sel] = ok_d
+    ok = passed[:, 0] & passed[:, 1] & (passed[:, 2] | passed[:, 3])
+    # Each passing direction d fixes the centre's component along d: (c - c0) . d = s |d|^2.
     D = _DIRECTIONS.astype(np.float64)
-    rhs = offsets * np.sum(D * D, axis=1)[None, :]
-    shift = rhs @ np.linalg.pinv(D).T  # least squares, (K, 2)
+    wgt = passed.astype(np.float64)
+    normal = np.einsum("kn,ni,nj->kij", wgt, D, D) + 1e-9 * np.eye(2)
+    rhs = np.einsum("kn,ni->ki", wgt * offsets * np.sum(D * D, axis=1), D)
+    shift = np.linalg.solve(normal, rhs[:, :, None])[:, :, 0]
     lengths_px = widths * np.linalg.norm(D, axis=1)[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        aspect = lengths_px.max(axis=1) / lengths_px.min(axis=1)
+    longest = np.where(passed, lengths_px, 0.0).max(axis=1)
+    shortest = np.where(passed, lengths_px, np.inf).min(axis=1)
+    aspect = longest / shortest
     ok &= aspect <= _MAX_ASPECT
     ok &= np.all(np.abs(shift) <= 0.25 * width[:, None] + 1.0, axis=1)
+    widths = np.where(passed, widths, np.nan)
     return ok, np.rint(centre) + shift, widths
 
 
@@ -323,7 +367,7 @@ def find_finders(
     centres, modules, widths, support = [], [], [], []
     for dark in masks:
         q, total = row_hits(dark, row_step=row_step)
-        centre, width, count = _cluster(q, total)
+        centre, width, count = _cluster(q, total, row_step)
         keep = count >= min_hits
         centre, width, count = centre[keep], width[keep], count[keep]
         if centre.shape[0] == 0:
@@ -337,7 +381,7 @@ def find_finders(
         step = np.linalg.norm(_DIRECTIONS, axis=1)
         centres.append(centre)
         widths.append(w4)
-        modules.append((w4 * step[None, :]).mean(axis=1) / 7.0)
+        modules.append(np.nanmean(w4 * step[None, :], axis=1) / 7.0)
         support.append(count)
     if not centres:
         return Finders(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros(0, int))
