@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "probe",
     "session",
     "flag",
+    "track",
     "bench",
 )
 """Modules of ``probescan.cli`` that register subcommands, in the order of ``--help``."""
