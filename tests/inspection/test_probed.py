@@ -107,6 +107,12 @@ def test_icp_aligns_a_mesh_to_points_with_outliers():
     assert angle < 1e-4 and dist < 3e-3
     assert 0.007 < al.rms_mm < 0.013
     assert np.count_nonzero(~al.inliers) >= 20
+    assert al.translation_std_mm < 0.002
+    # two faces that share a direction leave the box free to slide along it: it shows
+    two = pts[(np.abs(pts[:, 0]) > 29.99) | (np.abs(pts[:, 2]) > 14.99)]
+    two = two[np.abs(two[:, 1]) < 19.0]  # none from the faces across y
+    with pytest.raises(EstimationError, match="do not fix the mesh's pose"):
+        align_mesh(box, T_true.apply(two) + rng.normal(0, 0.01, two.shape), T_init=T_true)
     # points on the top face only: the box slides along it
     flat = rng.uniform(-20, 20, (200, 3))
     flat[:, 2] = 15.0

@@ -261,8 +261,17 @@ class MeshIndex:
         sign[sign == 0] = 1.0
         return foot, face, sign * np.sqrt(d2[rows, best])
 
+    def nearest_face(self, p_mesh: np.ndarray) -> np.ndarray:
+        """The triangle (N,) of the nearest seed of each point: cheap, near the true one."""
+        _, seed = self._tree.query(p_mesh, k=1)
+        return self._seed_face[seed]
+
     def face_normals(self, face: np.ndarray) -> np.ndarray:
         return self._normals[face]
+
+    def plane_distance(self, p_mesh: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """Signed distances (N,) of points to the planes of their triangles."""
+        return np.einsum("ij,ij->i", p_mesh - self._tri[face, 0], self._normals[face])
 
 
 @dataclass(frozen=True, eq=False)
@@ -335,6 +344,9 @@ class MeshAlignment:
     rms_mm : float
         RMS of the inliers' residuals.
     n_iterations : int
+    cov_rt : ndarray of shape (6, 6)
+        First-order covariance of the last step's small motion (rotation in rad about the
+        points' centre, then translation in mm, mesh frame), from the residual variance.
     """
 
     T_world_mesh: RigidTransform
@@ -342,6 +354,13 @@ class MeshAlignment:
     inliers: np.ndarray
     rms_mm: float
     n_iterations: int
+    cov_rt: np.ndarray
+
+    @property
+    def translation_std_mm(self) -> float:
+        """Standard deviation of the translation along its worst direction, mm: large when
+        the points leave the mesh free to slide (faces that share a direction)."""
+        return float(np.sqrt(np.linalg.eigvalsh(self.cov_rt[3:, 3:])[-1]))
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -355,15 +374,16 @@ def align_mesh(
     T_init: RigidTransform | None = None,
     max_iterations: int = 50,
     tolerance_mm: float = 1e-6,
-    max_points: int = 20000,
+    max_points: int = 5000,
     rng: int = 0,
 ) -> MeshAlignment:
     """``T_world_mesh`` that best fits the mesh to points, by point-to-plane ICP.
 
-    Each iteration pairs every point with its closest point on the mesh, leaves out points
-    farther than 3 robust sigmas (1.4826 MAD) of the signed distances, and solves the
-    linearised point-to-plane least squares for a small motion; it stops when the motion
-    moves no point by more than ``tolerance_mm``.
+    Each iteration pairs every point with the plane of the triangle nearest to it (through
+    a k-d tree of points seeded on the surface), leaves out points farther than 3 robust
+    sigmas (1.4826 MAD) of the signed distances, and solves the linearised point-to-plane
+    least squares for a small motion; it stops when the motion moves no point by more than
+    ``tolerance_mm``. The residuals reported are exact point-to-mesh distances.
 
     Parameters
     ----------
@@ -401,14 +421,17 @@ def align_mesh(
     keep = np.ones(p.shape[0], dtype=bool)
     extent = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
     n_iterations = 0
+    cov = np.full((6, 6), np.nan)
     for n_iterations in range(1, max_iterations + 1):  # noqa: B007 (reported)
         q = T_mesh_world.apply(p)
-        foot, face, d = index.closest(q)
+        face = index.nearest_face(q)
+        d = index.plane_distance(q, face)
         sigma = 1.4826 * float(np.median(np.abs(d - np.median(d))))
         keep = np.abs(d - np.median(d)) <= max(3.0 * sigma, 1e-9)
         n = index.face_normals(face)[keep]
-        qk = q[keep]
-        r = np.einsum("ij,ij->i", qk - foot[keep], n)
+        centre = q[keep].mean(axis=0)  # turn about the points' centre: better conditioned
+        qk = q[keep] - centre
+        r = d[keep]
         A = np.hstack([np.cross(qk, n), n])
         s = np.linalg.svd(A, compute_uv=False)
         if s[-1] <= 1e-9 * s[0]:
@@ -417,18 +440,21 @@ def align_mesh(
                 f"number {s[0] / max(s[-1], 1e-300):.2g}); use points on several faces"
             )
         x = np.linalg.lstsq(A, -r, rcond=None)[0]
-        step = RigidTransform.from_rt(x, "mesh", "mesh")
+        res = A @ x + r
+        cov = float(res @ res) / max(len(r) - 6, 1) * np.linalg.inv(A.T @ A)
+        turn = RigidTransform.from_rt(x, "mesh", "mesh")
+        step = RigidTransform(turn.R, centre - turn.R @ centre + turn.t, "mesh", "mesh")
         T_mesh_world = step @ T_mesh_world
         if np.linalg.norm(x[:3]) * extent + np.linalg.norm(x[3:]) < tolerance_mm:
             break
-    q = T_mesh_world.apply(p)
-    _, _, d = index.closest(q)
+    _, _, d = index.closest(T_mesh_world.apply(p))
     return MeshAlignment(
         T_world_mesh=T_mesh_world.inverse(),
         residuals_mm=_frozen(d),
         inliers=_frozen(keep),
         rms_mm=float(np.sqrt(np.mean(d[keep] ** 2))),
         n_iterations=n_iterations,
+        cov_rt=_frozen(cov),
     )
 
 

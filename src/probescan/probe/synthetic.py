@@ -199,3 +199,41 @@ def plane_cloud(
         + (r * np.sin(a))[:, None] * v
         + h[:, None] * n
     )
+
+
+def pose_with_tip_at(
+    p_tip_world: np.ndarray,
+    p_tip_flag: np.ndarray,
+    axis_world: np.ndarray,
+    spin_rad: float = 0.0,
+) -> RigidTransform:
+    """The flag pose that puts the tip at a point, the flag's z axis along a direction.
+
+    Parameters
+    ----------
+    p_tip_world : ndarray of shape (3,), mm
+        Where the tip touches.
+    p_tip_flag : ndarray of shape (3,), mm
+        The tip in the flag frame.
+    axis_world : ndarray of shape (3,)
+        Direction of the flag's z axis (out of its top face) in the world; for a stylus on
+        the z axis below the flag, the direction from the tip towards the flag.
+    spin_rad : float
+        Turn of the flag about that axis.
+
+    Returns
+    -------
+    RigidTransform
+        ``T_world_flag``.
+    """
+    z = np.asarray(axis_world, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(ref, z)
+    x /= np.linalg.norm(x)
+    R = (
+        np.stack([x, np.cross(z, x), z], axis=1)
+        @ Rotation.from_rotvec([0, 0, spin_rad]).as_matrix()
+    )
+    t = np.asarray(p_tip_world, dtype=np.float64) - R @ np.asarray(p_tip_flag, dtype=np.float64)
+    return RigidTransform(R, t, "world", "flag")
