@@ -14,9 +14,10 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
-``ms_per_stereo_pair`` times our detection of both images and the tracking, not the
-rendering. False positives are counted on as many further frames of the rooms with no
-probe in them.
+``ms_per_stereo_pair`` times our detection of both images and the tracking (wall clock),
+not the rendering; ``cpu_ms_per_stereo_pair`` is the CPU time of the same (all threads),
+which a machine shared with other jobs inflates less. False positives are counted on as
+many further frames of the rooms with no probe in them.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ class _PoseScore:
     pose_err_deg: float = float("nan")
     tip_err_mm: float = float("nan")
     ms: float = 0.0
+    cpu_ms: float = 0.0
     render_s: float = 0.0
     visible_faces: tuple[int, int] = (0, 0)
     usable_by_truth: bool = False
@@ -132,7 +134,7 @@ def _score_pose(
     score = _PoseScore(index)
     grid = view.grid_ij
     detections = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for which in (0, 1):
         detections.append(detect_faces(view.image(which), flag))
     try:
@@ -141,6 +143,7 @@ def _score_pose(
         tracking = None
         score.note = str(exc)
     score.ms = 1000.0 * (time.perf_counter() - t0)
+    score.cpu_ms = 1000.0 * (time.process_time() - c0)
     visible = [
         {view.face_ids[k] for k in range(7) if view.visible[c, k].sum() >= 12} for c in (0, 1)
     ]
@@ -390,6 +393,7 @@ def run_tracking_bench(
         else float("nan"),
         "ms_per_stereo_pair": float(np.mean([s.ms for s in scores])),
         "ms_per_stereo_pair_p95": float(np.percentile([s.ms for s in scores], 95)),
+        "cpu_ms_per_stereo_pair": float(np.mean([s.cpu_ms for s in scores])),
         "opencv_sb_ms_per_image": float(np.mean(sb_times)) if sb_times else float("nan"),
         "render_s_per_pair": float(np.mean([s.render_s for s in scores])),
         "room_render_s": float(np.mean([res[3] for res in results])),
