@@ -147,8 +147,41 @@ def test_complementary_bit_removes_jumps_at_period_edges():
     assert jumps[0] == 0
     assert jumps[1] > 200  # period-sized errors along the fringe edges
     # away from the edges both decodings agree: the jumps are the only difference
-    same = corrected.valid & uncorrected.valid & (np.abs(uncorrected.u - x) < 4)
+    # (on the projector: beyond its edge neither decoding means anything)
+    same = corrected.valid & uncorrected.valid & inside & (np.abs(uncorrected.u - x) < 4)
     assert np.allclose(corrected.u[same], uncorrected.u[same])
+
+
+def test_complementary_code_tolerates_one_weak_bit_only_where_it_does_not_matter():
+    """A pixel on one Gray stripe edge has one weak bit; either decision of it gives the
+    same fringe order. A weak bit anywhere else could move the order: refused."""
+    # a linear, dim projector: blurred stripe edges cross the white/black midpoint
+    images, x, y = _camera(DEFAULT, gamma=1.0, gain=60.0, blur_px=2.0, noise=2.0, seed=6)
+    maps = decode(images, DEFAULT)
+    inside = _inside(DEFAULT, x, y, 3.0)
+    ok = maps.valid & inside
+    # blurred stripe edges: many valid pixels have a bit below the contrast limit ...
+    assert np.count_nonzero(ok & (maps.bit_contrast < 5)) > 0.02 * np.count_nonzero(ok)
+    # ... and not one of them has a fringe-order error (16 px; phase noise < 0.5 px)
+    assert ok.sum() == np.count_nonzero(inside)
+    assert np.abs(maps.u - x)[ok].max() < 1.0 and np.abs(maps.v - y)[ok].max() < 1.0
+    # a coarse column bit made useless (frame = threshold) in a patch: its decision is
+    # arbitrary there. Either decision gives the same order only within a quarter
+    # period (4 px) of that bit's own edges (u = 64 and 192 for bit 1 of 5): elsewhere
+    # the pixels must be refused
+    code = DEFAULT.code("columns")
+    white, black = images[DEFAULT.index_of("white")], images[DEFAULT.index_of("black")]
+    threshold = ((white.astype(np.int32) + black) >> 1).astype(np.uint8)
+    damaged = list(images)
+    patch = np.s_[100:220, 100:340]
+    frame = damaged[code.gray[1]].copy()
+    frame[patch] = threshold[patch]
+    damaged[code.gray[1]] = frame
+    hurt = decode(damaged, DEFAULT)
+    kept = hurt.valid[patch] & inside[patch]
+    near_edge = np.minimum(np.abs(x[patch] - 63.5), np.abs(x[patch] - 191.5)) < 4.5  # phase noise
+    assert kept.any() and not (kept & ~near_edge).any()
+    assert np.abs(hurt.u[patch] - x[patch])[kept].max() < 1.0
 
 
 def test_degraded_camera_gray_code_is_integer_exact():

@@ -62,7 +62,8 @@ def test_reconstruct_recovers_the_plane(sim, plane_views, mode):
     assert result.warnings == ()
     assert sum(result.removed.values()) == result.n_matches - len(result.cloud)
     assert result.cloud.quality.min() > 0.5  # full modulation, no residual
-    assert set(result.timings_s) == {"matching", "epipolar", "triangulating", "filtering"}
+    steps = {"matching", "epipolar", "triangulating", "filtering"}
+    assert set(result.timings_s) == steps | ({"smoothing"} if mode == "two-direction" else set())
 
 
 def test_reconstruct_keeps_only_true_points_of_a_disc_before_a_wall(sim):
@@ -157,14 +158,18 @@ def test_wrong_matches_are_removed_as_outliers(sim, plane_views):
         size = 1 if k % 2 else 3  # lone pixels and 3 x 3 spots
         u[r : r + size, c : c + size] += 16.0
     bad = dataclasses.replace(left, u=u)
-    result = reconstruct(bad, right, sim.stereo)
+    # the raw maps (no smoothing) reach the outlier filters with the wrong values
+    result = reconstruct(bad, right, sim.stereo, smoothing_window_px=1)
     assert np.abs(plane_distance_mm(result.cloud.p)).max() < 1e-3
     assert result.removed["isolated"] + result.removed["small_clusters"] > 1000
     # without the neighbour filters the wrong points stay
-    raw = reconstruct(bad, right, sim.stereo, neighbour_filter="none")
+    raw = reconstruct(bad, right, sim.stereo, neighbour_filter="none", smoothing_window_px=1)
     assert np.abs(plane_distance_mm(raw.cloud.p)).max() > 1.0
-    tree = reconstruct(bad, right, sim.stereo, neighbour_filter="kdtree")
+    tree = reconstruct(bad, right, sim.stereo, neighbour_filter="kdtree", smoothing_window_px=1)
     assert np.abs(plane_distance_mm(tree.cloud.p)).max() < 1e-3
+    # the smoothing drops every window holding a jump: the wrong pixels never match
+    smoothed = reconstruct(bad, right, sim.stereo, neighbour_filter="none")
+    assert np.abs(plane_distance_mm(smoothed.cloud.p)).max() < 1e-3
 
 
 # ----------------------------------------------------------------------------- triangulation
@@ -247,3 +252,23 @@ def test_grid_outliers_follow_the_sampling():
     isolated, small = grid_outliers(p, grid, (rows, cols), min_cluster_points=50)
     assert isolated[spike] and small[island].all()
     assert np.count_nonzero(isolated | small) == 17
+
+
+def test_smoothing_divides_the_point_noise_by_three(sim):
+    """Phase noise of 0.03 projector px in both maps: the 7 x 7 quadratic smoothing
+    takes the plane's point noise down about threefold, without a bias."""
+    left, right = synthetic_views(sim)
+    rng = np.random.default_rng(3)
+
+    def noisy(maps):
+        u = maps.u + rng.normal(0, 0.03, maps.u.shape).astype(np.float32)
+        v = maps.v + rng.normal(0, 0.03, maps.v.shape).astype(np.float32)
+        return dataclasses.replace(maps, u=u, v=v)
+
+    left, right = noisy(left), noisy(right)
+    raw = plane_distance_mm(reconstruct(left, right, sim.stereo, smoothing_window_px=1).cloud.p)
+    smooth = plane_distance_mm(reconstruct(left, right, sim.stereo).cloud.p)
+    assert smooth.size > 0.95 * raw.size
+    ratio = np.std(smooth) / np.std(raw)
+    assert 0.28 < ratio < 0.4
+    assert abs(np.mean(smooth)) < 0.1 * np.std(smooth)

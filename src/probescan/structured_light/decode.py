@@ -23,6 +23,7 @@ import numpy as np
 from probescan.errors import InputError
 from probescan.structured_light.fringes import (
     gray_stripes,
+    order_ignores_bit,
     phase_mean_threshold,
     unwrap,
     wrapped_phase,
@@ -151,9 +152,14 @@ def decode(
                 threshold = midpoint
                 if threshold is None:
                     threshold = phase_mean_threshold(images, sequence, code, dtype)
-            stripe, pair, thr = gray_stripes(images, code, threshold)
+            stripe, pair, thr, second, weakest = gray_stripes(images, code, threshold)
             pair_min = _smallest([a for a in (pair_min, pair) if a is not None])
             thr_min = _smallest([a for a in (thr_min, thr) if a is not None])
+            if code.complementary and second is not None:
+                valid &= _order_known(code, stripe, wrapped, pair, thr, second, weakest,
+                                      min_bit_contrast * scale, full)  # fmt: skip
+            else:
+                valid &= _bits_pass(pair, thr, min_bit_contrast * scale, full)
             stripes = math.ceil(code.extent_px / code.stripe_px - 1e-9)
             if stripes < 2**code.bits:
                 valid &= stripe < stripes
@@ -163,11 +169,6 @@ def decode(
             valid &= coord < np.float32(code.extent_px - 0.5)
         coords[direction] = coord
 
-    # integer contrasts: c >= t exactly when c >= ceil(t); 2 c >= t when c >= ceil(t / 2)
-    if pair_min is not None:
-        valid &= pair_min >= _level(math.ceil(min_bit_contrast * scale), full)
-    if thr_min is not None:
-        valid &= thr_min >= _level(math.ceil(min_bit_contrast * scale / 2.0), full)
     saturated = saturated_phase.copy()
     if white is not None:
         saturated |= white >= full
@@ -245,6 +246,35 @@ def _bit_contrast(pair_min: np.ndarray | None, thr_min: np.ndarray | None) -> np
         doubled = thr_min.astype(np.float32) * np.float32(2.0)
         contrast = doubled if contrast is None else np.minimum(contrast, doubled)
     return contrast
+
+
+def _order_known(
+    code, stripe, wrapped, pair, thr, second, weakest, limit: float, full: int
+) -> np.ndarray:
+    """Complementary codes: every bit passes the contrast test, or all but the weakest
+    do and deciding that one the other way leaves the fringe order unchanged (a pixel
+    on that bit's stripe edge, :func:`~.fringes.order_ignores_bit`)."""
+    ok = _bits_pass(pair, thr, limit, full)
+    doubt = np.flatnonzero(~ok & (second >= np.float32(limit)))
+    if doubt.size:
+        ok.ravel()[doubt] = order_ignores_bit(
+            code, stripe.ravel()[doubt], wrapped.ravel()[doubt], weakest.ravel()[doubt]
+        )
+    return ok
+
+
+def _bits_pass(
+    pair: np.ndarray | None, thr: np.ndarray | None, limit: float, full: int
+) -> np.ndarray | bool:
+    """Every bit's contrast at least ``limit`` (pairs ``|I - I_inv|``, thresholded bits
+    ``2 |I - t|``). Integer contrasts: c >= t exactly when c >= ceil(t); 2 c >= t when
+    c >= ceil(t / 2)."""
+    ok: np.ndarray | bool = True
+    if pair is not None:
+        ok = ok & (pair >= _level(math.ceil(limit), full))
+    if thr is not None:
+        ok = ok & (thr >= _level(math.ceil(limit / 2.0), full))
+    return ok
 
 
 def _level(value: int, full: int) -> int:

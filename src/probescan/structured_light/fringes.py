@@ -80,12 +80,17 @@ def phase_mean_threshold(
 
 def gray_stripes(
     images: list[np.ndarray], code: DirectionCode, threshold: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """Stripe index of one direction's Gray code and its smallest bit contrasts.
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """Stripe index of one direction's Gray code and its bit contrasts.
 
     Returns the stripe index (uint8 or uint16), the smallest ``|I - I_inverse|`` over
-    the bits with an inverse frame and the smallest ``|I - threshold|`` over the others
-    (image dtype, ``None`` where no bit is of that kind).
+    the bits with an inverse frame, the smallest ``|I - threshold|`` over the others
+    (image dtype, ``None`` where no bit is of that kind), the second smallest bit
+    contrast in the units of :attr:`DecodedMaps.bit_contrast` (pairs as they are,
+    thresholded bits doubled; float32; ``None`` for a single bit) and the binary weight
+    of the bit with the smallest contrast (uint16; ``None`` for a single bit). With a
+    complementary code one ambiguous bit may leave the fringe order known (see
+    :func:`order_ignores_bit`).
 
     Bits are decided as 0/255 masks; the Gray-to-binary conversion is a running XOR of
     the masks, and the binary bits are packed into a low and a high byte with byte-wide
@@ -97,6 +102,8 @@ def gray_stripes(
     binary = np.zeros(shape, np.uint8)
     scratch = np.empty(shape, np.uint8)
     pair_min = thr_min = None
+    first = second = None  # the two smallest contrasts over all bits, float32
+    weakest = np.zeros(shape, np.uint16)  # weight of the bit with the smallest contrast
     for k, (index, inverse) in enumerate(zip(code.gray, code.gray_inverse, strict=True)):
         image = images[index]
         reference = images[inverse] if inverse is not None else threshold
@@ -111,12 +118,62 @@ def gray_stripes(
         diff = cv2.absdiff(image, reference)
         if inverse is not None:
             pair_min = diff if pair_min is None else cv2.min(pair_min, diff, dst=pair_min)
+            contrast = diff.astype(np.float32)
         else:
             thr_min = diff if thr_min is None else cv2.min(thr_min, diff, dst=thr_min)
+            contrast = cv2.multiply(diff, 2.0, dtype=cv2.CV_32F)
+        bit_weight = 1 << (code.bits - 1 - k)
+        if first is None:
+            first = contrast
+            weakest[...] = bit_weight
+        else:
+            upper = cv2.max(first, contrast)
+            second = upper if second is None else cv2.min(second, upper, dst=second)
+            weakest[contrast < first] = bit_weight
+            first = cv2.min(first, contrast, dst=first)
+    if second is None:
+        weakest = None
     if high is None:
-        return low, pair_min, thr_min
+        return low, pair_min, thr_min, second, weakest
     stripe = cv2.merge([low, high]).view(np.uint16).reshape(shape)  # little-endian bytes
-    return stripe, pair_min, thr_min
+    return stripe, pair_min, thr_min, second, weakest
+
+
+def fringe_order(code: DirectionCode, stripe: np.ndarray | None, wrapped: np.ndarray) -> np.ndarray:
+    """Fringe order ``K`` (int32, same shape) from the stripe index and the wrapped phase
+    (the complementary rule for half-period stripes; 0 without a Gray code)."""
+    if stripe is None:
+        return np.zeros(wrapped.shape, np.int32)
+    if not code.complementary:
+        return stripe
+    # Zhang et al. 2012: the half-period code is right near the period's edges,
+    # where the period code (its leading bits) may be off by one.
+    # With the odd half-period: fine = coarse + 1 = (stripe + 1) >> 1.
+    stripe = stripe.astype(np.int32)
+    odd = stripe & 1
+    order = stripe >> 1
+    order += odd * (wrapped <= np.float32(-math.pi / 2))
+    order -= (1 - odd) * (wrapped >= np.float32(math.pi / 2))
+    return order
+
+
+def order_ignores_bit(
+    code: DirectionCode, stripe: np.ndarray, wrapped: np.ndarray, weight: np.ndarray
+) -> np.ndarray:
+    """Whether the fringe order stays the same with the Gray bit of binary ``weight``
+    decided the other way (1-D arrays of the pixels in question; bool).
+
+    Flipping the Gray bit of weight ``2^j`` flips binary bits ``j .. 0`` of the stripe
+    index. A pixel on that bit's stripe edge then decodes to the neighbouring stripe,
+    and the complementary rule gives the same order for both: at a period edge (a
+    leading bit's edge) the phase is near +-pi and the half-period bit decides; in the
+    middle of a period (the half-period bit's edge) the phase is near 0 and the leading
+    bits do. Anywhere else the flipped bit moves the order, and the pixel's order is
+    not known.
+    """
+    stripe = stripe.astype(np.int32)
+    other = stripe ^ ((weight.astype(np.int32) << 1) - 1)
+    return fringe_order(code, stripe, wrapped) == fringe_order(code, other, wrapped)
 
 
 def unwrap(
@@ -146,19 +203,7 @@ def unwrap(
         if code.stripe_px != 1.0 or offset != 0.0:
             coord = coord * np.float32(code.stripe_px) + np.float32(offset)
         return coord
-    if stripe is None:
-        order = np.zeros(wrapped.shape, np.int32)
-    elif code.complementary:
-        # Zhang et al. 2012: the half-period code is right near the period's edges,
-        # where the period code (its leading bits) may be off by one.
-        # With the odd half-period: fine = coarse + 1 = (stripe + 1) >> 1.
-        stripe = stripe.astype(np.int32)
-        odd = stripe & 1
-        order = stripe >> 1
-        order += odd * (wrapped <= np.float32(-math.pi / 2))
-        order -= (1 - odd) * (wrapped >= np.float32(math.pi / 2))
-    else:
-        order = stripe
+    order = fringe_order(code, stripe, wrapped)
     period = np.float32(code.period_px)
     coord = (wrapped + np.float32(math.pi)) * (period / np.float32(_TWO_PI))
     coord += order.astype(np.float32) * period

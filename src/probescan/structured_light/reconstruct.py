@@ -30,11 +30,16 @@ from probescan.structured_light.matching import (
     match_two_direction,
     pixel_ideal_coordinates,
 )
+from probescan.structured_light.smoothing import smooth_maps
 
 EPIPOLAR_SAMPLE = 20_000
 """Matches drawn (evenly spaced) for the median epipolar error: its standard error is then
 about 1 % of the median, and the check costs a few hundredths of a second."""
-_CORRECTION_ITERATIONS = 2  # Lindstrom's niter2: converged for any practical match
+SMOOTHING_WINDOW_PX = 7
+"""Default window of the two-direction mode's map smoothing (docs/reconstruction.md,
+"Smoothing"): 7 x 7 pixels, noise divided by 3, a border of 3 pixels dropped around
+every surface."""
+_SECOND_ITERATION_PX = 0.05  # Lindstrom's second iteration only for corrections above this
 _PARALLEL_SIN2 = 1e-24  # rays closer to parallel than a sine of 1e-12 meet nowhere
 
 
@@ -81,8 +86,8 @@ class Reconstruction:
         ``reprojection``, ``isolated``, ``small_clusters``.
     warnings : tuple of ReconstructionWarning
     timings_s : dict of str to float
-        Seconds spent ``matching``, ``epipolar`` (the check), ``triangulating`` and
-        ``filtering``.
+        Seconds spent ``smoothing`` (two-direction mode), ``matching``, ``epipolar``
+        (the check), ``triangulating`` and ``filtering``.
     """
 
     cloud: PointCloud
@@ -105,6 +110,7 @@ def reconstruct(
     neighbour_filter: str = "grid",
     min_cluster_points: int = 100,
     full_scale: float | None = None,
+    smoothing_window_px: int = SMOOTHING_WINDOW_PX,
 ) -> Reconstruction:
     """Match, triangulate, grade and filter one scan.
 
@@ -134,6 +140,11 @@ def reconstruct(
     full_scale : float, optional
         Full-scale grey level of the images, for the quality grade; by default 255, or
         65535 where the intensity map exceeds 255 (16-bit images).
+    smoothing_window_px : int
+        Two-direction mode: both cameras' maps are smoothed by local quadratic fits over
+        windows of this side first (:func:`~.smoothing.smooth_maps`; pixels whose window
+        crosses an edge or a hole are dropped); 1 matches the raw maps. The default,
+        :data:`SMOOTHING_WINDOW_PX`, divides the point noise by about 3.
 
     Returns
     -------
@@ -158,6 +169,11 @@ def reconstruct(
 
     start = time.perf_counter()
     if chosen == "two-direction":
+        decoded_left, decoded_right = (
+            smooth_maps(m, window_px=smoothing_window_px) for m in (decoded_left, decoded_right)
+        )
+        timings["smoothing"] = time.perf_counter() - start
+        start = time.perf_counter()
         matches = match_two_direction(decoded_left, decoded_right)
     elif chosen == "codes":
         matches = match_codes(decoded_left, decoded_right)
@@ -336,7 +352,8 @@ def triangulate_optimal(
     pixels), reached differently: the pixels' ideal coordinates come from the cached
     per-pixel grids of :func:`~.matching.ideal_coordinates`, and each pair is moved onto
     its epipolar constraint by the smallest correction in pixels (Lindstrom's iteration,
-    "Triangulation made easy", CVPR 2010; two iterations, converged to 1e-9 px for
+    "Triangulation made easy", CVPR 2010; a second iteration where the first corrects
+    by more than 0.05 px, converged to 1e-9 px for
     matches within pixels of their epipolar lines), then the corrected
     rays are intersected. A hundred vector operations on cache-sized chunks instead of an
     iterative solver: about 0.1 s a million points.
@@ -442,18 +459,31 @@ def _triangulate_chunk(
     Fr0 = F00 * r0 + F10 * r1 + F20  # F^T [x_r, 1]
     Fr1 = F01 * r0 + F11 * r1 + F21
     c = Fl0 * r0 + Fl1 * r1 + (F20 * l0 + F21 * l1 + F22)  # the epipolar constraint
-    hl0, hl1, hr0, hr1 = l0, l1, r0, r1
-    for _ in range(_CORRECTION_ITERATIONS):
-        nr0 = F00 * hl0 + F01 * hl1 + F02  # gradient of the constraint in x_r at the estimate
-        nr1 = F10 * hl0 + F11 * hl1 + F12
-        nl0 = F00 * hr0 + F10 * hr1 + F20  # in x_l
-        nl1 = F01 * hr0 + F11 * hr1 + F21
+    # Lindstrom's first iteration, at the measured pixels: the constraint's gradients
+    # there are F x_l (in x_r) and F^T x_r (in x_l) themselves
+    a = Fl0 * (F00 * Fr0 + F01 * Fr1) + Fl1 * (F10 * Fr0 + F11 * Fr1)
+    b = Fl0 * Fl0 + Fl1 * Fl1 + Fr0 * Fr0 + Fr1 * Fr1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lam = 2.0 * c / (b + np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0)))
+    hr0, hr1 = r0 - lam * Fl0, r1 - lam * Fl1
+    hl0, hl1 = l0 - lam * Fr0, l1 - lam * Fr1
+    # the second iteration moves a point by ~3e-4 mm x (correction in px)^2 on the paper's
+    # rig: only corrections above _SECOND_ITERATION_PX need it (1e-6 mm below)
+    again = np.flatnonzero(~(lam * lam * b <= _SECOND_ITERATION_PX**2))
+    if again.size:
+        g = again
+        el0, el1, er0, er1 = hl0[g], hl1[g], hr0[g], hr1[g]
+        nr0 = F00 * el0 + F01 * el1 + F02  # gradient of the constraint in x_r at the estimate
+        nr1 = F10 * el0 + F11 * el1 + F12
+        nl0 = F00 * er0 + F10 * er1 + F20  # in x_l
+        nl1 = F01 * er0 + F11 * er1 + F21
         a = nr0 * (F00 * nl0 + F01 * nl1) + nr1 * (F10 * nl0 + F11 * nl1)
-        b = nr0 * Fl0 + nr1 * Fl1 + nl0 * Fr0 + nl1 * Fr1
+        b = nr0 * Fl0[g] + nr1 * Fl1[g] + nl0 * Fr0[g] + nl1 * Fr1[g]
+        cg = c[g]
         with np.errstate(invalid="ignore", divide="ignore"):
-            lam = 2.0 * c / (b + np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0)))
-        hr0, hr1 = r0 - lam * nr0, r1 - lam * nr1
-        hl0, hl1 = l0 - lam * nl0, l1 - lam * nl1
+            lam = 2.0 * cg / (b + np.sqrt(np.maximum(b * b - 4.0 * a * cg, 0.0)))
+        hr0[g], hr1[g] = r0[g] - lam * nr0, r1[g] - lam * nr1
+        hl0[g], hl1[g] = l0[g] - lam * nl0, l1[g] - lam * nl1
     reproj[:, 0] = np.hypot(l0 - hl0, l1 - hl1)
     reproj[:, 1] = np.hypot(r0 - hr0, r1 - hr1)
 
