@@ -319,8 +319,11 @@ def calibrate_face_three_planes(
         The reference plane's scans in its three (or more) orientations, world frame.
     pose : RigidTransform, FlagPose or PoseEstimate
         The flag's (``T_world_flag``) or the face's (``T_world_face{k}``) pose during the
-        scans; a PoseEstimate adds its covariance to the tip's.
+        scans; a PoseEstimate adds its covariance to the tip's. With a measured flag the
+        pose may come from every face seen (:func:`probescan.probe.pose.estimate_static_pose`).
     face_id : int
+        The face calibrated (with a measured flag, any face seen: the tip in the flag frame
+        then serves every face).
     flag : FlagModel
         The model the pose was computed with.
     tip : TipSpec
