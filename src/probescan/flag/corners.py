@@ -7,7 +7,7 @@ fit is reused here rather than copied):
    of about a third of a square, to pull a predicted corner (a few pixels off) onto the
    saddle;
 2. :func:`fine_corners`: the blurred two-edge saddle model ``a + b erf(d1/s') erf(d2/s')``
-   fitted by Levenberg-Marquardt to the pixels within ~0.45 squares, both edge directions
+   fitted by Levenberg-Marquardt to the pixels within 0.35 squares, both edge directions
    free (perspective), all corners at once. On rendered faces it lands several times
    closer to the truth than ``cornerSubPix`` (docs/flag.md).
 
@@ -23,9 +23,9 @@ import numpy as np
 from probescan.camera.detection import refine_corners
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-2)
-_MODEL_RADIUS_FRACTION = 0.45
+_MODEL_RADIUS_FRACTION = 0.35
 _MODEL_RADIUS_MIN_PX = 2.5
-_MODEL_RADIUS_MAX_PX = 10.0
+_MODEL_RADIUS_MAX_PX = 8.0
 
 
 def coarse_corners(grey: np.ndarray, q_px: np.ndarray, half_window_px: int) -> np.ndarray:

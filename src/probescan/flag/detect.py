@@ -275,7 +275,7 @@ def _face_from_triplet(
     known = face.corner_index(grid_ij[idx]) >= 0
     idx, q_out = idx[known], q_out[known]
     quality, accepted, reason, h_rms = _grid_quality(
-        q_out, grid_ij[idx], p_mm[idx], len(face.grid_ij), square_px, limits
+        q_out, grid_ij[idx], p_mm[idx], len(face.grid_ij), layout.square_mm, limits
     )
     return FaceDetection(
         face_id=face_id,
@@ -398,7 +398,7 @@ def _grid_quality(
     grid_ij: np.ndarray,
     p_mm: np.ndarray,
     n_total: int,
-    square_px: float,
+    square_mm: float,
     limits: QualityLimits,
 ) -> tuple[float, bool, str, float]:
     """(quality score, accepted, reason, homography RMS px) of a grid."""
@@ -412,15 +412,16 @@ def _grid_quality(
     # Equidistance: the grid rectified by its homography, steps against the square.
     Hinv = np.linalg.inv(H)
     r = _apply(Hinv, q)
-    lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(grid_ij)}
-    rel = [0.0]
-    square_mm = np.median(np.abs(np.diff(np.unique(p_mm[:, 0])))) if n > 1 else 1.0
-    for k, (i, j) in enumerate(grid_ij):
-        for di, dj in ((1, 0), (0, 1)):
-            other = lookup.get((int(i) + di, int(j) + dj))
-            if other is not None:
-                rel.append(abs(np.linalg.norm(r[other] - r[k]) / square_mm - 1.0))
-    spacing = float(max(rel))
+    grid = np.full((int(grid_ij[:, 1].max()) + 2, int(grid_ij[:, 0].max()) + 2, 2), np.nan)
+    grid[grid_ij[:, 1], grid_ij[:, 0]] = r
+    steps = np.concatenate(
+        [
+            np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel(),
+            np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+        ]
+    )
+    steps = steps[np.isfinite(steps)]
+    spacing = float(np.max(np.abs(steps / square_mm - 1.0))) if steps.size else 0.0
     terms = {
         "homography RMS": (h_rms, limits.homography_rms_px, "px"),
         "row/column straightness RMS": (line, limits.line_rms_px, "px"),

@@ -40,11 +40,14 @@ _TOL_OUTER = 0.7
 _MIN_OUTER = 0.5
 _MIN_TOTAL_PX = 7
 _SEPARATOR = 2
-# How far (in horizontal pattern widths) a cross-check line may reach: perspective can
-# stretch a marker along one direction to several times its width along another.
-_REACH_WIDTHS = 3.0
+# How far (in horizontal pattern widths) a cross-check line may reach each way from the
+# centre: the centre, a light run and a whole outer run (3.5 modules) at up to 3 times the
+# horizontal module (perspective stretches a marker along one direction).
+_REACH_WIDTHS = 1.6
 _DIRECTIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1]])
 _MAX_ASPECT = 4.0
+# Line samples up to which one vectorised call beats calls grouped by reach.
+_ONE_CALL_SAMPLES = 200_000
 
 
 @dataclass(frozen=True)
@@ -102,10 +105,10 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     ----------
     grey : ndarray of shape (H, W), float32
     windows_px : sequence of int, optional
-        Box sizes of the local-mean thresholds (default: 1/55, 1/25 and 1/10 of the
-        image's short side). The small window keeps a dim face's markers apart next to a
-        bright one (a large window's mean there is the bright face's); the large ones
-        hold whole markers of close, large faces.
+        Box sizes of the local-mean thresholds (default: 1/55 and 1/20 of the image's
+        short side). The small window keeps a dim face's markers apart next to a bright
+        one (a large window's mean there is the bright face's); the large one holds
+        whole markers of close, large faces.
 
     Returns
     -------
@@ -117,7 +120,7 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     h, w = grey.shape
     if windows_px is None:
         short = min(h, w)
-        windows_px = (max(11, short // 55), max(15, short // 25), max(31, short // 10))
+        windows_px = (max(11, short // 55), max(31, short // 20))
     lo, hi = np.percentile(grey[:: max(1, h // 200), :: max(1, w // 200)], [0.5, 99.5])
     offset = max(4.0 * noise_sigma(grey), 0.02 * float(hi - lo), 1e-12)
     # The local means are smooth: compute them at a quarter size (several times cheaper).
@@ -290,6 +293,8 @@ def _line_check_chunked(
     ok, offset, total = np.zeros(k, bool), np.zeros(k), np.zeros(k)
     if k == 0:
         return ok, offset, total
+    if k * int(reach.max()) <= _ONE_CALL_SAMPLES:
+        return _line_check(dark, centre, direction, reach)
     group = np.floor(np.log2(np.maximum(reach, 1))).astype(int)
     for g in np.unique(group):
         sel = np.flatnonzero(group == g)
@@ -356,7 +361,9 @@ def find_finders(
     row_step : int
         Scan every ``row_step``-th row.
     min_hits : int
-        Row hits a marker needs (per threshold) before it is cross-checked.
+        Row hits a marker needs (per threshold) before it is cross-checked; at least a
+        fifth of the rows its centre run should span (3 modules, the module taken as the
+        hits' width / 7), which keeps one- or two-row coincidences in clutter out.
 
     Returns
     -------
@@ -368,7 +375,7 @@ def find_finders(
     for dark in masks:
         q, total = row_hits(dark, row_step=row_step)
         centre, width, count = _cluster(q, total, row_step)
-        keep = count >= min_hits
+        keep = count >= np.maximum(min_hits, 0.2 * 3.0 * (width / 7.0) / row_step)
         centre, width, count = centre[keep], width[keep], count[keep]
         if centre.shape[0] == 0:
             continue
