@@ -86,7 +86,7 @@ def detect_faces(
     *,
     limits: QualityLimits | None = None,
     windows_px: tuple[int, ...] | None = None,
-    row_step: int = 1,
+    row_step: int = 2,
 ) -> list[FaceDetection]:
     """Every flag face in one image, with its corners, id and grid quality.
 
@@ -103,7 +103,9 @@ def detect_faces(
         Local-mean window sizes of the binarisations (see :func:`~probescan.flag.finder.
         binarise`).
     row_step : int
-        Scan every ``row_step``-th row for finders.
+        Scan every ``row_step``-th row for finders (the cross-checks look at every
+        pixel): 2 halves the scan and still crosses the 3-module centre of a marker
+        with modules of 1.5 px several times.
 
     Returns
     -------
@@ -219,8 +221,37 @@ def _homography(src_mm: np.ndarray, dst_px: np.ndarray) -> np.ndarray | None:
         return np.vstack([A, [0.0, 0.0, 1.0]])
     if src_mm.shape[0] < 4:
         return None
-    H, _ = cv2.findHomography(src_mm, dst_px, 0)
-    return H
+    return _dlt(src_mm, dst_px)
+
+
+def _normaliser(p: np.ndarray) -> np.ndarray:
+    c = p.mean(axis=0)
+    scale = np.sqrt(2.0) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-12)
+    return np.array([[scale, 0, -scale * c[0]], [0, scale, -scale * c[1]], [0, 0, 1.0]])
+
+
+def _dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """Normalised DLT homography src -> dst (Hartley), 3 x 3; None when degenerate.
+
+    A tenth of ``cv2.findHomography``'s cost here (no iterative refinement; with
+    normalised coordinates the algebraic and geometric optima agree to far below the
+    corners' noise on grids like these)."""
+    Ts, Td = _normaliser(src), _normaliser(dst)
+    a = src @ Ts[:2, :2].T + Ts[:2, 2]
+    b = dst @ Td[:2, :2].T + Td[:2, 2]
+    n = a.shape[0]
+    one, zero = np.ones(n), np.zeros(n)
+    rows_u = np.stack([a[:, 0], a[:, 1], one, zero, zero, zero,
+                       -b[:, 0] * a[:, 0], -b[:, 0] * a[:, 1], -b[:, 0]], 1)  # fmt: skip
+    rows_v = np.stack([zero, zero, zero, a[:, 0], a[:, 1], one,
+                       -b[:, 1] * a[:, 0], -b[:, 1] * a[:, 1], -b[:, 1]], 1)  # fmt: skip
+    _, sv, vt = np.linalg.svd(np.concatenate([rows_u, rows_v]))
+    if sv.size >= 8 and sv[7] < 1e-12 * sv[0]:
+        return None
+    H = np.linalg.inv(Td) @ vt[-1].reshape(3, 3) @ Ts
+    if not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-15:
+        return None
+    return H / H[2, 2]
 
 
 def _apply(H: np.ndarray, p: np.ndarray) -> np.ndarray:
