@@ -168,3 +168,21 @@ def test_tip_spec_is_checked():
         TipSpec("ball")
     with pytest.raises(InputError, match="kind must be"):
         TipSpec("needle")
+
+
+@pytest.mark.slow
+def test_three_plane_covariance_matches_monte_carlo(rig, flag):
+    rng = np.random.default_rng(5)
+    T = pose_showing(rig, flag, rng, face_id=2)
+    truth = flag.face(2).T_flag_face.inverse().apply(TIP_FLAG)
+    errs = []
+    for i in range(100):
+        pose = _still_pose(rig, flag, flag, T, 2, rng)
+        clouds = [plane_cloud(T.apply(TIP_FLAG), n, rng) for n in cone_normals()]
+        cal = calibrate_face_three_planes(clouds, pose, face_id=2, flag=flag, rng=i)
+        errs.append(cal.p_tip_face - truth)
+    errs = np.array(errs)
+    ratio = errs.std(axis=0) / np.sqrt(np.diag(cal.cov_face))
+    assert np.all((ratio > 0.75) & (ratio < 1.25)), ratio
+    d2 = np.einsum("ni,ij,nj->n", errs, np.linalg.inv(cal.cov_face), errs)
+    assert 0.8 < d2.mean() / 3 < 1.2
