@@ -245,10 +245,11 @@ def _dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
                        -b[:, 0] * a[:, 0], -b[:, 0] * a[:, 1], -b[:, 0]], 1)  # fmt: skip
     rows_v = np.stack([zero, zero, zero, a[:, 0], a[:, 1], one,
                        -b[:, 1] * a[:, 0], -b[:, 1] * a[:, 1], -b[:, 1]], 1)  # fmt: skip
-    _, sv, vt = np.linalg.svd(np.concatenate([rows_u, rows_v]))
-    if sv.size >= 8 and sv[7] < 1e-12 * sv[0]:
+    A = np.concatenate([rows_u, rows_v])
+    values, vectors = np.linalg.eigh(A.T @ A)
+    if values[1] < 1e-12 * values[-1]:  # a second null direction: degenerate points
         return None
-    H = np.linalg.inv(Td) @ vt[-1].reshape(3, 3) @ Ts
+    H = np.linalg.inv(Td) @ vectors[:, 0].reshape(3, 3) @ Ts
     if not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-15:
         return None
     return H / H[2, 2]
@@ -411,17 +412,20 @@ def _read_bar(
 
 # quality ----------------------------------------------------------------------------------
 def _line_rms(q: np.ndarray, key: np.ndarray) -> float:
-    """Worst RMS distance of the points sharing each key value to their fitted line."""
-    worst = 0.0
-    for value in np.unique(key):
-        pts = q[key == value]
-        if pts.shape[0] < 3:
-            continue
-        c = pts - pts.mean(axis=0)
-        # Smallest singular value / sqrt(n): RMS distance to the total-least-squares line.
-        sv = np.linalg.svd(c, compute_uv=False)
-        worst = max(worst, float(sv[-1] / np.sqrt(pts.shape[0])))
-    return worst
+    """Worst RMS distance of the points sharing each key value (3 or more) to their
+    total-least-squares line: the square root of the smaller eigenvalue of their 2 x 2
+    scatter per point."""
+    key = np.asarray(key, dtype=np.int64) - int(np.min(key))
+    n = np.bincount(key).astype(np.float64)
+    mean_x = np.bincount(key, q[:, 0]) / np.maximum(n, 1)
+    mean_y = np.bincount(key, q[:, 1]) / np.maximum(n, 1)
+    dx, dy = q[:, 0] - mean_x[key], q[:, 1] - mean_y[key]
+    sxx = np.bincount(key, dx * dx) / np.maximum(n, 1)
+    syy = np.bincount(key, dy * dy) / np.maximum(n, 1)
+    sxy = np.bincount(key, dx * dy) / np.maximum(n, 1)
+    smallest = 0.5 * (sxx + syy) - np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
+    smallest = np.where(n >= 3, np.maximum(smallest, 0.0), 0.0)
+    return float(np.sqrt(smallest.max())) if smallest.size else 0.0
 
 
 def _grid_quality(
