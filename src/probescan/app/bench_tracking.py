@@ -22,10 +22,11 @@ many further frames of the rooms with no probe in them.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
@@ -41,7 +43,7 @@ from probescan.sim import flag as simflag
 from probescan.sim.probe_geometry import P_TIP_FLAG
 from probescan.sim.rig import SimRig, paper_rig
 
-POSES_PER_ROOM = 25
+POSES_PER_ROOM = 15
 """Poses rendered in one room (a room is rendered once; its clutter and light then stay)."""
 
 WRONG_INDEX_SQUARES = 0.5
@@ -236,6 +238,18 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
     return scores, false_pos, sb_times, room_s
 
 
+def finite(value: Any) -> Any:
+    """``value`` with every non-finite float (in dicts and lists too) replaced by None:
+    what strict JSON can hold."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [finite(v) for v in value]
+    return value
+
+
 def _rms(parts: list[np.ndarray]) -> float:
     if not parts:
         return float("nan")
@@ -253,6 +267,7 @@ def run_tracking_bench(
     flag: FlagModel | None = None,
     failure_dir: str | os.PathLike | None = None,
     progress: Callable[[int, int], None] | None = None,
+    checkpoint: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Render ``n_poses`` random acquisitions of the probe and score detection and tracking.
 
@@ -278,6 +293,10 @@ def run_tracking_bench(
         common face where the truth has one).
     progress : callable, optional
         Called with (poses done, poses) after each room.
+    checkpoint : path, optional
+        After each room, write the figures of the rooms done so far there (JSON, with
+        ``"partial": true`` until the end): a long campaign cut short still has its
+        figures, over the poses it rendered.
 
     Returns
     -------
@@ -311,22 +330,36 @@ def run_tracking_bench(
                 None if failure_dir is None else str(failure_dir),
             )
         )
-    results = []
-    done = 0
+    meta = {
+        "seed": seed,
+        "binning": binning,
+        "realism": "quick" if quick else "realistic",
+        "rooms": n_rooms,
+    }
+    results: list = []
+
+    def room_done(res) -> None:
+        results.append(res)
+        done = sum(len(r[0]) for r in results)
+        if progress:
+            progress(done, n_poses)
+        if checkpoint is not None:
+            summary = _summarise(results, meta)
+            summary["partial"] = done < n_poses
+            write_text_atomic(checkpoint, json.dumps(finite(summary), indent=2) + "\n")
+
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for res in pool.map(_room_task, tasks):
-                results.append(res)
-                done += len(res[0])
-                if progress:
-                    progress(done, n_poses)
+            for future in as_completed([pool.submit(_room_task, t) for t in tasks]):
+                room_done(future.result())
     else:
         for task in tasks:
-            res = _room_task(task)
-            results.append(res)
-            done += len(res[0])
-            if progress:
-                progress(done, n_poses)
+            room_done(_room_task(task))
+    return _summarise(results, meta)
+
+
+def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
+    """The campaign's figures over the rooms in ``results``."""
     scores = sorted((s for res in results for s in res[0]), key=lambda s: s.index)
     false_pos = [c for res in results for c in res[1]]
     sb_times = [t for res in results for t in res[2]]
@@ -352,12 +385,11 @@ def run_tracking_bench(
         for s in scores
         if s.wrong or (s.usable_by_truth and not s.usable)
     ]
+    n_poses = len(scores)
     return {
         "poses": n_poses,
-        "seed": seed,
-        "binning": binning,
-        "realism": "quick" if quick else "realistic",
-        "rooms": n_rooms,
+        **meta,
+        "rooms_done": len(results),
         "usable_rate": len(usable) / n_poses,
         "usable_by_truth_rate": sum(s.usable_by_truth for s in scores) / n_poses,
         "good_grid_rate": accepted / detected if detected else float("nan"),

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import math
-from typing import Any
 
 from rich.table import Table
 
-from probescan.app.bench_tracking import run_tracking_bench
+from probescan.app.bench_tracking import finite, run_tracking_bench
 from probescan.cli.common import add_debug_option, print_json, progress_on_stderr, stdout_console
 
 _ROWS = (
@@ -58,19 +56,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--failures", metavar="DIR", help="save the images of acquisitions that went wrong"
     )
+    t.add_argument(
+        "--checkpoint",
+        metavar="FILE",
+        help="write the figures so far (JSON) there after each room (for long campaigns)",
+    )
     t.add_argument("--json", action="store_true", help="print the figures as JSON")
     add_debug_option(t)
     t.set_defaults(run=run_tracking)
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite(v) for v in value]
-    return value
 
 
 def run_tracking(args: argparse.Namespace) -> int:
@@ -82,9 +75,10 @@ def run_tracking(args: argparse.Namespace) -> int:
             quick=args.quick,
             workers=args.workers,
             failure_dir=args.failures,
+            checkpoint=args.checkpoint,
             progress=None if progress is None else (lambda d, n: progress("poses", d, n)),
         )
-    result = _finite(result)
+    result = finite(result)
     if args.json:
         print_json(result)
         return 0
