@@ -39,14 +39,17 @@ def test_one_position_per_body(small):
     for row in small.rows:
         # 0.3 % of each body's points (of each sphere's for the dumbbell)
         assert int(0.003 * row.n_points) - 1 <= row.n_removed <= int(0.003 * row.n_points)
-        # the scanner's noise at binning 4: a few hundredths of a millimetre
-        assert 0.005 < row.rms_to_truth_mm < 0.06
+        # the scanner's noise at binning 4 (smoothed maps): about 0.01 mm
+        assert 0.004 < row.rms_to_truth_mm < 0.016
     # ranges of many points of that noise: several RMS, not hundreds
     assert 4 * sphere.rms_to_truth_mm < sphere.PF_mm < 15 * sphere.rms_to_truth_mm
     assert 4 * plane.rms_to_truth_mm < plane.F_mm < 12 * plane.rms_to_truth_mm
     assert plane.n_points > 50_000 and sphere.n_points > 1500
     # sizes and distances: fits average the noise out to a few hundredths at most
-    assert abs(sphere.PS_mm) < 0.08 and abs(dumbbell.SD_mm) < 0.05
+    assert abs(sphere.PS_mm) < 0.04 and abs(dumbbell.SD_mm) < 0.015
+    # binning 4 (0.76 mm pixels) misses the full-size targets PF 0.03 and F 0.05 mm by
+    # about 2x; these bounds keep what it reaches (0.058 and 0.056 mm, seed 1)
+    assert sphere.PF_mm < 0.085 and plane.F_mm < 0.085
     # the bar is left out of the dumbbell's spheres: its points would lie up to a
     # millimetre off them (the bar's 6 mm radius at the 20 mm spheres' surface)
     assert dumbbell.n_points > 2000

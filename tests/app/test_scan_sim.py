@@ -26,16 +26,18 @@ def sphere_scan(tmp_path_factory):
 
 def test_sphere_cloud_against_the_truth(sphere_scan):
     r = sphere_scan
-    assert r.image_size == (400, 300) and r.n_frames == 32
+    assert r.image_size == (400, 300) and r.n_frames == 46  # 16 steps, 32 px period
     assert r.reconstruction.mode == "two-direction" and r.warnings == ()
     assert r.reconstruction.median_epipolar_px < 0.05
     d = r.distance
     # the 50 mm sphere fills about 110 x 110 of the 400 x 300 pixels
     assert d["n_points"] == len(r.reconstruction.cloud) > 1500
-    # realistic noise at binning 4: about 0.03 mm RMS, no bias
-    assert abs(d["mean_mm"]) < 0.005
-    assert 0.01 < d["rms_mm"] < 0.05
-    assert d["p99_abs_mm"] < 0.15
+    # realistic noise at binning 4, maps smoothed over 7 x 7 pixels: about 0.011 mm RMS
+    # (0.03 mm unsmoothed), a mean within a few micrometres (-0.005 mm: the 5 mm wide
+    # windows of binning 4 on the 25 mm radius)
+    assert abs(d["mean_mm"]) < 0.008
+    assert 0.005 < d["rms_mm"] < 0.016
+    assert d["p99_abs_mm"] < 0.045
     # the figures are those of the cloud written, measured again here
     cloud = read_ply(r.out_dir / "cloud.ply")
     np.testing.assert_allclose(cloud.p, r.reconstruction.cloud.p, atol=1e-4)  # float32
@@ -50,7 +52,7 @@ def test_scan_folder_reconstructs_again(sphere_scan):
     assert summary["format"] == "probescan.sim_scan" and summary["object"] == "sphere"
     assert summary["n_points"] == len(sphere_scan.reconstruction.cloud)
     assert summary["distance_to_truth"]["rms_mm"] == sphere_scan.distance["rms_mm"]
-    assert len(list((out / "left").glob("image_*.png"))) == 32
+    assert len(list((out / "left").glob("image_*.png"))) == 46
     again = reconstruct_files(
         out / "rig.json",
         out / "sequence.json",

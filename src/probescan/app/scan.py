@@ -136,10 +136,32 @@ def sim_object(name: str, sim_rig: SimRig) -> SimObject:
     return default_object(_SIM_NAMES.get(name, name), sim_rig)
 
 
+SCAN_STEPS = 16
+"""Phase steps per direction of the scanner's sequence: phase noise falls as
+``1 / sqrt(steps)``; 16 against 8 takes the plate's point noise from 0.030 to 0.022 mm
+(docs/reconstruction.md, "Where the noise comes from")."""
+MIN_PERIOD_CAMERA_PX = 14.0
+"""Shortest fringe period, in camera pixels, of the scanner's sequence."""
+
+
 def default_sequence(sim_rig: SimRig) -> PatternSequence:
-    """Our default sequence for the rig's projector."""
+    """The scanner's sequence for the rig: :data:`SCAN_STEPS` phase steps, complementary
+    Gray code, both directions, white and black.
+
+    The period is the shortest power of two of projector pixels (at least 8) that spans
+    :data:`MIN_PERIOD_CAMERA_PX` camera pixels at the working distance: phase noise in
+    projector pixels is proportional to the period, and the projector's blur (0.5 px in
+    focus, defocus at the volume's ends) leaves 80 % of the modulation at 8 px. On the
+    full-size paper rig (1.78 camera pixels per projector pixel) that is 8 px, 50 frames;
+    binned cameras get longer periods (16 px at binning 2), so that a pixel never
+    averages over much of a fringe.
+    """
     c = sim_rig.projector.config
-    return phase_shift_graycode(c.width_px, c.height_px)
+    ratio = float(sim_rig.left.camera.K[0, 0] / sim_rig.projector.camera.K[0, 0])
+    period = 8.0
+    while period * ratio < MIN_PERIOD_CAMERA_PX:
+        period *= 2.0
+    return phase_shift_graycode(c.width_px, c.height_px, steps=SCAN_STEPS, period_px=period)
 
 
 def distance_stats(d_mm: np.ndarray) -> dict[str, float]:

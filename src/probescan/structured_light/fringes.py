@@ -102,35 +102,43 @@ def gray_stripes(
     binary = np.zeros(shape, np.uint8)
     scratch = np.empty(shape, np.uint8)
     pair_min = thr_min = None
-    first = second = None  # the two smallest contrasts over all bits, float32
-    weakest = np.zeros(shape, np.uint16)  # weight of the bit with the smallest contrast
+    # the two smallest contrasts over all bits and the weight of the smallest's bit, in
+    # the images' type while the bits are of one kind (pairs, or thresholded bits whose
+    # contrast is doubled at the end), in float32 bit-contrast units if mixed
+    mixed = len({inverse is None for inverse in code.gray_inverse}) > 1
+    first = second = None
+    weakest = np.zeros(shape, np.uint16)
     for k, (index, inverse) in enumerate(zip(code.gray, code.gray_inverse, strict=True)):
         image = images[index]
         reference = images[inverse] if inverse is not None else threshold
         bit = cv2.compare(image, reference, cv2.CMP_GT)
         cv2.bitwise_xor(binary, bit, dst=binary)
         weight = 1 << (code.bits - 1 - k)
+        bit_weight = weight
         target = low
         if weight >= 256:
             target, weight = high, weight >> 8
         np.bitwise_and(binary, weight, out=scratch)
         np.bitwise_or(target, scratch, out=target)
         diff = cv2.absdiff(image, reference)
-        if inverse is not None:
-            pair_min = diff if pair_min is None else cv2.min(pair_min, diff, dst=pair_min)
-            contrast = diff.astype(np.float32)
-        else:
-            thr_min = diff if thr_min is None else cv2.min(thr_min, diff, dst=thr_min)
-            contrast = cv2.multiply(diff, 2.0, dtype=cv2.CV_32F)
-        bit_weight = 1 << (code.bits - 1 - k)
+        contrast = diff
+        if mixed:
+            contrast = diff.astype(np.float32) * np.float32(1.0 if inverse is not None else 2.0)
         if first is None:
-            first = contrast
+            first = contrast.copy()
             weakest[...] = bit_weight
         else:
+            np.copyto(weakest, np.uint16(bit_weight), where=np.less(contrast, first))
             upper = cv2.max(first, contrast)
             second = upper if second is None else cv2.min(second, upper, dst=second)
-            weakest[contrast < first] = bit_weight
-            first = cv2.min(first, contrast, dst=first)
+            cv2.min(first, contrast, dst=first)
+        if inverse is not None:
+            pair_min = diff if pair_min is None else cv2.min(pair_min, diff, dst=pair_min)
+        else:
+            thr_min = diff if thr_min is None else cv2.min(thr_min, diff, dst=thr_min)
+    if second is not None and not mixed:
+        doubled = code.gray_inverse[0] is None
+        second = second.astype(np.float32) * np.float32(2.0 if doubled else 1.0)
     if second is None:
         weakest = None
     if high is None:
