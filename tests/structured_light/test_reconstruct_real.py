@@ -41,8 +41,9 @@ def test_slmaster_bust_points(bust):
     assert result.warnings == ()
     z = result.cloud.p[:, 2]
     in_range = np.count_nonzero((z > 500) & (z < 620))
-    # 376,000 points here (387,000 over all depths: the shoulders reach 670 mm)
-    assert in_range >= 365_000
+    # 382,105 points here (393,303 over all depths: the shoulders reach 670 mm; 376,203
+    # before pixels on one Gray stripe edge were kept)
+    assert in_range >= 378_000
     assert len(result.cloud) >= 0.99 * result.n_matches  # few outliers to remove
     # epipolar lines are rows by construction: this checks the way back to the images
     assert result.median_epipolar_px < 1e-6
@@ -53,7 +54,7 @@ def test_slmaster_bust_noise(bust):
     """Noise <= 0.015 mm by the measure of docs/reconstruction.md and by the README's."""
     _, result = bust
     noise = local_noise(result.cloud.p, k=24, radius_mm=2.0, degree=2, sample=100_000)
-    assert noise.median_mm <= 0.015  # 0.0087 mm here
+    assert noise.median_mm <= 0.0095  # 0.0087 mm here (the issue: 0.015)
     assert noise.index.size > 90_000
     # the README's estimate: robust second differences of Z along the rectified rows
     rows, cols = result.cloud.grid_shape
@@ -63,7 +64,7 @@ def test_slmaster_bust_noise(bust):
     second = (z[:, 2:] - 2 * z[:, 1:-1] + z[:, :-2]).ravel()
     second = second[np.isfinite(second) & (np.abs(second) < 1.0)]
     robust = 1.4826 * np.median(np.abs(second - np.median(second))) / np.sqrt(6.0)
-    assert robust <= 0.015  # 0.0115 mm here; the README's reference: about 0.013 mm
+    assert robust <= 0.0125  # 0.0114 mm here; the README's reference: about 0.013 mm
 
 
 def test_statue_calibration_is_reported_as_not_fitting(real_data_dir):

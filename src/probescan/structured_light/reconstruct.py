@@ -280,16 +280,21 @@ def _filter(
     removed.update(reprojection=0, isolated=0, small_clusters=0)
     if keep.size == 0:
         return keep, removed
-    limit = max(max_reprojection_px, 5.0 * float(np.median(residual[keep])))
+    # the median residual of an even sample (as the epipolar check's): 1 % standard error
+    pick = keep[np.linspace(0, keep.size - 1, min(keep.size, EPIPOLAR_SAMPLE)).astype(np.int64)]
+    limit = max(max_reprojection_px, 5.0 * float(np.median(residual[pick])))
     passed = residual[keep] <= limit
-    removed["reprojection"] = int(np.count_nonzero(~passed))
-    keep = keep[passed]
+    removed["reprojection"] = int(keep.size - np.count_nonzero(passed))
+    if removed["reprojection"]:
+        keep = keep[passed]
     if neighbour_filter == "none" or keep.size == 0:
         return keep, removed
-    p = tri.p[keep]
+    every = keep.size == len(matches)  # no copies of the arrays then
+    p = tri.p if every else tri.p[keep]
     if neighbour_filter == "grid":
+        index = matches.grid_index if every else matches.grid_index[keep]
         isolated, small = grid_outliers(
-            p, matches.grid_index[keep], matches.grid_shape, min_cluster_points=min_cluster_points
+            p, index, matches.grid_shape, min_cluster_points=min_cluster_points
         )
     elif neighbour_filter == "kdtree":
         if keep.size <= 16:
