@@ -1,0 +1,679 @@
+"""The paper's case study (§4) in the virtual rig: the propeller blade on a fixture with an
+undercut, the reference plane of the tip calibration, the probing plan, and the renders.
+
+The part is :func:`~probescan.sim.objects.blade` at its default placement, held by a post
+on a fixture: a base plate and, in front of the blade, a clamp jaw standing on it. The
+jaw's inner face looks away from the rig: no ray of the scanner reaches it (an optical
+undercut), the bent tip of the probe does (the probe reaching over the jaw, its tip
+hooked back towards the rig). Frames below are the rig's axes at its convergence point C
+(x right along the baseline, y down, z away from the rig), mm:
+
+=========  ========================================================================
+base       x -130..130, y 80..92, z -150..60
+jaw        x -120..120, y 35..80, z -150..-140 (inner face z = -140, hidden)
+post       x -85..-50, y 30..80, z -5..30 (from the hub to the base)
+=========  ========================================================================
+
+The truth of the part is exact: the blade's mesh distance (:class:`~probescan.sim.objects.
+BladeTruth`) and the boxes' signed distances.
+
+The probing plan places a hand-held probe (:mod:`probescan.sim.probe_geometry`, its tip
+at :data:`~probescan.sim.probe_geometry.P_TIP_FLAG`) with its tip on each target: random
+orientations are tried until the tip meets the surface within 60 deg of its normal, the
+probe and hand stay clear of the part, the flag lies in both images and one face of it is
+seen whole and within 55 deg of both cameras (ray cast against the part, probe and hand).
+
+Renders reuse what does not move: the room (clutter, part) is rendered once without noise
+and each acquisition renders only the window around the probe again, with the part (which
+may hide the probe's tip and stylus) and the probe and hand
+(:func:`~probescan.sim.render.render_signal` over the room as backplate); the sensor is
+read out over the whole frame. A scan of the reference plane renders only the cameras'
+regions of interest (:func:`windowed_rig`: a camera reading out a window of its sensor is
+the same lens with its principal point moved).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from probescan.camera.model import Camera, StereoRig
+from probescan.flag.model import FlagModel
+from probescan.geometry.transform import RigidTransform
+from probescan.sim.flag import (
+    FlagRealism,
+    FlagRoom,
+    ProbePose,
+    flag_lighting,
+    flag_truth,
+    probe_objects,
+)
+from probescan.sim.objects import MATTE, SimObject, default_object, plane, rig_axes
+from probescan.sim.probe_geometry import (
+    BEND_DEG,
+    BEND_LENGTH_MM,
+    HANDLE_BOTTOM_MM,
+    HANDLE_RADIUS_MM,
+    HANDLE_TOP_MM,
+    P_TIP_FLAG,
+    SKIN_ALBEDO,
+    STYLUS_BOTTOM_MM,
+    STYLUS_RADIUS_MM,
+    Grip,
+    hand_mesh,
+    prism_mesh,
+)
+from probescan.sim.render import SceneObject, render_signal, sensor_readout, visible_points
+from probescan.sim.rig import SimCamera, SimRig
+from probescan.sim.scene import clutter_objects
+
+FIXTURE_BOXES_MM = {
+    "base": ((-130.0, 130.0), (80.0, 92.0), (-150.0, 60.0)),
+    "jaw": ((-120.0, 120.0), (35.0, 80.0), (-150.0, -140.0)),
+    "post": ((-85.0, -50.0), (30.0, 80.0), (-5.0, 30.0)),
+}
+"""The fixture's boxes, rig axes at the convergence point (module table), mm."""
+
+HIDDEN_REGION_MM = ((-5.0, 100.0), (42.0, 68.0))
+"""x and y ranges (rig axes) of the jaw's inner face where hidden points are probed: 7 to
+33 mm below its top edge, clear of the hub (which the flag would hit)."""
+
+D_TIP_FLAG = np.array([np.sin(np.radians(BEND_DEG)), 0.0, -np.cos(np.radians(BEND_DEG))])
+"""Unit direction of the bent tip (from the stylus to the apex), flag frame."""
+D_TIP_FLAG.setflags(write=False)
+
+_MAX_CONTACT_DEG = 65.0
+_MIN_FACE_COS = np.cos(np.radians(55.0))
+
+
+# ----------------------------------------------------------------------------- the part
+@dataclass(frozen=True, eq=False)
+class CaseStudyPart:
+    """The blade on its fixture, with its truth.
+
+    Parameters
+    ----------
+    blade : SimObject
+        The blade and its hub (:func:`~probescan.sim.objects.blade`).
+    boxes : dict of str to (RigidTransform, ndarray of shape (3,))
+        Each fixture box's pose ``T_world_box`` (centre, rig axes) and half extents, mm.
+    T_world_rig : RigidTransform
+        The rig's axes at the convergence point, ``dst="world"``, ``src="rig"``.
+    """
+
+    blade: SimObject
+    boxes: dict[str, tuple[RigidTransform, np.ndarray]]
+    T_world_rig: RigidTransform
+
+    @property
+    def scene_objects(self) -> list[SceneObject]:
+        out = list(self.blade.scene_objects)
+        for name, (T, half) in self.boxes.items():
+            mesh = trimesh.creation.box(extents=2 * half)
+            out.append(SceneObject(mesh, T.relabel("world", "obj"), MATTE, name))
+        return out
+
+    def fixture_distance_mm(self, p_world: np.ndarray) -> np.ndarray:
+        """Signed distance to the fixture's boxes (positive outside), exact, (N,) mm."""
+        p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
+        d = np.full(len(p), np.inf)
+        for T, half in self.boxes.values():
+            q = np.abs(T.inverse().apply(p)) - half
+            box = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+            d = np.minimum(d, box)
+        return d
+
+    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
+        """Signed distance to the part (blade, hub, fixture), positive outside, (N,) mm."""
+        p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
+        return np.minimum(self.blade.truth.distance_mm(p), self.fixture_distance_mm(p))
+
+    def hidden_point_world(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
+        """Points on the jaw's inner face at rig-axis coordinates x, y, (N, 3) world."""
+        z = FIXTURE_BOXES_MM["jaw"][2][1]
+        p = np.column_stack([x_mm, y_mm, np.full(len(x_mm), z)])
+        return self.T_world_rig.apply(p)
+
+    @property
+    def hidden_normal_world(self) -> np.ndarray:
+        """Outward normal of the jaw's inner face (away from the rig), world frame."""
+        return self.T_world_rig.R[:, 2].copy()
+
+
+def case_study_part(sim_rig: SimRig) -> CaseStudyPart:
+    """The blade at its default placement (:func:`~probescan.sim.objects.default_object`)
+    on the fixture of the module's table."""
+    blade = default_object("blade", sim_rig)
+    T_world_rig = RigidTransform(rig_axes(sim_rig), sim_rig.convergence_point_world, "world", "rig")
+    boxes = {}
+    for name, ((x0, x1), (y0, y1), (z0, z1)) in FIXTURE_BOXES_MM.items():
+        centre = np.array([x0 + x1, y0 + y1, z0 + z1]) / 2
+        half = np.array([x1 - x0, y1 - y0, z1 - z0]) / 2
+        T = RigidTransform(T_world_rig.R, T_world_rig.apply(centre), "world", name)
+        boxes[name] = (T, half)
+    return CaseStudyPart(blade, boxes, T_world_rig)
+
+
+# ------------------------------------------------------------------ probe-part clearance
+def _probe_axis_samples() -> tuple[np.ndarray, np.ndarray]:
+    """Points on the probe's axis (flag frame) and the probe's radius there, for the
+    clearance test: prism, neck, handle, stylus, and the bent cone from 4 mm off the tip."""
+    pts, radii = [], []
+    for z in np.arange(0.0, -45.0, -3.0):
+        pts.append([0.0, 0.0, z])
+        radii.append(30.0)
+    for z in np.arange(-45.0, HANDLE_TOP_MM, -2.0):
+        pts.append([0.0, 0.0, z])
+        radii.append(6.0)
+    for z in np.arange(HANDLE_TOP_MM, HANDLE_BOTTOM_MM, -2.0):
+        pts.append([0.0, 0.0, z])
+        radii.append(HANDLE_RADIUS_MM)
+    for z in np.arange(HANDLE_BOTTOM_MM, STYLUS_BOTTOM_MM, -1.0):
+        pts.append([0.0, 0.0, z])
+        radii.append(STYLUS_RADIUS_MM)
+    base = np.array([0.0, 0.0, STYLUS_BOTTOM_MM])
+    for s in np.arange(0.0, BEND_LENGTH_MM - 4.0, 1.0):
+        pts.append(base + s * D_TIP_FLAG)
+        radii.append(STYLUS_RADIUS_MM * (1 - s / BEND_LENGTH_MM) + 0.05)
+    return np.array(pts), np.array(radii)
+
+
+_AXIS_PTS, _AXIS_R = _probe_axis_samples()
+
+
+class _Clearance:
+    """Distance from points to the part: the fixture's exact boxes and a k-d tree of points
+    sampled over the blade's and hub's surfaces (0.7 mm apart)."""
+
+    def __init__(self, part: CaseStudyPart):
+        self.part = part
+        samples = []
+        for s in part.blade.scene_objects:
+            n = int(min(4e5, max(2000, s.mesh.area / 0.5)))
+            p, _ = trimesh.sample.sample_surface(s.mesh, n, seed=1)
+            samples.append(s.T_world_obj.apply(np.asarray(p)))
+        self.tree = cKDTree(np.concatenate(samples))
+
+    def __call__(self, p_world: np.ndarray) -> np.ndarray:
+        # only near points matter (the probe's largest radius is 30 mm): a bounded query
+        d_blade, _ = self.tree.query(p_world, distance_upper_bound=40.0)
+        return np.minimum(d_blade, self.part.fixture_distance_mm(p_world))
+
+
+# ------------------------------------------------------------------------ the plan
+@dataclass(frozen=True, eq=False)
+class ProbingTarget:
+    """One point to probe.
+
+    Parameters
+    ----------
+    index : int
+    p_world : ndarray of shape (3,), mm
+        The true contact point on the part's surface.
+    normal_world : ndarray of shape (3,)
+        The surface's outward normal there.
+    hidden : bool
+        On the undercut (no ray of the scanner reaches it), else on the blade's face the
+        scanner sees.
+    pose : ProbePose
+        The probe in the hand with its tip at ``p_world``.
+    """
+
+    index: int
+    p_world: np.ndarray
+    normal_world: np.ndarray
+    hidden: bool
+    pose: ProbePose
+
+
+def _farthest(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of n points spread by farthest-point sampling."""
+    chosen = [int(rng.integers(len(points)))]
+    d = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for _ in range(n - 1):
+        k = int(np.argmax(d))
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(points - points[k], axis=1))
+    return np.array(chosen)
+
+
+def visible_blade_points(
+    sim_rig: SimRig, part: CaseStudyPart, n: int, *, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """n points spread over the blade's face that both cameras see, facing both cameras
+    and the projector within 50 deg, away from its edges: ((n, 3) points, (n, 3) outward
+    normals), world frame."""
+    rng = np.random.default_rng(seed)
+    blade = next(s for s in part.blade.scene_objects if s.name == "blade")
+    p, face = trimesh.sample.sample_surface(blade.mesh, 20000, seed=int(seed) + 7)
+    p = blade.T_world_obj.apply(np.asarray(p))
+    nrm = blade.T_world_obj.rotate(blade.mesh.face_normals[face])
+    ok = np.ones(len(p), bool)
+    cos_min = np.cos(np.radians(50.0))
+    for origin in (sim_rig.left.T_world_cam.t, sim_rig.right.T_world_cam.t, sim_rig.T_world_proj.t):
+        v = origin - p
+        ok &= np.einsum("ij,ij->i", nrm, v) / np.linalg.norm(v, axis=1) > cos_min
+    p, nrm = p[ok], nrm[ok]
+    scene = part.scene_objects
+    seen = visible_points(sim_rig, "left", scene, p) & visible_points(sim_rig, "right", scene, p)
+    # away from the blade's edges and the hub: the 3 mm disc around the point on the face
+    lateral = p + 3.0 * np.cross(nrm, [0.0, 0.0, 1.0]) / np.linalg.norm(
+        np.cross(nrm, [0.0, 0.0, 1.0]), axis=1, keepdims=True
+    )
+    seen &= np.abs(part.blade.truth.distance_mm(lateral)) < 0.5
+    seen &= part.blade.truth.hub_distance_mm(p) > 15.0
+    p, nrm = p[seen], nrm[seen]
+    if len(p) < n:
+        raise ValueError(f"only {len(p)} visible points on the blade, {n} wanted")
+    k = _farthest(p, n, rng)
+    return p[k], nrm[k]
+
+
+def hidden_jaw_points(part: CaseStudyPart, n: int, *, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """n points spread over the jaw's inner face (:data:`HIDDEN_REGION_MM`), with its
+    normal, world frame."""
+    rng = np.random.default_rng(seed + 1)
+    (x0, x1), (y0, y1) = HIDDEN_REGION_MM
+    cand = np.column_stack([rng.uniform(x0, x1, 4000), rng.uniform(y0, y1, 4000)])
+    k = _farthest(cand, n, rng)
+    p = part.hidden_point_world(cand[k, 0], cand[k, 1])
+    return p, np.tile(part.hidden_normal_world, (n, 1))
+
+
+def _inside_both(sim_rig: SimRig, p_world: np.ndarray, margin_px: float) -> bool:
+    for cam in sim_rig.cameras:
+        p_cam = cam.T_world_cam.inverse().apply(p_world)
+        if np.any(p_cam[:, 2] <= 400.0):
+            return False
+        q = cam.camera.project(p_cam)
+        w, h = cam.camera.image_size
+        if not (
+            np.all(np.isfinite(q))
+            and q.min() >= margin_px
+            and q[:, 0].max() <= w - 1 - margin_px
+            and q[:, 1].max() <= h - 1 - margin_px
+        ):
+            return False
+    return True
+
+
+def _well_seen_faces(sim_rig: SimRig, flag: FlagModel, T_world_flag: RigidTransform) -> list[int]:
+    """Faces (indices) facing both cameras within 55 deg."""
+    out = []
+    for k, f in enumerate(flag.faces):
+        n = T_world_flag.rotate(f.normal_flag)
+        c = T_world_flag.apply(f.p_flag.mean(axis=0))
+        ok = True
+        for cam in sim_rig.cameras:
+            v = cam.T_world_cam.t - c
+            ok &= n @ v / np.linalg.norm(v) > _MIN_FACE_COS
+        if ok:
+            out.append(k)
+    return out
+
+
+def place_probe(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    part: CaseStudyPart,
+    p_world: np.ndarray,
+    normal_world: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    clearance: _Clearance | None = None,
+    max_tries: int = 4000,
+) -> ProbePose:
+    """A hand-held probe pose with its tip at ``p_world`` (module docstring's tests).
+
+    Raises
+    ------
+    ValueError
+        No pose found in ``max_tries`` random orientations.
+    """
+    clearance = clearance or _Clearance(part)
+    prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
+    scene = part.scene_objects
+    forward = part.T_world_rig.R[:, 2]
+    n = np.asarray(normal_world, float)
+    cos_contact = np.cos(np.radians(_MAX_CONTACT_DEG))
+    R_all = Rotation.random(max_tries, random_state=rng).as_matrix()
+    for R in R_all:
+        if -(R @ D_TIP_FLAG) @ n < cos_contact:
+            continue
+        T = RigidTransform(R, p_world - R @ P_TIP_FLAG, "world", "flag")
+        if not _inside_both(sim_rig, T.apply(prism), 20.0):
+            continue
+        faces = _well_seen_faces(sim_rig, flag, T)
+        if not faces:
+            continue
+        if np.any(clearance(T.apply(_AXIS_PTS)) < _AXIS_R + 1.0):
+            continue
+        grip = None
+        for _ in range(20):
+            azimuth = rng.uniform(0, 360)
+            a = np.radians(azimuth)
+            if R @ np.array([np.cos(a), np.sin(a), 0.0]) @ forward < 0.0:
+                continue  # the arm comes from the operator, beyond the probe
+            g = Grip(float(azimuth), float(rng.uniform(-72.0, -52.0)), float(rng.uniform(20, 60)))
+            if np.all(clearance(T.apply(hand_mesh(g).vertices)) > 1.0):
+                grip = g
+                break
+        if grip is None:
+            continue
+        probe = probe_objects(flag, T, grip=grip)
+        occluders = [*probe, *scene]
+        _, _, vis = flag_truth(sim_rig, flag, T, occluders)
+        if not any(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces):
+            continue
+        u = rng.normal(size=(2, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        return ProbePose(T, grip, float(rng.uniform(*SKIN_ALBEDO)), u[0], u[1])
+    raise ValueError(f"no probe pose reaches {np.round(p_world, 1)} with a flag in view")
+
+
+def probing_plan(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    part: CaseStudyPart,
+    *,
+    n_visible: int = 27,
+    n_hidden: int = 32,
+    seed: int = 0,
+) -> list[ProbingTarget]:
+    """The case study's points: ``n_visible`` on the blade's seen face, then ``n_hidden`` on
+    the undercut, each with a hand-held probe pose (:func:`place_probe`)."""
+    rng = np.random.default_rng(seed)
+    clearance = _Clearance(part)
+    p_v, n_v = visible_blade_points(sim_rig, part, n_visible, seed=seed)
+    p_h, n_h = hidden_jaw_points(part, n_hidden, seed=seed)
+    out = []
+    for hidden, (ps, ns) in ((False, (p_v, n_v)), (True, (p_h, n_h))):
+        for p, nrm in zip(ps, ns, strict=True):
+            pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance)
+            out.append(ProbingTarget(len(out), p.copy(), nrm.copy(), hidden, pose))
+    return out
+
+
+# --------------------------------------------------------------------- tip calibration
+@dataclass(frozen=True, eq=False)
+class CalibrationSetup:
+    """The probe fixed for one face's tip calibration, and the reference plane's poses.
+
+    Parameters
+    ----------
+    face_id : int
+    T_world_flag : RigidTransform
+        The fixed probe (``p_tip_world`` is its tip).
+    planes : tuple of SimObject
+        The reference plate in its three orientations, its front face through the tip.
+    """
+
+    face_id: int
+    T_world_flag: RigidTransform
+    planes: tuple[SimObject, ...]
+
+    @property
+    def p_tip_world(self) -> np.ndarray:
+        return self.T_world_flag.apply(P_TIP_FLAG)
+
+
+def _probe_vertices_flag(flag: FlagModel) -> np.ndarray:
+    body = probe_objects(flag, RigidTransform.identity("world", "flag"))
+    verts = np.concatenate([o.mesh.vertices for o in body])
+    # a plane leaves a body in front of it when it leaves its convex hull's corners
+    return trimesh.convex.convex_hull(verts).vertices
+
+
+def _fibonacci_sphere(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+_DIRECTIONS = _fibonacci_sphere(4000)
+
+
+def _plate_normals(
+    sim_rig: SimRig, rel: np.ndarray, tip: np.ndarray, min_facing: float
+) -> tuple[np.ndarray, float]:
+    """Three plate normals spread as far apart as possible among the directions whose
+    plane through the tip leaves the whole probe in front (``rel``: probe vertices minus
+    the tip) and that face both cameras and the projector; and their smallest angle."""
+    ok = np.min(rel @ _DIRECTIONS.T, axis=0) >= 0.0
+    for origin in (sim_rig.left.T_world_cam.t, sim_rig.right.T_world_cam.t, sim_rig.T_world_proj.t):
+        v = (origin - tip) / np.linalg.norm(origin - tip)
+        ok &= _DIRECTIONS @ v >= min_facing
+    cand = _DIRECTIONS[ok]
+    if len(cand) < 3:
+        return np.zeros((0, 3)), 0.0
+    centre = cand.mean(axis=0)
+    chosen = [int(np.argmax(cand @ centre))]
+    for _ in range(3):  # farthest-point sampling from the centre, then drop the centre
+        cos = np.max(cand @ cand[chosen].T, axis=1)
+        chosen.append(int(np.argmin(cos)))
+    normals = cand[chosen[1:]]
+    cos = np.abs(normals @ normals.T)[np.triu_indices(3, k=1)]
+    return normals, float(np.degrees(np.arccos(np.clip(cos.max(), 0.0, 1.0))))
+
+
+def calibration_setups(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    *,
+    seed: int = 0,
+    plate_mm: float = 140.0,
+    min_facing: float = 0.35,
+) -> list[CalibrationSetup]:
+    """One fixed probe per face, that face turned to the rig, and three plate poses.
+
+    The probe stands upright (the top face: tilted towards the rig), tilted and turned
+    about its axis so that the face looks at the rig; of the tilts and turns tried, the
+    one that leaves the widest choice of plates is kept. A plate's front face passes
+    through the tip with the whole probe in front of it and faces both cameras and the
+    projector (cosine at least ``min_facing``); the three normals are spread as far
+    apart as that allows (farthest-point sampling). The tip lies 60 mm below the
+    convergence point (moved within a few mm by ``seed``).
+
+    Raises
+    ------
+    ValueError
+        A face for which no three plates 25 deg apart exist.
+    """
+    rng = np.random.default_rng(seed + 101)
+    R_rig = rig_axes(sim_rig)
+    right, down, forward = R_rig[:, 0], R_rig[:, 1], R_rig[:, 2]
+    up, toward = -down, -forward
+    verts = _probe_vertices_flag(flag)
+    prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
+    out = []
+    for f in flag.faces:
+        tip = (
+            sim_rig.convergence_point_world
+            + 60.0 * down
+            + rng.uniform(-20, 20) * right
+            + rng.uniform(-10, 10) * forward
+        )
+        best = None
+        tilts = (35.0, 50.0, 65.0) if f.face_id == 7 else (25.0, -25.0, 40.0)
+        for tilt in tilts:
+            for side in (0.0, 25.0, -25.0):
+                t, sd = np.radians(tilt), np.radians(side)
+                z = np.cos(t) * up + np.sin(t) * (np.cos(sd) * toward + np.sin(sd) * right)
+                z /= np.linalg.norm(z)
+                spins = np.arange(0.0, 360.0, 30.0) if f.face_id == 7 else (0.0, -20.0, 20.0)
+                for spin in np.radians(spins):
+                    h = toward - (toward @ z) * z
+                    h /= np.linalg.norm(h)
+                    y_dir = np.cross(z, h)
+                    if f.face_id != 7:  # the face's normal (azimuth az) turned to the rig
+                        spin = spin - np.arctan2(f.normal_flag[1], f.normal_flag[0])
+                    x = np.cos(spin) * h + np.sin(spin) * y_dir
+                    R = np.stack([x, np.cross(z, x), z], axis=1)
+                    T = RigidTransform(R, tip - R @ P_TIP_FLAG, "world", "flag")
+                    k = [g.face_id for g in flag.faces].index(f.face_id)
+                    if k not in _well_seen_faces(sim_rig, flag, T):
+                        continue
+                    if not _inside_both(sim_rig, T.apply(prism), 20.0):
+                        continue
+                    rel = T.apply(verts) - tip
+                    rel = rel[np.linalg.norm(rel, axis=1) > 0.5]
+                    normals, angle = _plate_normals(sim_rig, rel, tip, min_facing)
+                    if best is None or angle > best[0]:
+                        best = (angle, T, normals)
+                if best is not None and best[0] >= 50.0:
+                    break
+            if best is not None and best[0] >= 50.0:
+                break
+        if best is None or best[0] < 25.0:
+            raise ValueError(f"face {f.face_id}: no three plates 25 deg apart touch the tip")
+        _, T, normals = best
+        planes = []
+        for nrm in normals:
+            zo = -nrm
+            xo = np.cross(down, zo)
+            xo /= np.linalg.norm(xo)
+            Ro = np.stack([xo, np.cross(zo, xo), zo], axis=1)
+            T_plate = RigidTransform(Ro, tip, "world", "obj")
+            planes.append(plane((plate_mm, plate_mm), thickness_mm=6.0, T_world_obj=T_plate))
+        out.append(CalibrationSetup(f.face_id, T, tuple(planes)))
+    return out
+
+
+# --------------------------------------------------------------------------- renders
+def case_study_room(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    objects: Sequence[SceneObject],
+    seed: int,
+    *,
+    realism: FlagRealism,
+    clutter: bool = True,
+) -> FlagRoom:
+    """A :class:`~probescan.sim.flag.FlagRoom` holding ``objects`` (the part, or a plate)
+    among the room's clutter, rendered once without noise."""
+    rng = np.random.default_rng(seed)
+    room = (clutter_objects(sim_rig, seed) if clutter else []) + list(objects)
+    lighting = flag_lighting(sim_rig, rng)
+    plates = tuple(
+        render_signal(
+            sim_rig,
+            which,
+            room,
+            lighting,
+            samples_per_side=realism.samples_per_side,
+            refine_samples_per_side=realism.refine_samples_per_side,
+        )
+        for which in ("left", "right")
+    )
+    return FlagRoom(tuple(room), lighting, plates, seed)
+
+
+def _window(cam: SimCamera, p_world: np.ndarray, pad_px: int = 8) -> tuple[int, int, int, int]:
+    p_cam = cam.T_world_cam.inverse().apply(p_world)
+    p_cam = p_cam[p_cam[:, 2] > 1.0]
+    q = cam.camera.project(p_cam)
+    q = q[np.all(np.isfinite(q), axis=1)]
+    w, h = cam.camera.image_size
+    lo = np.clip(np.floor(q.min(axis=0)) - pad_px, 0, [w - 1, h - 1]).astype(int)
+    hi = np.clip(np.ceil(q.max(axis=0)) + pad_px + 1, 1, [w, h]).astype(int)
+    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+
+def render_acquisition(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    pose: ProbePose,
+    room: FlagRoom,
+    near: Sequence[SceneObject],
+    *,
+    seed: int,
+    realism: FlagRealism,
+    hand: bool = True,
+    frame_near: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both cameras' images of the probe held in ``pose`` in ``room``.
+
+    The window around the probe (and hand) is rendered again with the probe, the hand and
+    ``near`` (the room's objects that may hide or shade it: the part), over the room's
+    noise-free render; the sensor is read out over the whole frame. ``frame_near`` widens
+    the window to hold ``near`` whole (objects that are not in the room's render: the
+    reference plate of the tip calibration).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Left and right images, uint8 (H, W).
+    """
+    grip = pose.grip if (hand and realism.hand) else None
+    motion = pose.motion(realism, flag)
+    probe = probe_objects(
+        flag,
+        pose.T_world_flag,
+        grip=grip,
+        skin_albedo=pose.skin_albedo,
+        realism=realism,
+        motion=motion,
+    )
+    p_all = np.concatenate(
+        [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
+    )
+    if frame_near:
+        p_all = np.concatenate([p_all, *(o.T_world_obj.apply(o.mesh.vertices) for o in near)])
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
+    images = []
+    for which, cam in enumerate(sim_rig.cameras):
+        sig = render_signal(
+            sim_rig,
+            cam.name,
+            [*probe, *near],
+            room.lighting,
+            window=_window(cam, p_all),
+            samples_per_side=realism.samples_per_side,
+            refine_samples_per_side=realism.refine_samples_per_side,
+            backplate=room.plates[which],
+        )
+        signal = room.plates[which].signal_e.copy()
+        x0, y0, x1, y1 = sig.window
+        signal[y0:y1, x0:x1] = sig.signal_e
+        images.append(
+            sensor_readout(
+                cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
+            )
+        )
+    return images[0], images[1]
+
+
+def calibration_probe(flag: FlagModel, setup: CalibrationSetup, realism: FlagRealism):
+    """The fixed probe of a calibration setup as scene objects (no hand: it is clamped)."""
+    return probe_objects(flag, setup.T_world_flag, realism=realism)
+
+
+def crop_camera(camera: Camera, window: tuple[int, int, int, int]) -> Camera:
+    """The camera reading out only the pixels ``[y0:y1, x0:x1]`` of its sensor (a region of
+    interest): the same lens and distortion with the principal point moved."""
+    x0, y0, x1, y1 = (int(v) for v in window)
+    K = camera.K.copy()
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    return Camera(K, camera.dist.copy(), (x1 - x0, y1 - y0))
+
+
+def windowed_rig(
+    sim_rig: SimRig, windows: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]
+) -> SimRig:
+    """The rig with each camera reading out a window of its sensor, (x0, y0, x1, y1) end
+    exclusive (:func:`crop_camera`); the renders of this rig are those pixels of the full
+    rig's (same rays, optics and sensor)."""
+    cams = []
+    for cam, win in zip(sim_rig.cameras, windows, strict=True):
+        cams.append(dataclasses.replace(cam, camera=crop_camera(cam.camera, win)))
+    stereo = StereoRig(cams[0].camera, cams[1].camera, sim_rig.stereo.T_right_left)
+    return dataclasses.replace(sim_rig, stereo=stereo, left=cams[0], right=cams[1])

@@ -1,0 +1,148 @@
+"""The case study's world (part, undercut, plates, probe poses, regions of interest) and how
+the demo reports acquisitions that fail."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from probescan.app.case_study import _measure, bin_camera
+from probescan.flag.model import nominal_flag
+from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
+from probescan.sim import case_study as cs
+from probescan.sim import flag as sf
+from probescan.sim.objects import plane
+from probescan.sim.probe_geometry import P_TIP_FLAG
+from probescan.sim.render import visible_points
+from probescan.sim.rig import paper_rig
+from probescan.sim.scan import render_scan
+from probescan.structured_light.presets import phase_shift_graycode
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return paper_rig()
+
+
+@pytest.fixture(scope="module")
+def flag():
+    return nominal_flag()
+
+
+@pytest.fixture(scope="module")
+def part(rig):
+    return cs.case_study_part(rig)
+
+
+def test_hidden_points_lie_on_the_undercut_that_no_camera_sees(rig, part):
+    p, n = cs.hidden_jaw_points(part, 32, seed=3)
+    np.testing.assert_allclose(part.distance_mm(p), 0.0, atol=1e-9)
+    # just outside the surface along the normal is outside the part
+    assert np.all(part.distance_mm(p + 0.5 * n) > 0.49)
+    scene = part.scene_objects
+    assert not visible_points(rig, "left", scene, p).any()
+    assert not visible_points(rig, "right", scene, p).any()
+
+
+def test_visible_points_lie_on_the_blade_that_both_cameras_see(rig, part):
+    p, n = cs.visible_blade_points(rig, part, 27, seed=3)
+    np.testing.assert_allclose(part.blade.truth.distance_mm(p), 0.0, atol=1e-6)
+    scene = part.scene_objects
+    assert visible_points(rig, "left", scene, p).all()
+    assert visible_points(rig, "right", scene, p).all()
+    # spread over the blade, not bunched
+    d = np.linalg.norm(p[:, None] - p[None], axis=2) + 1e3 * np.eye(len(p))
+    assert d.min() > 5.0
+
+
+def test_calibration_plates_touch_the_tip_with_the_probe_in_front(rig, flag):
+    setups = cs.calibration_setups(rig, flag, seed=1)
+    assert [s.face_id for s in setups] == [1, 2, 3, 4, 5, 6, 7]
+    hull = cs._probe_vertices_flag(flag)
+    for s in setups:
+        k = [f.face_id for f in flag.faces].index(s.face_id)
+        assert k in cs._well_seen_faces(rig, flag, s.T_world_flag)
+        normals = []
+        for pl in s.planes:
+            assert abs(pl.truth.front_distance_mm(s.p_tip_world[None])[0]) < 1e-9
+            probe = s.T_world_flag.apply(hull)
+            # the 0.05 mm disc that ends the sharp cone may dip by its radius
+            probe = probe[np.linalg.norm(probe - s.p_tip_world, axis=1) > 0.5]
+            assert pl.truth.front_distance_mm(probe).min() > -1e-6
+            normals.append(pl.truth.normal_world)
+        cos = np.abs(np.array(normals) @ np.array(normals).T)[np.triu_indices(3, k=1)]
+        assert np.degrees(np.arccos(cos.max())) >= 25.0
+
+
+def test_probe_poses_put_the_tip_on_the_target_with_the_flag_clear_of_the_part(rig, flag, part):
+    p, n = cs.hidden_jaw_points(part, 2, seed=5)
+    rng = np.random.default_rng(0)
+    for target, normal in zip(p, n, strict=True):
+        pose = cs.place_probe(rig, flag, part, target, normal, rng)
+        np.testing.assert_allclose(pose.T_world_flag.apply(P_TIP_FLAG), target, atol=1e-9)
+        axis = pose.T_world_flag.apply(cs._AXIS_PTS)
+        assert np.all(part.distance_mm(axis) > cs._AXIS_R)
+        assert cs._well_seen_faces(rig, flag, pose.T_world_flag)
+
+
+def test_a_windowed_rig_renders_the_window_of_the_full_images():
+    small = paper_rig(binning=8.0)
+    seq = phase_shift_graycode(1024, 768, steps=4, period_px=32.0)
+    target = plane((200.0, 150.0), T_world_obj=_facing(small))
+    full = render_scan(small, [target], seq, seed=0, noise_scale=0.0, samples_per_side=1,
+                       refine_samples_per_side=1)  # fmt: skip
+    windows = ((50, 40, 140, 110), (60, 30, 150, 100))
+    win = render_scan(
+        cs.windowed_rig(small, windows), [target], seq, seed=0, noise_scale=0.0,
+        samples_per_side=1, refine_samples_per_side=1,
+    )  # fmt: skip
+    for k, (x0, y0, x1, y1) in enumerate(windows):
+        a = (full.left if k == 0 else full.right)[3][y0 + 4 : y1 - 4, x0 + 4 : x1 - 4]
+        b = (win.left if k == 0 else win.right)[3][4:-4, 4:-4]
+        assert np.abs(a.astype(int) - b.astype(int)).max() <= 1
+
+
+def _facing(sim_rig):
+    from probescan.geometry.transform import RigidTransform
+    from probescan.sim.objects import facing
+
+    c = sim_rig.convergence_point_world
+    return RigidTransform(facing(sim_rig, c), c, "world", "obj")
+
+
+def test_cropped_and_binned_cameras_see_the_same_points(rig):
+    cam = rig.left.camera
+    p = np.array([[10.0, -20.0, 700.0], [-60.0, 40.0, 650.0]])
+    q = cam.project(p)
+    crop = cs.crop_camera(cam, (300, 200, 900, 700))
+    np.testing.assert_allclose(crop.project(p), q - [300, 200], atol=1e-9)
+    binned = bin_camera(cam, 2.0)
+    np.testing.assert_allclose(binned.project(p), (q + 0.5) / 2 - 0.5, atol=1e-9)
+    assert binned.image_size == (800, 600)
+
+
+def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
+    """No calibrated face in view, or no face in both cameras: a status with the reason."""
+    rng = np.random.default_rng(2)
+    p, n = cs.hidden_jaw_points(part, 1, seed=0)
+    pose = cs.place_probe(rig, flag, part, p[0], n[0], rng)
+    target = cs.ProbingTarget(0, p[0], n[0], True, pose)
+    room = sf.flag_room(rig, flag, 0, clutter=False, decoys=False, realism=sf.QUICK)
+    # a calibration of a face this pose does not show
+    seen = {flag.faces[k].face_id for k in cs._well_seen_faces(rig, flag, pose.T_world_flag)}
+    other = next(f.face_id for f in flag.faces if f.face_id not in seen)
+    face = FaceTipCalibration(
+        other, "three_planes", P_TIP_FLAG.copy(), np.eye(3) * 1e-4, P_TIP_FLAG.copy(),
+        np.eye(3) * 1e-4, 0.01, (), 60.0, 100,
+    )  # fmt: skip
+    cal = calibrate_probe([face], flag)
+
+    class _Config:
+        realism = sf.QUICK
+        noise_scale = 1.0
+        seed = 0
+
+    m, status, left, right, _ = _measure(rig, rig.stereo, flag, cal, room, part, target, _Config)
+    assert m is None
+    assert "calibrated" in status or "both cameras" in status
+    assert left or right  # the detector did see the flag
