@@ -111,3 +111,42 @@ def test_a_specular_lamp_makes_a_highlight_at_the_mirror_point(rig4):
     q = rig4.left.camera.project((mirrored * 700.0 / mirrored[2])[None])[0]
     peak = np.unravel_index(np.argmax(lobe), lobe.shape)
     assert np.hypot(peak[1] - q[0], peak[0] - q[1]) < 2.0
+
+
+def test_a_backplate_stands_in_for_the_room_behind_an_object(rig4):
+    room = [_card(RigidTransform(np.eye(3), [0.0, 0.0, 900.0], "world", "wall"), _checker)]
+    small = trimesh.creation.box(extents=(20.0, 20.0, 20.0))
+    thing = SceneObject(small, _pose(z=650.0), Material(albedo=0.5), "thing")
+    plate = render_signal(rig4, "left", room)
+    both = render_signal(rig4, "left", [thing, *room])
+    over = render_signal(rig4, "left", [thing], window=(120, 80, 280, 220), backplate=plate)
+    x0, y0, x1, y1 = over.window
+    ref = both.signal_e[y0:y1, x0:x1]
+    away = over.coverage == 0
+    # the room seen past the object is the plate's, depth and all
+    seen = plate.depth_mm[y0:y1, x0:x1][away]
+    assert np.isfinite(seen).sum() > 1000
+    assert np.allclose(over.depth_mm[away], seen, atol=0.01, equal_nan=True)
+    diff = np.abs(over.signal_e - ref) / ref.max()
+    assert np.median(diff[away]) < 1e-4 and np.median(diff[over.coverage == 1]) < 1e-3
+    assert over.signal_e.mean() == pytest.approx(ref.mean(), rel=5e-3)
+    with pytest.raises(ValueError, match="whole image"):
+        render_signal(rig4, "left", [thing], window=(0, 0, 10, 10), backplate=over)
+
+
+def test_surfaces_without_refine_edges_are_not_supersampled_again(rig4):
+    plain = Material(albedo_fn=_checker, refine_edges=False)
+    # a wall behind fills the view: every pixel's first samples hit a surface that opts out
+    wall = SceneObject(
+        trimesh.creation.box(extents=(2000.0, 2000.0, 2.0)),
+        RigidTransform(np.eye(3), [0.0, 0.0, 900.0], "world", "wall"),
+        Material(albedo=0.3, refine_edges=False),
+    )
+    objects = [_card(_pose(), material=plain), wall]
+    coarse = render_signal(rig4, "left", objects, refine_samples_per_side=1)
+    skipped = render_signal(rig4, "left", objects, refine_samples_per_side=6)
+    refined = render_signal(
+        rig4, "left", [_card(_pose(), _checker), wall], refine_samples_per_side=6
+    )
+    assert np.array_equal(coarse.signal_e, skipped.signal_e)
+    assert not np.array_equal(coarse.signal_e, refined.signal_e)
