@@ -86,7 +86,7 @@ def detect_faces(
     *,
     limits: QualityLimits | None = None,
     windows_px: tuple[int, ...] | None = None,
-    row_step: int = 2,
+    row_step: int = 1,
 ) -> list[FaceDetection]:
     """Every flag face in one image, with its corners, id and grid quality.
 
@@ -104,8 +104,8 @@ def detect_faces(
         binarise`).
     row_step : int
         Scan every ``row_step``-th row for finders (the cross-checks look at every
-        pixel): 2 halves the scan and still crosses the 3-module centre of a marker
-        with modules of 1.5 px several times.
+        pixel): 2 saves about a tenth of the time but loses a few steeply seen faces
+        on the virtual rig's renders.
 
     Returns
     -------

@@ -105,7 +105,7 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     ----------
     grey : ndarray of shape (H, W), float32
     windows_px : sequence of int, optional
-        Box sizes of the local-mean thresholds (default: 1/55 and 1/20 of the image's
+        Box sizes of the local-mean thresholds (default: 1/65 and 1/20 of the image's
         short side). The small window keeps a dim face's markers apart next to a bright
         one (a large window's mean there is the bright face's); the large one holds
         whole markers of close, large faces.
@@ -120,7 +120,7 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     h, w = grey.shape
     if windows_px is None:
         short = min(h, w)
-        windows_px = (max(11, short // 55), max(31, short // 20))
+        windows_px = (max(11, short // 65), max(31, short // 20))
     lo, hi = np.percentile(grey[:: max(1, h // 200), :: max(1, w // 200)], [0.5, 99.5])
     offset = max(4.0 * noise_sigma(grey), 0.02 * float(hi - lo), 1e-12)
     # The local means are smooth: compute them at a quarter size (several times cheaper).
