@@ -295,8 +295,12 @@ def _face_from_triplet(
         return None
     q_out = q_fine[fitted]
     H = _homography(p_mm[idx], q_out)
-    # A grid grown one square off would put the finders a square away from where they are.
-    square_px = float(np.median(np.hypot(*_steps(H, p_mm[idx], layout.square_mm)[0].T)))
+    # A grid grown one square off would put the finders a square away from where they are
+    # (along the shorter, more foreshortened, grid step at least).
+    step_i, step_j = _steps(H, p_mm[idx], layout.square_mm)
+    square_px = float(
+        np.median(np.minimum(np.linalg.norm(step_i, axis=1), np.linalg.norm(step_j, axis=1)))
+    )
     finder_err = np.linalg.norm(_apply(H, finder_mm) - finder_px, axis=1)
     if finder_err.max() > 0.3 * square_px:
         return None
