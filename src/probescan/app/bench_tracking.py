@@ -7,8 +7,8 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
 
 - ``cornerSubPix`` on the corners our detector accepted (the same set), seeded at the
   true corner rounded to the nearest pixel (so up to 0.5 px off per axis, as a coarse
-  detector leaves it), window half-size 0.4 of the local square (2 to 7 px), 40
-  iterations to 0.001 px;
+  detector leaves it), window half-size 0.4 of the local square (its shortest side in the
+  image; 2 to 7 px), 40 iterations to 0.001 px;
 - ``findChessboardCornersSB`` (``EXHAUSTIVE | ACCURACY``) on a crop of each accepted face
   whose 5 x 7 inner corners are all visible (the crop spans the corners plus 1.2 local
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
@@ -79,7 +79,8 @@ class _PoseScore:
 
 
 def _square_px(q: np.ndarray, grid_ij: np.ndarray) -> np.ndarray:
-    """Local square size (px) at each corner: the median distance to its grid neighbours."""
+    """Local square size (px) at each corner: the shortest distance to its grid neighbours
+    (a foreshortened face's squares are narrow one way)."""
     lookup = {(int(i), int(j)): n for n, (i, j) in enumerate(grid_ij)}
     out = np.empty(len(q))
     for n, (i, j) in enumerate(grid_ij):
@@ -88,7 +89,7 @@ def _square_px(q: np.ndarray, grid_ij: np.ndarray) -> np.ndarray:
             for m in (lookup.get((i + di, j + dj)) for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)))
             if m is not None
         ]
-        out[n] = np.median(d) if d else np.nan
+        out[n] = np.min(d) if d else np.nan
     return out
 
 
@@ -250,6 +251,11 @@ def finite(value: Any) -> Any:
     return value
 
 
+def _median(parts: list[np.ndarray]) -> float:
+    e = np.concatenate(parts) if parts else np.zeros((0, 2))
+    return float(np.median(np.linalg.norm(e, axis=1))) if len(e) else float("nan")
+
+
 def _rms(parts: list[np.ndarray]) -> float:
     if not parts:
         return float("nan")
@@ -408,7 +414,9 @@ def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
         else float("nan"),
         "corners_scored": int(len(corner_all)),
         "opencv_cornersubpix_rms_px": subpix,
+        "opencv_cornersubpix_median_px": _median([e for s in scores for e in s.subpix_err]),
         "opencv_sb_rms_px": sb,
+        "opencv_sb_median_px": _median([e for s in scores for e in s.sb_err]),
         "opencv_sb_found_rate": (
             sum(s.sb_found for s in scores) / sum(s.sb_tried for s in scores)
             if sum(s.sb_tried for s in scores)
