@@ -294,7 +294,11 @@ def _face_from_triplet(
     if idx.size < 4:
         return None
     q_out = q_fine[fitted]
+    keep = _drop_outliers(p_mm[idx], q_out, layout.square_mm)
+    idx, q_out = idx[keep], q_out[keep]
     H = _homography(p_mm[idx], q_out)
+    if H is None:
+        return None
     # A grid grown one square off would put the finders a square away from where they are
     # (along the shorter, more foreshortened, grid step at least).
     step_i, step_j = _steps(H, p_mm[idx], layout.square_mm)
@@ -323,6 +327,34 @@ def _face_from_triplet(
         homography_rms_px=h_rms,
         finder_px=finder_px.copy(),
     )
+
+
+def _drop_outliers(p_mm: np.ndarray, q: np.ndarray, square_mm: float) -> np.ndarray:
+    """Corners (N,) bool to keep: a corner further than max(0.5 px, 0.04 squares) from
+    where the homography of all the others puts it (a saddle made by an occluding edge
+    next to a hidden corner, say) is dropped, worst first, at most a fifth of them; a
+    grid bad all over is left for the quality check to reject."""
+    keep = np.ones(q.shape[0], bool)
+    for _ in range(q.shape[0] // 5):
+        if keep.sum() < 8:
+            break
+        H = _homography(p_mm[keep], q[keep])
+        if H is None:
+            break
+        res = np.linalg.norm(_apply(H, p_mm) - q, axis=1)
+        worst = int(np.argmax(np.where(keep, res, -1.0)))
+        others = keep.copy()
+        others[worst] = False
+        H_others = _homography(p_mm[others], q[others])
+        if H_others is None:
+            break
+        loo = float(np.linalg.norm(_apply(H_others, p_mm[worst : worst + 1])[0] - q[worst]))
+        step = np.linalg.norm(_apply(H_others, p_mm[worst : worst + 1] + [square_mm, 0.0])[0]
+                              - _apply(H_others, p_mm[worst : worst + 1])[0])  # fmt: skip
+        if loo <= max(0.5, 0.04 * step):
+            break
+        keep[worst] = False
+    return keep
 
 
 def _grow_grid(
