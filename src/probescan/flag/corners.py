@@ -33,7 +33,7 @@ def coarse_corners(grey: np.ndarray, q_px: np.ndarray, half_window_px: int) -> n
 
     Parameters
     ----------
-    grey : ndarray of shape (H, W), float32
+    grey : ndarray of shape (H, W), uint8 or float32
     q_px : ndarray of shape (N, 2), float64, pixels
         Predicted corners.
     half_window_px : int

@@ -45,7 +45,7 @@ from probescan.flag.corners import (
     fine_corners,
     saddle_polarity,
 )
-from probescan.flag.finder import Finders, as_grey_float, binarise, find_finders, noise_sigma
+from probescan.flag.finder import Finders, as_grey, binarise, find_finders, noise_sigma
 from probescan.flag.layout import FaceLayout
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
@@ -120,7 +120,7 @@ def detect_faces(
     """
     limits = limits or QualityLimits()
     try:
-        grey = as_grey_float(image)
+        grey = as_grey(image)
     except ValueError as exc:
         raise InputError("image", str(exc)) from None
     if min(grey.shape) < 16:

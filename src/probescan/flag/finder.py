@@ -91,10 +91,19 @@ def as_grey_float(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(image, dtype=np.float32)
 
 
+def as_grey(image: np.ndarray) -> np.ndarray:
+    """The image as the detector works on it: a 2-D uint8 image as it is (no copy: the
+    8-bit path skips the float conversion), anything else as :func:`as_grey_float`."""
+    image = np.asarray(image)
+    if image.ndim == 2 and image.dtype == np.uint8:
+        return image
+    return as_grey_float(image)
+
+
 def noise_sigma(grey: np.ndarray) -> float:
     """Robust estimate of the pixel noise's standard deviation (median of neighbour steps)."""
     h, w = grey.shape
-    sub = grey[:: max(1, h // 16), :: max(1, w // 1024)]
+    sub = grey[:: max(1, h // 16), :: max(1, w // 1024)].astype(np.float32)
     return float(np.median(np.abs(np.diff(sub, axis=1)))) / 0.954
 
 
@@ -103,7 +112,7 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
 
     Parameters
     ----------
-    grey : ndarray of shape (H, W), float32
+    grey : ndarray of shape (H, W), uint8 or float32
     windows_px : sequence of int, optional
         Box sizes of the local-mean thresholds (default: 1/65 and 1/20 of the image's
         short side). The small window keeps a dim face's markers apart next to a bright
@@ -126,10 +135,14 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     # The local means are smooth: compute them at a quarter size (several times cheaper).
     f = 4 if min(h, w) >= 16 * 4 else 1
     small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else grey
+    small = small.astype(np.float32)
+    eight_bit = grey.dtype == np.uint8
     masks = []
     for size in windows_px:
         size = max(3, int(size) // f) | 1
         level = cv2.blur(small, (size, size), borderType=cv2.BORDER_REPLICATE) - offset
+        if eight_bit:  # integer grey < level  <=>  grey < ceil(level): compare in 8 bits
+            level = np.clip(np.ceil(level), 0, 255).astype(np.uint8)
         if f > 1:
             level = cv2.resize(level, (w, h), interpolation=cv2.INTER_LINEAR)
         masks.append(np.less(grey, level).view(np.uint8))
@@ -354,8 +367,8 @@ def find_finders(
 
     Parameters
     ----------
-    grey : ndarray of shape (H, W), float32
-        The image (see :func:`as_grey_float`).
+    grey : ndarray of shape (H, W), uint8 or float32
+        The image (see :func:`as_grey`).
     masks : sequence of ndarray of shape (H, W), uint8, optional
         Dark masks to scan (default: :func:`binarise`).
     row_step : int
