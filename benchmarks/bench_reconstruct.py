@@ -7,9 +7,15 @@ epipolar check, triangulating, filtering), the point count and the noise.
 
 The paper's rig at full size (two 1600x1200 cameras, 1024x768 projector): a tilted plane
 at 700 mm whose (u, v) maps are computed from the projector's model (noise 0.02
-projector px), matched in two directions; and the same scan as images (probescan's
-default sequence, 32 frames per camera, 8-bit with 1 grey level of noise) decoded then
-reconstructed: the issue's "full two-direction reconstruct of a 1600x1200 scan".
+projector px), matched in two directions; and the same scan as images (the scanner's
+sequence for the rig, ``app.scan.default_sequence``: 16 steps, 8 px period, 50 frames per
+camera, 8-bit with 1 grey level of noise) decoded then reconstructed: the issue's "full
+two-direction reconstruct of a 1600x1200 scan".
+
+Peer, in the same run: OpenCV's triangulation of the same 1.9 million pixel pairs
+(``cv2.undistortPoints`` of both cameras, ``cv2.triangulatePoints`` with the two
+projection matrices, division by w) against :func:`triangulate_optimal` (which also
+corrects each pair onto its epipolar constraint), with the ratio of their times.
 
 Images and maps are in memory; reading files and writing the PLY are not timed. The
 first reconstruction with a rig builds and caches each camera's per-pixel ray grid
@@ -35,13 +41,14 @@ import cv2
 import numpy as np
 
 from probescan.app.rig import import_opencv
+from probescan.app.scan import default_sequence
 from probescan.sim.rig import paper_rig
 from probescan.structured_light import matching
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.patterns import frame_intensity
-from probescan.structured_light.presets import complementary_graycode, phase_shift_graycode
-from probescan.structured_light.reconstruct import reconstruct
+from probescan.structured_light.presets import complementary_graycode
+from probescan.structured_light.reconstruct import reconstruct, triangulate_optimal
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 SLMASTER = complementary_graycode(steps=12, gray_images=7, direction="vertical", width=1280)
@@ -178,7 +185,8 @@ def bench_paper_rig(repeat: int, workers: list[int]) -> dict:
             "median_epipolar_px": result.median_epipolar_px,
             "plane_rms_mm": float(np.sqrt(np.mean(error**2))),
         }
-    sequence = phase_shift_graycode(1024, 768)
+    out["triangulation_peer"] = bench_triangulation(sim, coords, repeat)
+    sequence = default_sequence(sim)
     cams = scan_images(coords, sequence)
     for k in workers:
         matching.WORKERS = k
@@ -203,6 +211,52 @@ def bench_paper_rig(repeat: int, workers: list[int]) -> dict:
             "plane_rms_mm": float(np.sqrt(np.mean(error**2))),
         }
     return out
+
+
+def bench_triangulation(sim, coords, repeat: int) -> dict:
+    """Ours against OpenCV's triangulation of every pixel pair of the plane."""
+    rig = sim.stereo
+    (ul, vl, okl), _ = coords
+    h, w = ul.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    q_left = np.stack([xs[okl], ys[okl]], axis=1)
+    rays = rig.left.unproject(q_left)  # on z = 1 of the left camera's frame
+    depth = (POINT @ NORMAL) / (rays @ NORMAL)  # onto the plane
+    p = rays * depth[:, None]
+    q_right = rig.right.project(rig.T_right_left.apply(p))
+    inside = (q_right[:, 0] >= 0) & (q_right[:, 0] <= w - 1) & (q_right[:, 1] >= 0)
+    inside &= q_right[:, 1] <= h - 1
+    q_left, q_right, p = q_left[inside], q_right[inside], p[inside]
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([rig.T_right_left.R, rig.T_right_left.t.reshape(3, 1)])
+
+    def opencv() -> np.ndarray:
+        xl = cv2.undistortPoints(q_left.reshape(-1, 1, 2), rig.left.K, rig.left.dist)
+        xr = cv2.undistortPoints(q_right.reshape(-1, 1, 2), rig.right.K, rig.right.dist)
+        X = cv2.triangulatePoints(P1, P2, xl.reshape(-1, 2).T, xr.reshape(-1, 2).T)
+        return (X[:3] / X[3]).T
+
+    def ours() -> np.ndarray:
+        return triangulate_optimal(rig, q_left, q_right).p
+
+    ours()  # the ray grids, built once per camera model
+    times = {}
+    errors = {}
+    for name, fn in (("opencv", opencv), ("probescan", ours)):
+        runs = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            got = fn()
+            runs.append(time.perf_counter() - t0)
+        times[name] = min(runs)
+        errors[name] = float(np.nanmax(np.linalg.norm(got - p, axis=1)))
+    return {
+        "n_pairs": int(len(p)),
+        "opencv_s": times["opencv"],
+        "probescan_s": times["probescan"],
+        "ratio": times["opencv"] / times["probescan"],
+        "max_error_mm": errors,
+    }
 
 
 def _steps(steps: dict) -> str:
@@ -253,6 +307,11 @@ def main() -> None:
         print(f"  peak traced {m['peak_traced_mib']:.0f} MiB, max RSS growth "
               f"{m['maxrss_growth_mib']:.0f} MiB; {m['n_points']} points, plane RMS "
               f"{m['plane_rms_mm'] * 1000:.2f} um")  # fmt: skip
+    t = paper["triangulation_peer"]
+    print(f"triangulation of {t['n_pairs']} pixel pairs: probescan {t['probescan_s']:.3f} s, "
+          f"OpenCV undistortPoints + triangulatePoints {t['opencv_s']:.3f} s: "
+          f"{t['ratio']:.1f}x; max error {t['max_error_mm']['probescan'] * 1000:.2g} um vs "
+          f"{t['max_error_mm']['opencv'] * 1000:.2g} um")  # fmt: skip
     for k, m in paper["scan"].items():
         print(f"paper rig 1600x1200 scan, {m['frames_per_camera']} frames per camera, "
               f"{k} thread(s)")  # fmt: skip

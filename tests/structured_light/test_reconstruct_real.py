@@ -41,7 +41,7 @@ def test_slmaster_bust_points(bust):
     assert result.warnings == ()
     z = result.cloud.p[:, 2]
     in_range = np.count_nonzero((z > 500) & (z < 620))
-    # 382,105 points here (393,303 over all depths: the shoulders reach 670 mm; 376,203
+    # 382,381 points here (393,569 over all depths: the shoulders reach 670 mm; 376,203
     # before pixels on one Gray stripe edge were kept)
     assert in_range >= 378_000
     assert len(result.cloud) >= 0.99 * result.n_matches  # few outliers to remove
