@@ -31,13 +31,15 @@ from scipy.spatial import cKDTree
 
 # Allowed deviation of the inner runs (light, dark centre, light) from 1, 3 and 1 modules,
 # the module taken from those three runs; of an outer dark run from 1 module. One outer run
-# may be longer (at least half a module): a marker's outer ring merges with the face's
-# black edge when the quiet zone between them is blurred away at a steep view.
+# may be longer (a marker's outer ring merges with the face's black edge when the quiet
+# zone between them is blurred away at a steep view) or thinner, down to 0.35 modules (the
+# local threshold thins a blurred ring between bright areas: 1 px of a 2.4 px module on
+# the virtual rig's renders).
 _TOL_INNER = np.array([0.65, 1.3, 0.65])
 # The centre run against the light runs beside it: 3 as printed, 1 on a chessboard.
 _CENTRE_RATIO = (1.7, 6.0)
 _TOL_OUTER = 0.7
-_MIN_OUTER = 0.5
+_MIN_OUTER = 0.35
 _MIN_TOTAL_PX = 7
 _SEPARATOR = 2
 # How far (in horizontal pattern widths) a cross-check line may reach each way from the
