@@ -26,6 +26,7 @@ from probescan.structured_light.fringes import (
     order_ignores_bit,
     phase_mean_threshold,
     unwrap,
+    weakest_bit,
     wrapped_phase,
 )
 from probescan.structured_light.sequence import PatternSequence
@@ -152,12 +153,12 @@ def decode(
                 threshold = midpoint
                 if threshold is None:
                     threshold = phase_mean_threshold(images, sequence, code, dtype)
-            stripe, pair, thr, second, weakest = gray_stripes(images, code, threshold)
+            stripe, pair, thr, second = gray_stripes(images, code, threshold)
             pair_min = _smallest([a for a in (pair_min, pair) if a is not None])
             thr_min = _smallest([a for a in (thr_min, thr) if a is not None])
             if code.complementary and second is not None:
-                valid &= _order_known(code, stripe, wrapped, pair, thr, second, weakest,
-                                      min_bit_contrast * scale, full)  # fmt: skip
+                valid &= _order_known(images, code, threshold, stripe, wrapped, pair, thr,
+                                      second, min_bit_contrast * scale, full)  # fmt: skip
             else:
                 valid &= _bits_pass(pair, thr, min_bit_contrast * scale, full)
             stripes = math.ceil(code.extent_px / code.stripe_px - 1e-9)
@@ -249,7 +250,7 @@ def _bit_contrast(pair_min: np.ndarray | None, thr_min: np.ndarray | None) -> np
 
 
 def _order_known(
-    code, stripe, wrapped, pair, thr, second, weakest, limit: float, full: int
+    images, code, threshold, stripe, wrapped, pair, thr, second, limit: float, full: int
 ) -> np.ndarray:
     """Complementary codes: every bit passes the contrast test, or all but the weakest
     do and deciding that one the other way leaves the fringe order unchanged (a pixel
@@ -257,8 +258,9 @@ def _order_known(
     ok = _bits_pass(pair, thr, limit, full)
     doubt = np.flatnonzero(~ok & (second >= np.float32(limit)))
     if doubt.size:
+        weight = weakest_bit(images, code, threshold, doubt)
         ok.ravel()[doubt] = order_ignores_bit(
-            code, stripe.ravel()[doubt], wrapped.ravel()[doubt], weakest.ravel()[doubt]
+            code, stripe.ravel()[doubt], wrapped.ravel()[doubt], weight
         )
     return ok
 

@@ -87,9 +87,8 @@ def gray_stripes(
     the bits with an inverse frame, the smallest ``|I - threshold|`` over the others
     (image dtype, ``None`` where no bit is of that kind), the second smallest bit
     contrast in the units of :attr:`DecodedMaps.bit_contrast` (pairs as they are,
-    thresholded bits doubled; float32; ``None`` for a single bit) and the binary weight
-    of the bit with the smallest contrast (uint16; ``None`` for a single bit). With a
-    complementary code one ambiguous bit may leave the fringe order known (see
+    thresholded bits doubled; float32; ``None`` for a single bit). With a complementary
+    code one ambiguous bit may leave the fringe order known (see :func:`weakest_bit`,
     :func:`order_ignores_bit`).
 
     Bits are decided as 0/255 masks; the Gray-to-binary conversion is a running XOR of
@@ -102,19 +101,17 @@ def gray_stripes(
     binary = np.zeros(shape, np.uint8)
     scratch = np.empty(shape, np.uint8)
     pair_min = thr_min = None
-    # the two smallest contrasts over all bits and the weight of the smallest's bit, in
-    # the images' type while the bits are of one kind (pairs, or thresholded bits whose
-    # contrast is doubled at the end), in float32 bit-contrast units if mixed
+    # the two smallest contrasts over all bits, in the images' type while the bits are
+    # of one kind (pairs, or thresholded bits whose contrast is doubled at the end), in
+    # float32 bit-contrast units if mixed
     mixed = len({inverse is None for inverse in code.gray_inverse}) > 1
     first = second = None
-    weakest = np.zeros(shape, np.uint16)
     for k, (index, inverse) in enumerate(zip(code.gray, code.gray_inverse, strict=True)):
         image = images[index]
         reference = images[inverse] if inverse is not None else threshold
         bit = cv2.compare(image, reference, cv2.CMP_GT)
         cv2.bitwise_xor(binary, bit, dst=binary)
         weight = 1 << (code.bits - 1 - k)
-        bit_weight = weight
         target = low
         if weight >= 256:
             target, weight = high, weight >> 8
@@ -126,9 +123,7 @@ def gray_stripes(
             contrast = diff.astype(np.float32) * np.float32(1.0 if inverse is not None else 2.0)
         if first is None:
             first = contrast.copy()
-            weakest[...] = bit_weight
         else:
-            np.copyto(weakest, np.uint16(bit_weight), where=np.less(contrast, first))
             upper = cv2.max(first, contrast)
             second = upper if second is None else cv2.min(second, upper, dst=second)
             cv2.min(first, contrast, dst=first)
@@ -139,12 +134,30 @@ def gray_stripes(
     if second is not None and not mixed:
         doubled = code.gray_inverse[0] is None
         second = second.astype(np.float32) * np.float32(2.0 if doubled else 1.0)
-    if second is None:
-        weakest = None
     if high is None:
-        return low, pair_min, thr_min, second, weakest
+        return low, pair_min, thr_min, second
     stripe = cv2.merge([low, high]).view(np.uint16).reshape(shape)  # little-endian bytes
-    return stripe, pair_min, thr_min, second, weakest
+    return stripe, pair_min, thr_min, second
+
+
+def weakest_bit(
+    images: list[np.ndarray], code: DirectionCode, threshold: np.ndarray | None, index: np.ndarray
+) -> np.ndarray:
+    """Binary weight (int32) of the Gray bit with the smallest contrast (pairs as they
+    are, thresholded bits doubled) at the flat pixel indices ``index``: for the few
+    pixels whose bits are in doubt, not worth a pass over every image."""
+    best = np.full(index.size, np.inf)
+    weight = np.zeros(index.size, np.int32)
+    for k, (frame, inverse) in enumerate(zip(code.gray, code.gray_inverse, strict=True)):
+        reference = images[inverse] if inverse is not None else threshold
+        value = images[frame].ravel().take(index).astype(np.float64)
+        contrast = np.abs(value - reference.ravel().take(index))
+        if inverse is None:
+            contrast *= 2.0
+        lower = contrast < best
+        best[lower] = contrast[lower]
+        weight[lower] = 1 << (code.bits - 1 - k)
+    return weight
 
 
 def fringe_order(code: DirectionCode, stripe: np.ndarray | None, wrapped: np.ndarray) -> np.ndarray:
