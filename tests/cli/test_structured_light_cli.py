@@ -348,7 +348,8 @@ def test_reconstruct_a_plane(capsys, projector, tmp_path):
     for key in ("decode_s", "match_s", "triangulate_s"):
         assert summary[key] >= 0
     cloud = read_ply(tmp_path / "cloud.ply")
-    assert len(cloud.p) == summary["n_points"] > 0.8 * (W - 4) * H
+    # the maps' smoothing drops a 3-pixel border (7 x 7 windows)
+    assert len(cloud.p) == summary["n_points"] > 0.8 * (W - 4 - 6) * (H - 6)
     assert np.median(cloud.p[:, 2]) == pytest.approx(1250.0, abs=1.0)
 
 
