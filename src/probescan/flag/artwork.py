@@ -118,6 +118,40 @@ def face_artwork(layout: FaceLayout, face_id: int, side_mm: float | None = None)
     return Artwork(face_id, tuple(polygons), outline)
 
 
+def _coverage_convex(vertices: np.ndarray, shape: tuple[int, int], supersample: int):
+    """Area fraction of each pixel inside a convex polygon (pixel units, pixel (c, r)
+    spanning [c, c + 1) x [r, r + 1)), over the polygon's bounding box.
+
+    Axis-aligned rectangles (every element but the top face's hexagon) are exact; other
+    polygons are sampled at ``supersample`` x ``supersample`` points per pixel.
+
+    Returns
+    -------
+    (rows, cols, alpha) : slices of the image and the (h, w) float64 fractions there,
+        or None when the polygon misses the image.
+    """
+    h, w = shape
+    lo = np.floor(vertices.min(axis=0)).astype(int)
+    hi = np.ceil(vertices.max(axis=0)).astype(int)
+    c0, r0 = max(lo[0], 0), max(lo[1], 0)
+    c1, r1 = min(hi[0], w), min(hi[1], h)
+    if c1 <= c0 or r1 <= r0:
+        return None
+    xs, ys = np.unique(vertices[:, 0]), np.unique(vertices[:, 1])
+    if len(vertices) == 4 and len(xs) == 2 and len(ys) == 2:
+        cols = np.arange(c0, c1)
+        rows = np.arange(r0, r1)
+        ax = np.clip(np.minimum(cols + 1, xs[1]) - np.maximum(cols, xs[0]), 0, 1)
+        ay = np.clip(np.minimum(rows + 1, ys[1]) - np.maximum(rows, ys[0]), 0, 1)
+        return slice(r0, r1), slice(c0, c1), np.outer(ay, ax)
+    s = supersample
+    local = (vertices - [c0, r0]) * s
+    mask = np.zeros(((r1 - r0) * s, (c1 - c0) * s))
+    _fill_convex(mask, local, 1.0)
+    alpha = mask.reshape(r1 - r0, s, c1 - c0, s).mean(axis=(1, 3))
+    return slice(r0, r1), slice(c0, c1), alpha
+
+
 def _fill_convex(canvas: np.ndarray, vertices: np.ndarray, level: float) -> None:
     """Set the samples whose centres lie inside a convex polygon to ``level``, in place.
 
@@ -162,7 +196,8 @@ def rasterize(
     px_per_mm : float
         Resolution of the raster.
     supersample : int
-        Sub-samples per pixel side used for the area average.
+        Sub-samples per pixel side for the area of slanted edges (the top face's hexagon);
+        the rectangles of the chessboard, markers and bar are covered exactly.
     background : float
         Grey level outside the face's outline (0 to 1).
 
@@ -176,10 +211,13 @@ def rasterize(
     x_min, y_min, x_max, y_max = artwork.bounds_mm
     width = int(np.ceil((x_max - x_min) * px_per_mm))
     height = int(np.ceil((y_max - y_min) * px_per_mm))
-    fine = float(px_per_mm * supersample)
-    canvas = np.full((height * supersample, width * supersample), background, np.float32)
+    image = np.full((height, width), background, np.float64)
     for vertices, level in ((artwork.outline_mm, WHITE), *artwork.polygons):
-        _fill_convex(canvas, (vertices - [x_min, y_min]) * fine, level)
-    image = canvas.reshape(height, supersample, width, supersample).mean(axis=(1, 3))
+        covered = _coverage_convex(
+            (vertices - [x_min, y_min]) * px_per_mm, image.shape, supersample
+        )
+        if covered is not None:
+            rows, cols, alpha = covered
+            image[rows, cols] += alpha * (level - image[rows, cols])
     origin = np.array([x_min, y_min]) + 0.5 / px_per_mm
     return image.astype(np.float32), origin
