@@ -23,7 +23,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         "scan",
         help="scan a test object on the virtual paper rig and compare the cloud with its truth",
         description=(
-            "Render both cameras' images of the default sequence (8-step phase shift with "
+            "Render both cameras' images of the scanner's sequence (16-step phase shift, 8 px "
+            "period on the full-size rig, with "
             "complementary Gray code, both directions, white, black) with one test object on "
             "the virtual paper rig, write them (DIR/left, DIR/right, sequence.json, rig.json), "
             "decode and reconstruct them as 'probescan reconstruct' does, write DIR/cloud.ply "
