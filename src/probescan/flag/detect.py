@@ -288,6 +288,11 @@ def _face_from_triplet(
     H = _homography(p_mm[found], q[found])
     if H is None:
         return None
+    # A bar that reads clearly as no code word through the coarse corners is not read
+    # otherwise through the refined ones (its samples lie far inside the cells): skip
+    # the costly fit (decoy faces, faces of other flags).
+    if _bar_is_clearly_no_code(grey, H, layout):
+        return None
     e_x, e_y = _steps(H, p_mm[found], layout.square_mm)
     q_fine, fitted = fine_corners(grey, q[found], e_x, e_y)
     idx = np.flatnonzero(found)[fitted]
@@ -410,10 +415,10 @@ def _grow_grid(
     return q
 
 
-def _read_bar(
-    grey: np.ndarray, H: np.ndarray, layout: FaceLayout, grid_ij: np.ndarray, p_mm: np.ndarray
-) -> int | None:
-    """The face id the numbering bar reads, or None when any cell is unclear."""
+def _bar_levels(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> np.ndarray | None:
+    """The numbering bar's samples (8, 9) scaled between the face's black (0) and white
+    (1) squares, or None when a sample falls outside the image or the squares show no
+    contrast."""
     s = layout.square_mm
     # Centres of the chessboard squares (i, j): the corner (i, j) less half a square each way.
     x0, y0 = layout.board_origin_mm
@@ -438,12 +443,33 @@ def _read_bar(
     vals = bilinear(grey, _apply(H, pts.reshape(-1, 2))).reshape(CODE_LENGTH, -1)
     if np.isnan(vals).any():
         return None
-    level = (vals - black) / (white - black)
+    return (vals - black) / (white - black)
+
+
+def _read_bar(
+    grey: np.ndarray, H: np.ndarray, layout: FaceLayout, grid_ij: np.ndarray, p_mm: np.ndarray
+) -> int | None:
+    """The face id the numbering bar reads, or None when any cell is unclear."""
+    level = _bar_levels(grey, H, layout)
+    if level is None:
+        return None
     dark = level < 0.35
     light = level > 0.65
     if not np.all(dark.all(axis=1) | light.all(axis=1)):
         return None
     return decode_face_code(dark.all(axis=1))
+
+
+def _bar_is_clearly_no_code(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> bool:
+    """Whether every bar cell reads clearly (a tenth of the black-white range inside the
+    thresholds of :func:`_read_bar`) and the cells are no code word."""
+    level = _bar_levels(grey, H, layout)
+    if level is None:
+        return False
+    dark = (level < 0.25).all(axis=1)
+    if not np.all(dark | (level > 0.75).all(axis=1)):
+        return False
+    return decode_face_code(dark) is None
 
 
 # quality ----------------------------------------------------------------------------------

@@ -109,7 +109,7 @@ def noise_sigma(grey: np.ndarray) -> float:
     return float(np.median(np.abs(np.diff(sub, axis=1)))) / 0.954
 
 
-def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> list[np.ndarray]:
+def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> np.ndarray:
     """Dark masks of a grey image at several thresholds.
 
     Parameters
@@ -123,9 +123,9 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
 
     Returns
     -------
-    list of ndarray of shape (H, W), uint8
-        1 where darker than the local mean by more than four noise sigmas (and at least
-        2 % of the image's grey range): one mask per window. The margin keeps flat, noisy
+    ndarray of shape (M, H, W), uint8
+        One mask per window: 1 where darker than the local mean by more than four noise
+        sigmas (and at least 2 % of the image's grey range). The margin keeps flat, noisy
         areas out of the masks (they would fill them with random runs).
     """
     h, w = grey.shape
@@ -139,15 +139,15 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> li
     small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else grey
     small = small.astype(np.float32)
     eight_bit = grey.dtype == np.uint8
-    masks = []
-    for size in windows_px:
+    masks = np.empty((len(windows_px), h, w), np.uint8)
+    for k, size in enumerate(windows_px):
         size = max(3, int(size) // f) | 1
         level = cv2.blur(small, (size, size), borderType=cv2.BORDER_REPLICATE) - offset
         if eight_bit:  # integer grey < level  <=>  grey < ceil(level): compare in 8 bits
             level = np.clip(np.ceil(level), 0, 255).astype(np.uint8)
         if f > 1:
             level = cv2.resize(level, (w, h), interpolation=cv2.INTER_LINEAR)
-        masks.append(np.less(grey, level).view(np.uint8))
+        np.less(grey, level, out=masks[k].view(bool))
     return masks
 
 
@@ -200,15 +200,12 @@ def row_hits(dark: np.ndarray, *, row_step: int = 1) -> tuple[np.ndarray, np.nda
     n = starts.size
     if n < 5:
         return np.zeros((0, 2)), np.zeros(0)
-    k = np.arange(2, n - 2)
-    pattern = (
-        (values[k] == 1)
-        & (values[k - 1] == 0)
-        & (values[k + 1] == 0)
-        & (values[k - 2] == 1)
-        & (values[k + 2] == 1)
-    )
-    k = k[pattern]
+    k = np.flatnonzero(values[2 : n - 2] == 1) + 2
+    k = k[(values[k - 1] == 0) & (values[k + 1] == 0) & (values[k - 2] == 1) & (values[k + 2] == 1)]
+    # A cheap integer screen first, looser than the test that follows: the centre run
+    # at least 1.6 times the light runs beside it (most dark runs fail) and 5 px inside.
+    light = lengths[k - 1] + lengths[k + 1]
+    k = k[(10 * lengths[k] >= 8 * light) & (lengths[k] + light >= 5)]
     runs = np.stack([lengths[k - 2], lengths[k - 1], lengths[k], lengths[k + 1], lengths[k + 2]], 1)
     ok, total = _ratio_ok(runs.astype(np.float64))
     k, runs, total = k[ok], runs[ok], total[ok]
@@ -259,24 +256,31 @@ def _cluster(
 
 
 def _line_check(
-    dark: np.ndarray, centre: np.ndarray, direction: np.ndarray, reach: np.ndarray
+    masks: np.ndarray,
+    which: np.ndarray,
+    centre: np.ndarray,
+    direction: np.ndarray,
+    reach: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """1:1:3:1:1 along one direction through each centre.
+    """1:1:3:1:1 along one line through each centre.
 
+    ``masks`` (M, H, W) holds the dark masks, ``which`` (K,) the mask of each line,
+    ``direction`` (K, 2) its pixel step and ``reach`` (K,) how many steps it goes each way.
     Returns ok (K,), the pattern midpoint's offset from the centre along the direction
     (K,) in steps, and the pattern width (K,) in steps.
     """
-    h, w = dark.shape
+    h, w = masks.shape[1:]
     k = centre.shape[0]
     r_max = int(reach.max())
     t = np.arange(r_max + 1)
     c = np.rint(centre).astype(np.int64)
+    plane = which[:, None]
     halves = []
     for sign in (1, -1):
-        x = c[:, :1] + sign * direction[0] * t
-        y = c[:, 1:] + sign * direction[1] * t
+        x = c[:, :1] + sign * direction[:, :1] * t
+        y = c[:, 1:] + sign * direction[:, 1:] * t
         inside = (x >= 0) & (x < w) & (y >= 0) & (y < h) & (t <= reach[:, None])
-        v = np.where(inside, dark[np.clip(y, 0, h - 1), np.clip(x, 0, w - 1)], _SEPARATOR)
+        v = np.where(inside, masks[plane, np.clip(y, 0, h - 1), np.clip(x, 0, w - 1)], _SEPARATOR)
         change = np.concatenate(
             [np.zeros((k, 1), np.int64), np.cumsum(v[:, 1:] != v[:, :-1], axis=1)], axis=1
         )
@@ -300,47 +304,59 @@ def _line_check(
 
 
 def _line_check_chunked(
-    dark: np.ndarray, centre: np.ndarray, direction: np.ndarray, reach: np.ndarray
+    masks: np.ndarray,
+    which: np.ndarray,
+    centre: np.ndarray,
+    direction: np.ndarray,
+    reach: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_line_check` over candidates grouped by reach (so small markers do not pay
-    for the largest one's line length)."""
+    """:func:`_line_check` over lines grouped by reach (so small markers do not pay for
+    the largest one's line length)."""
     k = centre.shape[0]
     ok, offset, total = np.zeros(k, bool), np.zeros(k), np.zeros(k)
     if k == 0:
         return ok, offset, total
     if k * int(reach.max()) <= _ONE_CALL_SAMPLES:
-        return _line_check(dark, centre, direction, reach)
+        return _line_check(masks, which, centre, direction, reach)
     group = np.floor(np.log2(np.maximum(reach, 1))).astype(int)
     for g in np.unique(group):
         sel = np.flatnonzero(group == g)
-        ok[sel], offset[sel], total[sel] = _line_check(dark, centre[sel], direction, reach[sel])
+        ok[sel], offset[sel], total[sel] = _line_check(
+            masks, which[sel], centre[sel], direction[sel], reach[sel]
+        )
     return ok, offset, total
 
 
 def _cross_check(
-    dark: np.ndarray, centre: np.ndarray, width: np.ndarray
+    masks: np.ndarray, which: np.ndarray, centre: np.ndarray, width: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cross-check clusters along four directions: ok (K,), centres (K, 2), widths (K, 4).
 
-    The vertical and the horizontal must cross the marker as 1:1:3:1:1, and one diagonal
-    at least (along a diagonal a steeply viewed marker's modules can shrink below a
-    pixel step). The vertical goes first, the others only where it passed (most clutter
-    fails it). The centre is the least-squares point of the passing lines' midpoints.
+    ``which`` (K,) names each cluster's mask in ``masks`` (M, H, W). The vertical and the
+    horizontal must cross the marker as 1:1:3:1:1, and one diagonal at least (along a
+    diagonal a steeply viewed marker's modules can shrink below a pixel step). The
+    vertical goes first, the other three only where it passed (most clutter fails it),
+    all lines of all masks in one vectorised call each. The centre is the least-squares
+    point of the passing lines' midpoints.
     """
     k = centre.shape[0]
     reach = np.ceil(_REACH_WIDTHS * width).astype(np.int64)
     passed = np.zeros((k, 4), bool)
     offsets = np.zeros((k, 4))
     widths = np.zeros((k, 4))
-    alive = np.ones(k, bool)
-    for n in (1, 0, 2, 3):
-        sel = np.flatnonzero(alive)
-        ok_d, off, tot = _line_check_chunked(dark, centre[sel], _DIRECTIONS[n], reach[sel])
-        passed[sel, n] = ok_d
-        offsets[sel, n] = off
-        widths[sel, n] = tot
-        if n <= 1:
-            alive[sel] = ok_d
+    rows = np.arange(k)
+    dirs = np.ones(k, np.int64)
+    for stage in range(2):
+        ok_d, off, tot = _line_check_chunked(
+            masks, which[rows], centre[rows], _DIRECTIONS[dirs], reach[rows]
+        )
+        passed[rows, dirs] = ok_d
+        offsets[rows, dirs] = off
+        widths[rows, dirs] = tot
+        if stage == 0:
+            alive = rows[ok_d]
+            rows = np.repeat(alive, 3)
+            dirs = np.tile(np.array([0, 2, 3]), alive.size)
     ok = passed[:, 0] & passed[:, 1] & (passed[:, 2] | passed[:, 3])
     # Each passing direction d fixes the centre's component along d: (c - c0) . d = s |d|^2.
     D = _DIRECTIONS.astype(np.float64)
@@ -371,7 +387,7 @@ def find_finders(
     ----------
     grey : ndarray of shape (H, W), uint8 or float32
         The image (see :func:`as_grey`).
-    masks : sequence of ndarray of shape (H, W), uint8, optional
+    masks : ndarray of shape (M, H, W) or sequence of (H, W), uint8, optional
         Dark masks to scan (default: :func:`binarise`).
     row_step : int
         Scan every ``row_step``-th row.
@@ -386,32 +402,27 @@ def find_finders(
         Markers that pass the cross-checks, duplicates over thresholds merged.
     """
     masks = binarise(grey) if masks is None else masks
-    centres, modules, widths, support = [], [], [], []
-    for dark in masks:
+    stack = masks if isinstance(masks, np.ndarray) and masks.ndim == 3 else np.stack(masks)
+    centres, widths, support, which = [], [], [], []
+    for m, dark in enumerate(stack):
         q, total = row_hits(dark, row_step=row_step)
         centre, width, count = _cluster(q, total, row_step)
         keep = count >= np.maximum(min_hits, 0.2 * 3.0 * (width / 7.0) / row_step)
-        centre, width, count = centre[keep], width[keep], count[keep]
-        if centre.shape[0] == 0:
-            continue
-        ok, centre, w4 = _cross_check(dark, centre, width)
-        if not ok.any():
-            continue
-        # Once more from the refined centre: the first pass started from the row mean.
-        ok2, centre2, w4b = _cross_check(dark, centre[ok], w4[ok, 0])
-        centre, w4, count = centre2[ok2], w4b[ok2], count[ok][ok2]
-        step = np.linalg.norm(_DIRECTIONS, axis=1)
-        centres.append(centre)
-        widths.append(w4)
-        modules.append(np.nanmean(w4 * step[None, :], axis=1) / 7.0)
-        support.append(count)
-    if not centres:
+        centres.append(centre[keep])
+        widths.append(width[keep])
+        support.append(count[keep])
+        which.append(np.full(int(keep.sum()), m, np.int64))
+    centre, width = np.concatenate(centres), np.concatenate(widths)
+    count, which = np.concatenate(support), np.concatenate(which)
+    ok, centre, w4 = _cross_check(stack, which, centre, width)
+    # Once more from the refined centre: the first pass started from the row mean.
+    ok2, centre2, w4b = _cross_check(stack, which[ok], centre[ok], w4[ok, 0])
+    q, w4, hits = centre2[ok2], w4b[ok2], count[ok][ok2]
+    if q.shape[0] == 0:
         return Finders(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros(0, int))
-    q = np.concatenate(centres)
-    module = np.concatenate(modules)
-    width = np.concatenate(widths)
-    hits = np.concatenate(support)
-    return _merge(q, module, width, hits)
+    step = np.linalg.norm(_DIRECTIONS, axis=1)
+    module = np.nanmean(w4 * step[None, :], axis=1) / 7.0
+    return _merge(q, module, w4, hits)
 
 
 def _merge(q: np.ndarray, module: np.ndarray, width: np.ndarray, hits: np.ndarray) -> Finders:
