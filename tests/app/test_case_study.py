@@ -3,6 +3,8 @@ the demo reports acquisitions that fail."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -70,8 +72,11 @@ def test_calibration_plates_touch_the_tip_with_the_probe_in_front(rig, flag):
             probe = probe[np.linalg.norm(probe - s.p_tip_world, axis=1) > 0.5]
             assert pl.truth.front_distance_mm(probe).min() > -1e-6
             normals.append(pl.truth.normal_world)
-        cos = np.abs(np.array(normals) @ np.array(normals).T)[np.triu_indices(3, k=1)]
+        normals = np.array(normals)
+        cos = np.abs(normals @ normals.T)[np.triu_indices(3, k=1)]
         assert np.degrees(np.arccos(cos.max())) >= 25.0
+        # off a common plane too (else they meet in a line): intersect_planes needs 20 deg
+        assert np.degrees(np.arcsin(np.linalg.svd(normals)[1][-1])) >= 25.0
 
 
 def test_probe_poses_put_the_tip_on_the_target_with_the_flag_clear_of_the_part(rig, flag, part):
@@ -146,3 +151,24 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
     assert m is None
     assert "calibrated" in status or "both cameras" in status
     assert left or right  # the detector did see the flag
+
+
+@pytest.mark.slow
+def test_the_figures_respond_to_the_noise_and_the_seed(tmp_path):
+    """Three times the noise makes the figures worse; another seed gives other, similar
+    ones (the quick pass on the true rig, fewer points)."""
+    from probescan.app.case_study import QUICK_CASE, run_case_study
+
+    def figures(seed, noise):
+        config = dataclasses.replace(
+            QUICK_CASE, n_visible=10, n_hidden=10, seed=seed, noise_scale=noise
+        )
+        out = tmp_path / f"s{seed}n{noise}"
+        return run_case_study(out, paper_rig().stereo, config).metrics
+
+    base, noisy, other = figures(0, 1.0), figures(0, 3.0), figures(1, 1.0)
+    assert noisy["std_distance_mm"] > base["std_distance_mm"]
+    assert noisy["hidden_error_rms_mm"] > base["hidden_error_rms_mm"]
+    assert noisy["predicted_std_mean_mm"] > 2.0 * base["predicted_std_mean_mm"]
+    assert other["hidden_error_rms_mm"] != base["hidden_error_rms_mm"]
+    assert other["hidden_error_rms_mm"] < 3.0 * base["hidden_error_rms_mm"] + 0.01

@@ -1,4 +1,5 @@
-"""The main job end to end on the full-size virtual paper rig, against the issue's targets."""
+"""The main job end to end on the full-size virtual paper rig, against the issues' targets:
+the stereo calibration (the foundation issue) and the case study (issue 5) on one quick run."""
 
 from __future__ import annotations
 
@@ -12,14 +13,18 @@ from probescan.app.demo import QUICK, TARGETS, DemoConfig, run_demo
 from probescan.cli.main import main
 from probescan.errors import InputError
 
+N_VISIBLE, N_HIDDEN = 9, 8
+"""Points of the test's case study (the quick pass probes 27 and 32; fewer keep it short)."""
+
 
 @pytest.fixture(scope="module")
 def quick_demo(tmp_path_factory):
-    """``probescan demo --quick --json`` run once: its stdout figures and its folder."""
+    """``probescan demo --quick --points 9,8 --json`` run once: its figures and its folder."""
     out = tmp_path_factory.mktemp("demo")
     stdout = io.StringIO()
+    points = f"{N_VISIBLE},{N_HIDDEN}"
     with contextlib.redirect_stdout(stdout):
-        status = main(["demo", "--quick", "--json", "-o", str(out)])
+        status = main(["demo", "--quick", "--points", points, "--json", "-o", str(out)])
     assert status == 0
     return json.loads(stdout.getvalue()), out
 
@@ -33,7 +38,7 @@ def test_demo_meets_the_accuracy_targets(quick_demo):
     assert abs(figures["baseline_error_mm"]) <= TARGETS["baseline_error_mm"]
     assert figures["holdout_rms_mm"] <= TARGETS["holdout_rms_mm"]
     assert figures["n_holdout_views_found"] == QUICK.n_holdout_views
-    assert all(figures["passed"].values())
+    assert all(figures["passed"][k] for k in TARGETS)
 
 
 def test_demo_writes_its_outputs(quick_demo):
@@ -49,10 +54,40 @@ def test_demo_writes_its_outputs(quick_demo):
     assert ("left", "fx") in names and ("right", "k1") in names
 
 
+def test_the_quick_case_study_writes_its_files_and_measures_every_point(quick_demo):
+    figures, out = quick_demo
+    for name in ("cloud.ply", "probe.json", "probe_points.csv", "report.html"):
+        assert (out / name).is_file(), name
+    assert figures["faces_calibrated"] == [1, 2, 3, 4, 5, 6, 7]
+    assert figures["n_visible"] == N_VISIBLE and figures["n_hidden"] == N_HIDDEN
+    rows = (out / "probe_points.csv").read_text().splitlines()
+    assert len(rows) == 1 + N_VISIBLE + N_HIDDEN
+    page = (out / "report.html").read_text()
+    assert "propeller blade" in page and "data:image/png;base64" in page
+    probe = json.loads((out / "probe.json").read_text())
+    assert probe["format"] == "probescan.probe_calibration" and len(probe["faces"]) == 7
+
+
+def test_the_quick_case_study_figures(quick_demo):
+    """Looser than the default run's targets (the quick pass renders cheaper), far inside
+    the paper's 0.2 mm mean and 0.114 mm std."""
+    figures, _ = quick_demo
+    assert abs(figures["mean_distance_mm"]) <= 0.05
+    assert figures["std_distance_mm"] <= 0.05
+    assert figures["hidden_error_rms_mm"] <= 0.08
+    assert figures["tip_calibration_error_rms_mm"] <= 0.05
+    assert figures["acquisitions_with_face_pct"] == 100.0
+    # each point's predicted uncertainty is of the order of its true error
+    assert 0.2 <= figures["tip_3d_error_rms_mm"] / figures["predicted_std_mean_mm"] <= 5.0
+
+
 def test_a_rerun_with_fewer_views_does_not_pick_up_old_renders(tmp_path):
-    small = DemoConfig(n_calibration_views=4, n_holdout_views=1, binning=4.0)
+    small = DemoConfig(n_calibration_views=4, n_holdout_views=1, binning=4.0, case_study=None)
     run_demo(tmp_path, small)
-    result = run_demo(tmp_path, DemoConfig(n_calibration_views=3, n_holdout_views=1, binning=4.0))
+    result = run_demo(
+        tmp_path,
+        DemoConfig(n_calibration_views=3, n_holdout_views=1, binning=4.0, case_study=None),
+    )
     assert result.metrics["n_calibration_views"] == 3
     assert len(list((tmp_path / "calibration").glob("left_*.png"))) == 3
 
@@ -62,3 +97,5 @@ def test_demo_refuses_a_config_it_cannot_check():
         DemoConfig(n_calibration_views=2)
     with pytest.raises(InputError, match="noise"):
         DemoConfig(noise_scale=-1)
+    with pytest.raises(InputError, match="full-size rig"):
+        DemoConfig(binning=2.0)

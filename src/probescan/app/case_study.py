@@ -46,7 +46,7 @@ from probescan.errors import EstimationError, InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
-from probescan.inspection.probed import align_mesh, inspect_points
+from probescan.inspection.probed import MeshIndex, align_mesh, inspect_points
 from probescan.inspection.report import render_report
 from probescan.probe.measure import TipMeasurement, measure_tip_from_detections
 from probescan.probe.pose import estimate_static_pose, match_detections
@@ -63,6 +63,7 @@ from probescan.sim.case_study import (
     case_study_part,
     case_study_room,
     crop_camera,
+    place_probe,
     probing_plan,
     render_acquisition,
     windowed_rig,
@@ -113,6 +114,11 @@ class CaseStudyConfig:
         Of the hand-held acquisitions (its noise_scale is replaced by ``noise_scale``).
     static_realism : FlagRealism
         Of the clamped probe's views in the tip calibration.
+    plate_binning : float
+        Binning of the cameras in the plate scans of the tip calibration.
+    retries : int
+        An acquisition that fails or is rejected is taken again with the probe held
+        another way, at most this many times (the operator's live feedback).
     clutter : bool
         Put the probing in a cluttered room (posters, decoys on the wall, tools).
     workers : int
@@ -127,12 +133,14 @@ class CaseStudyConfig:
     realism: FlagRealism = sim_flag.REALISTIC
     clutter: bool = True
     static_realism: FlagRealism = STATIC
+    plate_binning: float = 1.0
+    retries: int = 2
     workers: int = max(1, min(2, os.cpu_count() or 1))
 
 
 QUICK_CASE = CaseStudyConfig(scan_binning=2.0, realism=sim_flag.QUICK, clutter=False)
-"""The quick pass: the blade scanned at 800x600, cheaper sub-pixel sampling and no tremor
-blur in the acquisitions, a room without clutter; every point and face kept."""
+"""The quick pass: the blade and the plates scanned at 800x600, cheaper sub-pixel sampling
+and no tremor blur in the flag views, a room without clutter; every point and face kept."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,8 +211,9 @@ def _roi(camera: Camera, T_world_cam: RigidTransform, p_world: np.ndarray, radiu
 
 
 def _flag_pose(sim_rig, rig, flag, setup: CalibrationSetup, room, config, k: int):
-    """The clamped probe's stereo pair, detected: the face's pose and the cameras' regions
-    of interest around the tip; (None, None, reason) when the face is not seen in both."""
+    """The clamped probe's stereo pair (taken before the plate is put against the tip),
+    detected: the face's pose and the cameras' regions of interest around the tip; (None,
+    None, reason) when the face is not seen in both cameras."""
     realism = _with_noise(config.static_realism, config.noise_scale)
     pose = ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
     left, right = render_acquisition(
@@ -212,11 +221,10 @@ def _flag_pose(sim_rig, rig, flag, setup: CalibrationSetup, room, config, k: int
         flag,
         pose,
         room,
-        setup.planes[0].scene_objects,
+        (),
         seed=config.seed * 7919 + 100 + k,
         realism=realism,
         hand=False,
-        frame_near=True,
     )
     dl, dr = detect_faces(left, flag), detect_faces(right, flag)
     obs = [o for o in match_detections(dl, dr) if o.face_id == setup.face_id]
@@ -232,11 +240,14 @@ def _flag_pose(sim_rig, rig, flag, setup: CalibrationSetup, room, config, k: int
         )
     est = estimate_static_pose([obs], rig, flag)
     # where the probe's drawing puts the tip: the centre of the regions of interest
-    guess = est.T.apply(P_TIP_FLAG)
+    return est, est.T.apply(P_TIP_FLAG), ""
+
+
+def _rois(rig: StereoRig, p_world: np.ndarray) -> tuple:
+    """Both cameras' regions of interest around a point (:data:`ROI_RADIUS_MM`)."""
     cams = (rig.left, rig.right)
     T_cams = (RigidTransform.identity("world", "cam_left"), rig.T_right_left.inverse())
-    windows = tuple(_roi(c, T, guess, ROI_RADIUS_MM) for c, T in zip(cams, T_cams, strict=True))
-    return est, windows, ""
+    return tuple(_roi(c, T, p_world, ROI_RADIUS_MM) for c, T in zip(cams, T_cams, strict=True))
 
 
 def _with_noise(realism: FlagRealism, noise_scale: float) -> FlagRealism:
@@ -265,7 +276,10 @@ def calibrate_tip(
     room = sim_flag.flag_room(
         sim_rig, flag, config.seed + 17, clutter=False, decoys=False, realism=STATIC
     )
-    sequence = default_sequence(sim_rig)
+    b = config.plate_binning
+    sim_plate = paper_rig(binning=b) if b != 1.0 else sim_rig
+    rig_plate = _rig_with(rig, bin_camera(rig.left, b), bin_camera(rig.right, b))
+    sequence = default_sequence(sim_plate)
     n = len(setups)
     done = [0]
 
@@ -283,10 +297,10 @@ def calibrate_tip(
 
     def scan_of(job):
         k, i = job
-        windows = poses[k][1]
-        sim_win = windowed_rig(sim_rig, windows)
+        windows = _rois(rig_plate, poses[k][1])
+        sim_win = windowed_rig(sim_plate, windows)
         rig_win = _rig_with(
-            rig, crop_camera(rig.left, windows[0]), crop_camera(rig.right, windows[1])
+            rig, crop_camera(rig_plate.left, windows[0]), crop_camera(rig_plate.right, windows[1])
         )
         probe = calibration_probe(flag, setups[k], realism)
         p, _ = _scan(
@@ -305,7 +319,7 @@ def calibrate_tip(
         clouds = dict(zip(jobs, pool.map(scan_of, jobs), strict=True))
     faces, infos = [], []
     for k, setup in enumerate(setups):
-        est, windows, reason = poses[k]
+        est, guess, reason = poses[k]
         info: dict[str, Any] = {"face": setup.face_id}
         infos.append(info)
         if est is None:
@@ -313,7 +327,7 @@ def calibrate_tip(
             continue
         planes = [clouds[(k, i)] for i in range(3)]
         info["plane_points"] = [len(c) for c in planes]
-        info["roi_px"] = [list(w) for w in windows]
+        info["roi_px"] = [list(w) for w in _rois(rig_plate, guess)]
         try:
             cal = calibrate_face_three_planes(planes, est, face_id=setup.face_id, flag=flag)
         except ProbescanError as exc:
@@ -435,10 +449,10 @@ def run_case_study(
 
     # the true part in the calibrated world: a best fit of its mesh to the scan
     t0 = time.perf_counter()
-    mesh = _part_mesh(part)
-    alignment = align_mesh(mesh, cloud, max_points=20000, rng=config.seed)
+    mesh = MeshIndex(_part_mesh(part))
+    alignment = align_mesh(mesh, cloud, max_points=5000, max_iterations=30, rng=config.seed)
     T_true_world = alignment.T_world_mesh.inverse()
-    sample = cloud[np.linspace(0, len(cloud) - 1, min(len(cloud), 20000)).astype(int)]
+    sample = cloud[np.linspace(0, len(cloud) - 1, min(len(cloud), 5000)).astype(int)]
     d_scan = part.distance_mm(T_true_world.apply(sample))
     metrics["scan_to_truth_mean_mm"] = float(np.mean(d_scan))
     metrics["scan_to_truth_std_mm"] = float(np.std(d_scan))
@@ -483,6 +497,26 @@ def run_case_study(
 
     with ThreadPoolExecutor(max_workers=config.workers) as pool:
         measured = list(pool.map(one, plan))
+    # the operator's live feedback: a rejected or failed acquisition is taken again with
+    # the probe held another way (at most config.retries times)
+    tries = [1] * len(plan)
+    failures: list[list[str]] = [[] for _ in plan]
+    rng = np.random.default_rng(config.seed + 313)
+    for _round in range(config.retries):
+        again = [i for i, r in enumerate(measured) if r[0] is None or not r[0].accepted]
+        if not again:
+            break
+        for i in again:
+            failures[i].append(measured[i][1])
+            p = plan[i]
+            pose = place_probe(sim_rig, flag, part, p.p_world, p.normal_world, rng)
+            plan[i] = dataclasses.replace(p, pose=pose, index=p.index + 1000 * tries[i])
+            tries[i] += 1
+        done[0] = 0
+        with ThreadPoolExecutor(max_workers=config.workers) as pool:
+            for i, r in zip(again, pool.map(one, [plan[i] for i in again]), strict=True):
+                measured[i] = r
+        plan = [dataclasses.replace(p, index=p.index % 1000) for p in plan]
     timings["probing"] = time.perf_counter() - t0
 
     # 4. inspection
@@ -499,6 +533,8 @@ def run_case_study(
                 "faces_right": ids_r,
                 "faces": list(m.face_ids) if m is not None else [],
                 "std_mm": m.std_mm if m is not None else None,
+                "tries": tries[target.index],
+                "earlier_failures": failures[target.index],
             }
         )
     inspection = None
@@ -544,6 +580,7 @@ def run_case_study(
         n_visible_planned=config.n_visible,
         n_hidden_planned=config.n_hidden,
         n_failed=len(plan) - len(ok),
+        n_retaken=sum(t > 1 for t in tries),
         mean_distance_mm=float(d_vis.mean()) if len(d_vis) else nan,
         std_distance_mm=float(d_vis.std(ddof=1)) if len(d_vis) > 1 else nan,
         max_abs_distance_mm=float(np.abs(d_vis).max()) if len(d_vis) else nan,

@@ -1,9 +1,10 @@
-"""The main job on the virtual paper rig: a stereo calibration checked against the truth.
+"""The main job on the virtual paper rig: the paper's case study, end to end on rendered images.
 
-``run_demo`` renders hand-held views of a calibration board with the virtual rig
-(:mod:`probescan.sim`), writes them as image files, calibrates them with exactly the
-workflow a user runs on real images (:func:`probescan.app.calibrate.calibrate_cameras`),
-and compares the result with the rig the images were rendered with:
+Step 1, the stereo calibration checked against the truth: ``run_demo`` renders hand-held
+views of a calibration board with the virtual rig (:mod:`probescan.sim`), writes them
+as image files, calibrates them with exactly the workflow a user runs on real images
+(:func:`probescan.app.calibrate.calibrate_cameras`), and compares the result with the
+rig the images were rendered with:
 
 - intrinsics and distortion recovered against the true ones;
 - the baseline and the relative rotation against the true ``T_right_left``;
@@ -18,11 +19,14 @@ invariant to it. One alignment for all views removes that frame and nothing else
 per-view error (scale, shape, depth) stays in the figure. The absolute error without
 alignment is reported beside it.
 
-Later issues extend this same job to scanning and probing.
+Steps 2 to 5, with the rig as calibrated: the propeller blade scanned, the tip calibrated
+for every face by three planes, 27 points probed where the scanner sees the blade and 32
+where it cannot, and the comparison (:mod:`probescan.app.case_study`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -36,6 +40,13 @@ import cv2
 import numpy as np
 
 from probescan.app.calibrate import calibrate_cameras
+from probescan.app.case_study import (
+    QUICK_CASE,
+    CaseStudyConfig,
+    CaseStudyResult,
+    run_case_study,
+)
+from probescan.app.case_study import TARGETS as CASE_TARGETS
 from probescan.app.rig import save_rig
 from probescan.camera.boards import ChessboardSpec
 from probescan.camera.detection import detect_board
@@ -74,6 +85,10 @@ class DemoConfig:
         Shrinks both cameras' pixel counts (1: the paper's 1600x1200 rig).
     board : ChessboardSpec
         The calibration board.
+    case_study : CaseStudyConfig or None
+        The scan, tip calibration, probing and inspection after the calibration (its seed
+        and noise scale are this config's); None stops after the calibration. Needs the
+        full-size rig (``binning`` 1).
     """
 
     n_calibration_views: int = 18
@@ -82,6 +97,7 @@ class DemoConfig:
     noise_scale: float = 1.0
     binning: float = 1.0
     board: ChessboardSpec = PAPER_BOARD
+    case_study: CaseStudyConfig | None = CaseStudyConfig()
 
     def __post_init__(self) -> None:
         if self.n_calibration_views < 3:
@@ -90,10 +106,13 @@ class DemoConfig:
             raise InputError("holdout", "the demo needs at least 1 held-out view")
         if self.noise_scale < 0:
             raise InputError("noise-scale", "must be zero or positive")
+        if self.case_study is not None and self.binning != 1.0:
+            raise InputError("binning", "the case study runs on the full-size rig (binning 1)")
 
 
-QUICK = DemoConfig(n_calibration_views=15, n_holdout_views=3)
-"""A lighter pass: the fewest views the job allows, on the full-size rig."""
+QUICK = DemoConfig(n_calibration_views=15, n_holdout_views=3, case_study=QUICK_CASE)
+"""A lighter pass: the fewest views the job allows, on the full-size rig, and the quick
+case study (:data:`~probescan.app.case_study.QUICK_CASE`)."""
 
 
 @dataclass(frozen=True)
@@ -111,33 +130,54 @@ class DemoResult:
         Where the images, ``rig.json`` and ``demo.json`` were written.
     timings_s : dict
         Seconds spent rendering, calibrating and checking.
+    case_study : CaseStudyResult or None
+        The case study's figures (merged into ``to_dict``), points and faces.
     """
 
     metrics: dict[str, Any]
     intrinsics: list[dict[str, Any]]
     out_dir: Path
     timings_s: dict[str, float] = field(default_factory=dict)
+    case_study: CaseStudyResult | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             **self.metrics,
-            "targets": TARGETS,
+            "targets": {**TARGETS, **(CASE_TARGETS if self.case_study else {})},
             "passed": self.passed,
             "intrinsics": self.intrinsics,
             "timings_s": self.timings_s,
             "out_dir": str(self.out_dir),
         }
+        if self.case_study is not None:
+            out.update(self.case_study.metrics)
+            out["points"] = self.case_study.points
+            out["faces"] = self.case_study.faces
+            out["timings_s"] = {**self.timings_s, **self.case_study.timings_s}
+        return _json_safe(out)
 
     @property
     def passed(self) -> dict[str, bool]:
         """Each target met or not."""
         m = self.metrics
-        return {
+        out = {
             "focal_error_pct": max(m["focal_error_pct_left"], m["focal_error_pct_right"])
             <= TARGETS["focal_error_pct"],
             "baseline_error_mm": abs(m["baseline_error_mm"]) <= TARGETS["baseline_error_mm"],
             "holdout_rms_mm": m["holdout_rms_mm"] <= TARGETS["holdout_rms_mm"],
         }
+        if self.case_study is not None:
+            c = self.case_study.metrics
+            # NaN (no point measured) compares False: a target without figures is missed
+            out["mean_abs_distance_mm"] = bool(
+                abs(c["mean_distance_mm"]) <= CASE_TARGETS["mean_abs_distance_mm"]
+            )
+            out["std_distance_mm"] = bool(c["std_distance_mm"] <= CASE_TARGETS["std_distance_mm"])
+            out["hidden_error_rms_mm"] = bool(
+                c["hidden_error_rms_mm"] <= CASE_TARGETS["hidden_error_rms_mm"]
+                and c["n_hidden"] == c["n_hidden_planned"]
+            )
+        return out
 
 
 def run_demo(
@@ -233,11 +273,28 @@ def run_demo(
         "image_size": list(sim_rig.stereo.left.image_size),
     }
     intrinsics = _intrinsics_table(calibration, sim_rig.stereo)
-    result = DemoResult(metrics, intrinsics, out, timings)
+    case = None
+    if config.case_study is not None:
+        case_config = dataclasses.replace(
+            config.case_study, seed=config.seed, noise_scale=config.noise_scale
+        )
+        case = run_case_study(out, calibration.rig, case_config, progress=progress)
+    result = DemoResult(metrics, intrinsics, out, timings, case)
     (out / "demo.json").write_text(
         json.dumps(result.to_dict(), indent=2, default=_plain) + "\n", encoding="utf-8"
     )
     return result
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and infinite figures (nothing measured) as None, for strict JSON."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def _tick(progress: Progress | None, step: str, done: int, total: int) -> None:

@@ -7,6 +7,8 @@ import dataclasses
 
 from rich.table import Table
 
+from probescan.app.case_study import PAPER
+from probescan.app.case_study import TARGETS as CASE_TARGETS
 from probescan.app.demo import QUICK, TARGETS, DemoConfig, DemoResult, run_demo
 from probescan.cli.common import add_debug_option, print_json, progress_on_stderr, stdout_console
 
@@ -16,12 +18,16 @@ DEFAULT_OUT = "probescan-demo"
 def register(subcommands: argparse._SubParsersAction) -> None:
     p = subcommands.add_parser(
         "demo",
-        help="calibrate the virtual paper rig from rendered board views and check it",
+        help="the paper's case study end to end on the virtual paper rig",
         description=(
-            "Render hand-held views of a chessboard on the virtual paper rig (two 1600x1200 "
-            "cameras, 16 mm lenses, 300 mm baseline, realistic noise), calibrate them with the "
-            "same code as calibrate-cameras, and print the recovered against the true rig and "
-            "the 3-D error of triangulating board corners of held-out views."
+            "On the virtual paper rig (two 1600x1200 cameras, 16 mm lenses, 300 mm baseline, "
+            "a DLP projector, realistic noise), everything on rendered images through the "
+            "code a user runs on real ones: calibrate the rig from hand-held board views "
+            "(checked against the true rig); scan the propeller blade on its fixture; "
+            "calibrate the probe's tip for all 7 faces by three planes; probe 27 points on "
+            "the scanned blade and 32 on an undercut the scanner cannot see; compare them "
+            "with the scan and the true surface; print the paper's figures beside ours. "
+            "Writes rig.json, cloud.ply, probe.json, probe_points.csv and report.html."
         ),
     )
     p.add_argument("-o", "--output", default=DEFAULT_OUT, metavar="DIR", help="output folder")
@@ -36,10 +42,37 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--views", type=int, default=None, metavar="N", help="calibration views (default 18)"
     )
-    p.add_argument("--quick", action="store_true", help="a lighter pass (15 views, 3 held out)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a lighter pass: 15 views (3 held out), the blade scanned at 800x600, cheaper "
+        "sub-pixel sampling and no tremor blur in the acquisitions, no room clutter",
+    )
+    p.add_argument(
+        "--points",
+        type=_points,
+        default=None,
+        metavar="V,H",
+        help="points probed on the scanned blade and on the undercut (default 27,32)",
+    )
+    p.add_argument(
+        "--calibration-only",
+        action="store_true",
+        help="stop after the stereo calibration (no scan, probe or inspection)",
+    )
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     add_debug_option(p)
     p.set_defaults(run=run)
+
+
+def _points(text: str) -> tuple[int, int]:
+    try:
+        n_visible, n_hidden = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two counts V,H, got {text!r}") from None
+    if n_visible < 1 or n_hidden < 1:
+        raise argparse.ArgumentTypeError(f"both counts must be at least 1, got {text!r}")
+    return n_visible, n_hidden
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,6 +80,13 @@ def run(args: argparse.Namespace) -> int:
     changes = {"seed": args.seed, "noise_scale": args.noise_scale}
     if args.views is not None:
         changes["n_calibration_views"] = args.views
+    if args.calibration_only:
+        changes["case_study"] = None
+    elif args.points is not None:
+        n_visible, n_hidden = args.points
+        changes["case_study"] = dataclasses.replace(
+            config.case_study, n_visible=n_visible, n_hidden=n_hidden
+        )
     config = dataclasses.replace(config, **changes)
     with progress_on_stderr() as progress:
         result = run_demo(args.output, config, progress=progress)
@@ -110,9 +150,93 @@ def print_result(result: DemoResult) -> None:
     for name, value, target, ok in rows:
         summary.add_row(name, value, target, "" if ok is None else ("ok" if ok else "MISSED"))
     console.print(summary)
-    t = result.timings_s
-    console.print(
-        f"rendering {t['render']:.1f} s, calibration {t['calibrate']:.1f} s, check "
-        f"{t['holdout_check']:.1f} s; wrote {result.out_dir}/ (rig.json, true_rig.json, "
-        "demo.json, calibration/ and holdout/ images)"
-    )
+    if result.case_study is not None:
+        print_case_study(console, result)
+    t = result.to_dict()["timings_s"]
+    console.print("seconds: " + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in t.items()))
+    files = "rig.json, true_rig.json, demo.json, calibration/ and holdout/ images"
+    if result.case_study is not None:
+        files += ", cloud.ply, probe.json, probe_points.csv, report.html"
+    console.print(f"wrote {result.out_dir}/ ({files})")
+
+
+def _mm(x: float | None, digits: int = 4) -> str:
+    return "-" if x is None or x != x else f"{x:.{digits}f}"
+
+
+def print_case_study(console, result: DemoResult) -> None:
+    """The tip calibration per face, the failed acquisitions, and the paper beside us."""
+    case = result.case_study
+    m = case.metrics
+    faces = Table(title="tip calibration, three planes per face", title_justify="left")
+    for column in ("face", "plane points", "smallest angle, deg", "plane fit RMS, mm",
+                   "tip std, mm", "tip error (truth), mm", ""):  # fmt: skip
+        faces.add_column(column, justify="left" if column in ("", "plane points") else "right")
+    for f in case.faces:
+        if "error" in f:
+            faces.add_row(str(f["face"]), "", "", "", "", "", f["error"])
+            continue
+        faces.add_row(
+            str(f["face"]),
+            " / ".join(str(n) for n in f["plane_points"]),
+            f"{f['angle_deg']:.1f}",
+            _mm(f["rms_mm"]),
+            _mm(f["std_mm"]),
+            _mm(f["tip_error_mm"]),
+            "",
+        )
+    console.print(faces)
+    failed = [p for p in case.points if p["status"] != "ok"]
+    if failed:
+        bad = Table(title="acquisitions not measured", title_justify="left")
+        bad.add_column("point", justify="right")
+        bad.add_column("where")
+        bad.add_column("why")
+        for p in failed:
+            bad.add_row(str(p["index"]), "undercut" if p["hidden"] else "blade", p["status"])
+        console.print(bad)
+    table = Table(title="the paper's case study beside ours", title_justify="left")
+    table.add_column("figure")
+    table.add_column("paper", justify="right")
+    table.add_column("ours", justify="right")
+    table.add_column("target", justify="right")
+    table.add_column("", justify="left")
+    passed = result.passed
+
+    def mark(key):
+        return "ok" if passed[key] else "MISSED"
+
+    rows = [
+        ("points probed on the scanned blade", str(PAPER["n_visible"]),
+         f"{m['n_visible']} of {m['n_visible_planned']}", "", ""),
+        ("points probed on the undercut", str(PAPER["n_hidden"]),
+         f"{m['n_hidden']} of {m['n_hidden_planned']}", "", ""),
+        ("seen points to the scan: mean, mm", f"{PAPER['mean_distance_mm']:.3f}",
+         f"{m['mean_distance_mm']:+.4f}", f"|.| <= {CASE_TARGETS['mean_abs_distance_mm']}",
+         mark("mean_abs_distance_mm")),
+        ("seen points to the scan: std, mm", f"{PAPER['std_distance_mm']:.3f}",
+         _mm(m["std_distance_mm"]), f"<= {CASE_TARGETS['std_distance_mm']}",
+         mark("std_distance_mm")),
+        ("undercut points to the true surface: RMS, mm", "-", _mm(m["hidden_error_rms_mm"]),
+         f"<= {CASE_TARGETS['hidden_error_rms_mm']}", mark("hidden_error_rms_mm")),
+        ("seen points to the true surface: RMS, mm", "-", _mm(m["visible_error_true_rms_mm"]),
+         "", ""),
+        ("tips to the true contact points (3-D): RMS, mm", "-", _mm(m["tip_3d_error_rms_mm"]),
+         "", ""),
+        ("predicted tip std (mean), mm", "-", _mm(m["predicted_std_mean_mm"]), "", ""),
+        ("acquisitions with a face in both cameras, %", f"{PAPER['faces_found_pct']:.0f}",
+         f"{m['acquisitions_with_face_pct']:.0f} ({m['acquisitions']} acquisitions)", "", ""),
+        ("good-quality grids among those found, %", f"{PAPER['good_grids_pct']:.0f}",
+         _mm(m["good_grids_pct"], 1), "", ""),
+        ("points taken again after a rejection (live feedback)", "-", str(m["n_retaken"]),
+         "", ""),
+        ("tip calibration: worst plane fit RMS, mm", "-", _mm(m["tip_calibration_rms_mm"]),
+         "", ""),
+        ("tip calibration: tip error against the truth, RMS mm", "-",
+         _mm(m["tip_calibration_error_rms_mm"]), "", ""),
+        ("scan against the true surface: std, mm", "0.05 (scanner)",
+         _mm(m["scan_to_truth_std_mm"]), "", ""),
+    ]  # fmt: skip
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)

@@ -444,9 +444,9 @@ _DIRECTIONS = _fibonacci_sphere(4000)
 def _plate_normals(
     sim_rig: SimRig, rel: np.ndarray, tip: np.ndarray, min_facing: float
 ) -> tuple[np.ndarray, float]:
-    """Three plate normals spread as far apart as possible among the directions whose
-    plane through the tip leaves the whole probe in front (``rel``: probe vertices minus
-    the tip) and that face both cameras and the projector; and their smallest angle."""
+    """Three plate normals among the directions whose plane through the tip leaves the
+    whole probe in front (``rel``: probe vertices minus the tip) and that face both cameras
+    and the projector, spanning the most volume; and their spread (:func:`_spread_deg`)."""
     ok = np.min(rel @ _DIRECTIONS.T, axis=0) >= 0.0
     for origin in (sim_rig.left.T_world_cam.t, sim_rig.right.T_world_cam.t, sim_rig.T_world_proj.t):
         v = (origin - tip) / np.linalg.norm(origin - tip)
@@ -454,14 +454,22 @@ def _plate_normals(
     cand = _DIRECTIONS[ok]
     if len(cand) < 3:
         return np.zeros((0, 3)), 0.0
-    centre = cand.mean(axis=0)
-    chosen = [int(np.argmax(cand @ centre))]
-    for _ in range(3):  # farthest-point sampling from the centre, then drop the centre
-        cos = np.max(cand @ cand[chosen].T, axis=1)
-        chosen.append(int(np.argmin(cos)))
-    normals = cand[chosen[1:]]
+    # the triple that spans the most volume: spread apart and far from a common plane
+    # (three normals near one great circle meet in a line, not a point)
+    rng = np.random.default_rng(0)
+    triples = rng.integers(0, len(cand), size=(4000, 3))
+    det = np.abs(np.linalg.det(cand[triples]))
+    normals = cand[triples[int(np.argmax(det))]]
+    return normals, _spread_deg(normals)
+
+
+def _spread_deg(normals: np.ndarray) -> float:
+    """The smaller of the least angle between two normals and the angle by which the
+    normals leave their best common plane (both must be large for a well-defined point)."""
     cos = np.abs(normals @ normals.T)[np.triu_indices(3, k=1)]
-    return normals, float(np.degrees(np.arccos(np.clip(cos.max(), 0.0, 1.0))))
+    pair = float(np.degrees(np.arccos(np.clip(cos.max(), 0.0, 1.0))))
+    off_plane = float(np.degrees(np.arcsin(np.clip(np.linalg.svd(normals)[1][-1], 0.0, 1.0))))
+    return min(pair, off_plane)
 
 
 def calibration_setups(
@@ -478,8 +486,8 @@ def calibration_setups(
     about its axis so that the face looks at the rig; of the tilts and turns tried, the
     one that leaves the widest choice of plates is kept. A plate's front face passes
     through the tip with the whole probe in front of it and faces both cameras and the
-    projector (cosine at least ``min_facing``); the three normals are spread as far
-    apart as that allows (farthest-point sampling). The tip lies 60 mm below the
+    projector (cosine at least ``min_facing``); the three normals span as much volume as
+    that allows (spread apart and away from a common plane). The tip lies 60 mm below the
     convergence point (moved within a few mm by ``seed``).
 
     Raises
@@ -528,12 +536,15 @@ def calibration_setups(
                     normals, angle = _plate_normals(sim_rig, rel, tip, min_facing)
                     if best is None or angle > best[0]:
                         best = (angle, T, normals)
-                if best is not None and best[0] >= 50.0:
+                if best is not None and best[0] >= 35.0:
                     break
-            if best is not None and best[0] >= 50.0:
+            if best is not None and best[0] >= 35.0:
                 break
         if best is None or best[0] < 25.0:
-            raise ValueError(f"face {f.face_id}: no three plates 25 deg apart touch the tip")
+            raise ValueError(
+                f"face {f.face_id}: no three plates 25 deg apart (and off a common plane) "
+                "touch the tip"
+            )
         _, T, normals = best
         planes = []
         for nrm in normals:
@@ -597,15 +608,12 @@ def render_acquisition(
     seed: int,
     realism: FlagRealism,
     hand: bool = True,
-    frame_near: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both cameras' images of the probe held in ``pose`` in ``room``.
 
     The window around the probe (and hand) is rendered again with the probe, the hand and
     ``near`` (the room's objects that may hide or shade it: the part), over the room's
-    noise-free render; the sensor is read out over the whole frame. ``frame_near`` widens
-    the window to hold ``near`` whole (objects that are not in the room's render: the
-    reference plate of the tip calibration).
+    noise-free render; the sensor is read out over the whole frame.
 
     Returns
     -------
@@ -625,8 +633,6 @@ def render_acquisition(
     p_all = np.concatenate(
         [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
     )
-    if frame_near:
-        p_all = np.concatenate([p_all, *(o.T_world_obj.apply(o.mesh.vertices) for o in near)])
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
     images = []
     for which, cam in enumerate(sim_rig.cameras):
