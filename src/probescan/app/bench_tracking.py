@@ -206,7 +206,7 @@ def _score_pose(
 
 
 def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
-    (binning, realism, room_seed, jobs, n_clutter, flag_dict, time_sb, failure_dir) = args
+    (binning, realism, room_seed, jobs, n_clutter, flag_dict, time_sb, failure_dir, threads) = args
     flag = flag_from_dict(flag_dict)
     sim_rig = paper_rig(binning=binning)
     t_room = time.perf_counter()
@@ -215,7 +215,9 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
     scores, sb_times = [], []
     for n, (index, pose, noise_seed) in enumerate(jobs):
         t = time.perf_counter()
-        view = simflag.render_flag_view(sim_rig, flag, pose, room, seed=noise_seed, realism=realism)
+        view = simflag.render_flag_view(
+            sim_rig, flag, pose, room, seed=noise_seed, realism=realism, threads=threads
+        )
         render_s = time.perf_counter() - t
         score = _score_pose(
             sim_rig, flag, view, index, time_sb=time_sb and n == 0, sb_times=sb_times
@@ -334,6 +336,7 @@ def run_tracking_bench(
                 flag_to_dict(flag),
                 True,
                 None if failure_dir is None else str(failure_dir),
+                workers == 1,  # the two cameras in threads when one process renders
             )
         )
     meta = {

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -30,7 +31,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from probescan.flag.artwork import face_artwork, rasterize
-from probescan.flag.codes import FACE_IDS
+from probescan.flag.codes import FACE_IDS, face_code
 from probescan.flag.layout import FaceLayout
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
@@ -415,8 +416,6 @@ def decoy_textures(
         tex, origin = _face_texture(layout, face_id, flag.side_mm)
         tex = tex.copy()
         flips = rng.choice(layout.bar_cells, size=int(rng.integers(1, 3)), replace=False)
-        from probescan.flag.codes import face_code
-
         code = face_code(face_id)
         for k in flips:
             bx0, by0, bx1, by1 = layout.bar_cells_mm()[k]
@@ -628,6 +627,7 @@ def render_flag_view(
     *,
     seed: int,
     realism: FlagRealism = REALISTIC,
+    threads: bool = True,
 ) -> FlagView:
     """Render the probe held in ``pose`` in ``room`` by both cameras, with the truth.
 
@@ -642,6 +642,8 @@ def render_flag_view(
     seed : int
         Sensor noise.
     realism : FlagRealism
+    threads : bool
+        Render the two cameras in two threads (the result does not depend on it).
 
     Returns
     -------
@@ -658,11 +660,12 @@ def render_flag_view(
         motion=motion,
     )
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
-    images, windows = [], []
-    for which, cam in enumerate(sim_rig.cameras):
-        p_all = np.concatenate(
-            [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
-        )
+    p_all = np.concatenate(
+        [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
+    )
+
+    def one(which: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+        cam = sim_rig.cameras[which]
         win = _window(sim_rig, which, p_all)
         sig = render_signal(
             sim_rig,
@@ -677,12 +680,18 @@ def render_flag_view(
         signal = room.plates[which].signal_e.copy()
         x0, y0, x1, y1 = sig.window
         signal[y0:y1, x0:x1] = sig.signal_e
-        images.append(
-            sensor_readout(
-                cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
-            )
+        image = sensor_readout(
+            cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
         )
-        windows.append(sig.window)
+        return image, sig.window
+
+    if threads:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            results = list(pool.map(one, (0, 1)))
+    else:
+        results = [one(0), one(1)]
+    images = [r[0] for r in results]
+    windows = [r[1] for r in results]
     occluders = [SceneObject(o.mesh, o.T_world_obj, o.material, o.name) for o in probe]
     p_world, q_px, visible = flag_truth(sim_rig, flag, pose.T_world_flag, occluders)
     return FlagView(
