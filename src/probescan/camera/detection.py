@@ -470,6 +470,17 @@ def refine_corners(
     in_reach = (rx0**2 + ry0**2 <= radius[:, None] ** 2) & inside
     if marker_margin is not None:
         in_reach &= _off_markers(values, rx0, ry0, e_x, e_y, in_reach, marker_margin)
+    disc_values = values
+    # Only the pixels within each corner's own radius take part: gather them to the
+    # front and drop the columns no corner uses (radii differ across a foreshortened
+    # face, and the disc is the largest one's).
+    used = int(in_reach.sum(axis=1).max())
+    if used < in_reach.shape[1]:
+        order = np.argsort(~in_reach, axis=1, kind="stable")[:, :used]
+        values = np.take_along_axis(values, order, axis=1)
+        rx0 = np.take_along_axis(rx0, order, axis=1)
+        ry0 = np.take_along_axis(ry0, order, axis=1)
+        in_reach = np.take_along_axis(in_reach, order, axis=1)
     weight = in_reach.astype(np.float64)
 
     theta1 = np.arctan2(e_x[:, 1], e_x[:, 0])
@@ -478,21 +489,22 @@ def refine_corners(
     params = np.stack(
         [np.zeros(n), np.zeros(n), theta1, theta2, np.ones(n), offset, np.zeros(n)], 1
     )
-    e1, e2, *_ = _corner_model_terms(params, rx0, ry0)
-    prod = e1 * e2
+    terms = _corner_model_terms(params, rx0, ry0)  # independent of the levels a, b
+    prod = terms[0] * terms[1]
     params[:, 6] = ((values - offset[:, None]) * prod * weight).sum(1) / np.maximum(
         (prod * prod * weight).sum(1), 1e-12
     )
-    residual, jac = _corner_residual_jacobian(params, rx0, ry0, values)
+    residual = values - (params[:, 5:6] + params[:, 6:7] * prod)
+    jac = _corner_jacobian(params, terms)
     cost = (residual * residual * weight).sum(1)
     damping = np.full(n, 1e-3)
     eye = np.eye(7)
     active = np.arange(n)  # corners still moving: converged ones drop out
     for _ in range(_MODEL_ITERATIONS):
         jac_a, weight_a = jac[active], weight[active]
-        jw = jac_a * weight_a[:, :, None]
-        jtj = np.matmul(jw.transpose(0, 2, 1), jac_a)
-        jtr = np.einsum("npk,np->nk", jw, residual[active])
+        jw = jac_a * weight_a[:, None, :]
+        jtj = np.matmul(jw, jac_a.transpose(0, 2, 1))
+        jtr = np.matmul(jw, residual[active][:, :, None])[:, :, 0]
         diag = np.diagonal(jtj, axis1=1, axis2=2)
         lhs = jtj + damping[active, None, None] * (diag[:, :, None] * eye + 1e-9 * eye)
         try:
@@ -501,19 +513,21 @@ def refine_corners(
             break
         trial = params[active] + step
         trial[:, 4] = np.abs(trial[:, 4])
-        trial_residual, trial_jac = _corner_residual_jacobian(
-            trial, rx0[active], ry0[active], values[active]
-        )
+        trial_residual, terms = _corner_residual(trial, rx0[active], ry0[active], values[active])
         trial_cost = (trial_residual * trial_residual * weight_a).sum(1)
         better = trial_cost < cost[active]
         moved = active[better]
         params[moved] = trial[better]
         cost[moved] = trial_cost[better]
         residual[moved] = trial_residual[better]
-        jac[moved] = trial_jac[better]
         damping[active] = np.where(better, damping[active] * 0.3, damping[active] * 10.0)
         converged = better & (np.abs(step[:, :2]).max(axis=1) < _MODEL_STEP_TOL_PX)
-        active = active[~converged & (damping[active] < 1e8)]
+        going_on = ~converged & (damping[active] < 1e8)
+        # A new Jacobian only where the fit goes on from a new point.
+        renew = np.flatnonzero(better & going_on)
+        if renew.size:
+            jac[active[renew]] = _corner_jacobian(trial[renew], tuple(x[renew] for x in terms))
+        active = active[going_on]
         if active.size == 0:
             break
 
@@ -522,7 +536,7 @@ def refine_corners(
     ok = (
         np.all(np.isfinite(params), axis=1)
         & (shift < 0.5 * radius)
-        & (contrast > 0.1 * _robust_range(values))
+        & (contrast > 0.1 * _robust_range(disc_values))
         & (params[:, 4] < radius)
     )
     q = q0.copy()
@@ -571,22 +585,30 @@ def _corner_model_terms(params: np.ndarray, rx0: np.ndarray, ry0: np.ndarray) ->
     return erf(z1), erf(z2), z1, z2, d1, d2, rx, ry, s1, c1, s2, c2
 
 
-def _corner_residual_jacobian(
+def _corner_residual(
     params: np.ndarray, rx0: np.ndarray, ry0: np.ndarray, values: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Residual (values - model) and the model's Jacobian, shapes (N, P) and (N, P, 7)."""
-    e1, e2, z1, z2, d1, d2, rx, ry, s1, c1, s2, c2 = _corner_model_terms(params, rx0, ry0)
+) -> tuple[np.ndarray, tuple]:
+    """Residual (values - model) (N, P) and the model terms the Jacobian reuses."""
+    terms = _corner_model_terms(params, rx0, ry0)
+    return values - (params[:, 5:6] + params[:, 6:7] * (terms[0] * terms[1])), terms
+
+
+def _corner_jacobian(params: np.ndarray, terms: tuple) -> np.ndarray:
+    """The model's Jacobian (N, 7, P) from its terms (parameters first: each one's
+    derivatives over the pixels are contiguous)."""
+    e1, e2, z1, z2, d1, d2, rx, ry, s1, c1, s2, c2 = terms
     sigma = params[:, 4:5]
     b = params[:, 6:7]
     g1 = _SQRT2_OVER_PI * np.exp(-z1 * z1) / sigma  # d erf(d1 / (sqrt2 s)) / d d1
     g2 = _SQRT2_OVER_PI * np.exp(-z2 * z2) / sigma
-    jac = np.empty(values.shape + (7,))
-    jac[..., 0] = b * (g1 * e2 * s1 + e1 * g2 * s2)
-    jac[..., 1] = -b * (g1 * e2 * c1 + e1 * g2 * c2)
-    jac[..., 2] = -b * g1 * e2 * (c1 * rx + s1 * ry)
-    jac[..., 3] = -b * e1 * g2 * (c2 * rx + s2 * ry)
-    jac[..., 4] = -b * (g1 * e2 * d1 + e1 * g2 * d2) / sigma
-    jac[..., 5] = 1.0
-    jac[..., 6] = e1 * e2
-    residual = values - (params[:, 5:6] + b * e1 * e2)
-    return residual, jac
+    ge1 = g1 * e2
+    ge2 = e1 * g2
+    jac = np.empty((e1.shape[0], 7, e1.shape[1]))
+    jac[:, 0] = b * (ge1 * s1 + ge2 * s2)
+    jac[:, 1] = -b * (ge1 * c1 + ge2 * c2)
+    jac[:, 2] = -b * ge1 * (c1 * rx + s1 * ry)
+    jac[:, 3] = -b * ge2 * (c2 * rx + s2 * ry)
+    jac[:, 4] = -b * (ge1 * d1 + ge2 * d2) / sigma
+    jac[:, 5] = 1.0
+    jac[:, 6] = e1 * e2
+    return jac

@@ -269,29 +269,41 @@ def _line_check(
     Returns ok (K,), the pattern midpoint's offset from the centre along the direction
     (K,) in steps, and the pattern width (K,) in steps.
     """
-    h, w = masks.shape[1:]
+    m, h, w = masks.shape
+    flat = masks.reshape(-1)
     k = centre.shape[0]
-    r_max = int(reach.max())
-    t = np.arange(r_max + 1)
+    t = np.arange(int(reach.max()) + 1)
     c = np.rint(centre).astype(np.int64)
-    plane = which[:, None]
+    cx, cy = c[:, 0], c[:, 1]
+    start_in = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
+    base = (which * h + np.clip(cy, 0, h - 1)) * w + np.clip(cx, 0, w - 1)
+    big = np.iinfo(np.int64).max
     halves = []
     for sign in (1, -1):
-        x = c[:, :1] + sign * direction[:, :1] * t
-        y = c[:, 1:] + sign * direction[:, 1:] * t
-        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h) & (t <= reach[:, None])
-        v = np.where(inside, masks[plane, np.clip(y, 0, h - 1), np.clip(x, 0, w - 1)], _SEPARATOR)
-        change = np.concatenate(
-            [np.zeros((k, 1), np.int64), np.cumsum(v[:, 1:] != v[:, :-1], axis=1)], axis=1
-        )
-        real = v != _SEPARATOR
-        runs = np.stack([((change == r) & real).sum(axis=1) for r in range(3)], axis=1)
-        # Runs 0 and 1 must end inside the line, holding no separator; run 2 (outer, dark)
-        # must begin; it is complete when a light pixel (not the line's end) follows it.
-        begun = np.any((change == 2) & real, axis=1)
-        clean = ~np.any(~real & (change < 2), axis=1)
-        ended = np.any((change == 3) & (v == 0), axis=1)
-        halves.append((runs, begun & clean & (v[:, 0] == 1), ended))
+        dx, dy = sign * direction[:, 0], sign * direction[:, 1]
+        # The line's last step inside the image and the reach; it is a prefix of the line
+        # (the image is convex), so run lengths are differences of prefix counts.
+        last = np.minimum.reduce([
+            reach,
+            np.where(dx > 0, w - 1 - cx, np.where(dx < 0, cx, big)),
+            np.where(dy > 0, h - 1 - cy, np.where(dy < 0, cy, big)),
+        ])  # fmt: skip
+        last = np.where(start_in, last, -1)
+        real = t <= last[:, None]
+        idx = base[:, None] + (dy * w + dx)[:, None] * np.minimum(t, np.maximum(last, 0)[:, None])
+        v = np.where(real, flat[idx], np.uint8(_SEPARATOR))
+        change = np.zeros(v.shape, np.int16)
+        np.cumsum(v[:, 1:] != v[:, :-1], axis=1, dtype=np.int16, out=change[:, 1:])
+        n_real = last + 1
+        upto = [np.minimum((change <= r).sum(axis=1), n_real) for r in range(3)]
+        runs = np.stack([upto[0], upto[1] - upto[0], upto[2] - upto[1]], axis=1)
+        # Runs 0 and 1 must end inside the line and run 2 (outer, dark) begin there; run
+        # 2 is complete when a light pixel (not the line's end) follows it.
+        n2 = (change <= 2).sum(axis=1)
+        after = v[np.arange(k), np.minimum(n2, v.shape[1] - 1)]
+        ended = (n2 < v.shape[1]) & (after == 0)
+        begun = (change <= 1).sum(axis=1) <= last
+        halves.append((runs, begun & (v[:, 0] == 1), ended))
     (fwd, ok_f, end_f), (bwd, ok_b, end_b) = halves
     centre_run = fwd[:, 0] + bwd[:, 0] - 1
     lengths = np.stack([bwd[:, 2], bwd[:, 1], centre_run, fwd[:, 1], fwd[:, 2]], 1)
