@@ -32,6 +32,7 @@ The paper's steps (§3.1), each made safe against a wrong answer:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -126,10 +127,12 @@ def detect_faces(
     if min(grey.shape) < 16:
         raise InputError("image", f"too small to hold a flag face: {grey.shape}")
     layout = flag.layout
-    finders = find_finders(grey, masks=binarise(grey, windows_px=windows_px), row_step=row_step)
+    sigma = noise_sigma(grey)
+    masks = binarise(grey, windows_px=windows_px, sigma=sigma)
+    finders = find_finders(grey, masks=masks, row_step=row_step)
     found = []
     used: set[int] = set()
-    for triplet in _screen(grey, finders, _triplets(finders, layout), layout):
+    for triplet in _screen(grey, finders, _triplets(finders, layout), layout, sigma):
         if used.intersection(triplet):  # a marker belongs to one face at most
             continue
         detection = _face_from_triplet(grey, finders, triplet, flag, limits)
@@ -180,12 +183,16 @@ def _triplets(finders: Finders, layout: FaceLayout) -> list[tuple[int, int, int]
 
 
 def _screen(
-    grey: np.ndarray, finders: Finders, triplets: list[tuple[int, int, int]], layout: FaceLayout
+    grey: np.ndarray,
+    finders: Finders,
+    triplets: list[tuple[int, int, int]],
+    layout: FaceLayout,
+    sigma: float,
 ) -> list[tuple[int, int, int]]:
     """The triplets whose affine frame finds the chessboard's colours where the layout has
     them: the 3 x 3 squares nearest O sampled at their centres (far from any edge, so the
     affine guess is good enough), black and white each side of their mean. Cheap, and
-    most clutter triplets fail it."""
+    most clutter triplets fail it. ``sigma`` is the image's noise (:func:`noise_sigma`)."""
     if not triplets:
         return []
     t = np.array(triplets)
@@ -209,7 +216,7 @@ def _screen(
                  + np.nanmean(np.where(black, np.nan, v), axis=1))  # fmt: skip
     ok = np.all(np.where(black, v < mid[:, None], v > mid[:, None]), axis=1)
     contrast = np.nanmin(np.where(black, np.nan, v), 1) - np.nanmax(np.where(black, v, np.nan), 1)
-    ok &= contrast > 4.0 * noise_sigma(grey)
+    ok &= contrast > 4.0 * sigma
     return [triplets[k] for k in np.flatnonzero(ok)]
 
 
@@ -226,7 +233,8 @@ def _homography(src_mm: np.ndarray, dst_px: np.ndarray) -> np.ndarray | None:
 
 def _normaliser(p: np.ndarray) -> np.ndarray:
     c = p.mean(axis=0)
-    scale = np.sqrt(2.0) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-12)
+    d = p - c
+    scale = np.sqrt(2.0) / max(float(np.sqrt((d * d).sum(axis=1)).mean()), 1e-12)
     return np.array([[scale, 0, -scale * c[0]], [0, scale, -scale * c[1]], [0, 0, 1.0]])
 
 
@@ -240,12 +248,16 @@ def _dlt(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
     a = src @ Ts[:2, :2].T + Ts[:2, 2]
     b = dst @ Td[:2, :2].T + Td[:2, 2]
     n = a.shape[0]
-    one, zero = np.ones(n), np.zeros(n)
-    rows_u = np.stack([a[:, 0], a[:, 1], one, zero, zero, zero,
-                       -b[:, 0] * a[:, 0], -b[:, 0] * a[:, 1], -b[:, 0]], 1)  # fmt: skip
-    rows_v = np.stack([zero, zero, zero, a[:, 0], a[:, 1], one,
-                       -b[:, 1] * a[:, 0], -b[:, 1] * a[:, 1], -b[:, 1]], 1)  # fmt: skip
-    A = np.concatenate([rows_u, rows_v])
+    # Rows (a, 1, 0, 0, 0, -b_u a, -b_u) and (0, 0, 0, a, 1, -b_v a, -b_v).
+    A = np.zeros((2 * n, 9))
+    A[:n, 0:2] = a
+    A[:n, 2] = 1.0
+    A[n:, 3:5] = a
+    A[n:, 5] = 1.0
+    A[:n, 6:8] = -b[:, :1] * a
+    A[n:, 6:8] = -b[:, 1:] * a
+    A[:n, 8] = -b[:, 0]
+    A[n:, 8] = -b[:, 1]
     values, vectors = np.linalg.eigh(A.T @ A)
     if values[1] < 1e-12 * values[-1]:  # a second null direction: degenerate points
         return None
@@ -264,9 +276,22 @@ def _apply(H: np.ndarray, p: np.ndarray) -> np.ndarray:
 def _steps(H: np.ndarray, p_mm: np.ndarray, square_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """One-square image steps along i and j at face points: (N, 2) each, pixels."""
     h = 0.5 * square_mm
-    ex = _apply(H, p_mm + [h, 0.0]) - _apply(H, p_mm - [h, 0.0])
-    ey = _apply(H, p_mm + [0.0, h]) - _apply(H, p_mm - [0.0, h])
-    return ex, ey
+    n = p_mm.shape[0]
+    shifts = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    ends = _apply(H, (p_mm[None] + shifts[:, None]).reshape(-1, 2))
+    return ends[:n] - ends[n : 2 * n], ends[2 * n : 3 * n] - ends[3 * n :]
+
+
+def _predict(
+    H: np.ndarray, p_mm: np.ndarray, square_mm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Image points (N, 2) of face points and the one-square steps there (as
+    :func:`_steps`), all by one mapping."""
+    h = 0.5 * square_mm
+    n = p_mm.shape[0]
+    shifts = np.array([[0.0, 0.0], [h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    q = _apply(H, (p_mm[None] + shifts[:, None]).reshape(-1, 2)).reshape(5, n, 2)
+    return q[0], q[1] - q[2], q[3] - q[4]
 
 
 def _face_from_triplet(
@@ -288,10 +313,11 @@ def _face_from_triplet(
     H = _homography(p_mm[found], q[found])
     if H is None:
         return None
-    # A bar that reads clearly as no code word through the coarse corners is not read
-    # otherwise through the refined ones (its samples lie far inside the cells): skip
-    # the costly fit (decoy faces, faces of other flags).
-    if _bar_is_clearly_no_code(grey, H, layout):
+    # A bar that reads clearly through the coarse corners reads the same through the
+    # refined ones (its samples lie far inside the cells): decided now, a bar that is no
+    # code word (decoy faces, faces of other flags) skips the costly fit.
+    clear, early_id = _read_bar_early(grey, H, layout)
+    if clear and early_id is None:
         return None
     e_x, e_y = _steps(H, p_mm[found], layout.square_mm)
     q_fine, fitted = fine_corners(grey, q[found], e_x, e_y)
@@ -313,7 +339,7 @@ def _face_from_triplet(
     finder_err = np.linalg.norm(_apply(H, finder_mm) - finder_px, axis=1)
     if finder_err.max() > 0.3 * square_px:
         return None
-    face_id = _read_bar(grey, H, layout, grid_ij, p_mm)
+    face_id = early_id if clear else _read_bar(grey, H, layout)
     if face_id is None:
         return None
     face = flag.face(face_id)
@@ -393,8 +419,7 @@ def _grow_grid(
             return None
         wave = np.flatnonzero((wave_of == k) & ~tried)
         tried[wave] = True
-        pred = _apply(H, p_mm[wave])
-        e_x, e_y = _steps(H, p_mm[wave], square_mm)
+        pred, e_x, e_y = _predict(H, p_mm[wave], square_mm)
         step = np.minimum(np.linalg.norm(e_x, axis=1), np.linalg.norm(e_y, axis=1))
         if not np.all(np.isfinite(step)) or step.min() < 3.0:
             return None if k == 0 else q
@@ -415,10 +440,10 @@ def _grow_grid(
     return q
 
 
-def _bar_levels(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> np.ndarray | None:
-    """The numbering bar's samples (8, 9) scaled between the face's black (0) and white
-    (1) squares, or None when a sample falls outside the image or the squares show no
-    contrast."""
+@functools.lru_cache(maxsize=8)
+def _bar_samples_mm(layout: FaceLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Face points sampled to read the bar: 3 x 3 in the middle of every chessboard square
+    then of every bar cell, (9 (S + 8), 2) mm, and which squares are black (S,)."""
     s = layout.square_mm
     # Centres of the chessboard squares (i, j): the corner (i, j) less half a square each way.
     x0, y0 = layout.board_origin_mm
@@ -428,27 +453,39 @@ def _bar_levels(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> np.ndarr
     u = np.linspace(-0.2, 0.2, 3)
     du, dv = np.meshgrid(u, u)
     offsets = np.stack([du.ravel(), dv.ravel()], 1)  # fractions of a cell
-    square_vals = bilinear(grey, _apply(H, (centres[:, None, :] + offsets * s).reshape(-1, 2)))
-    square_vals = square_vals.reshape(len(centres), -1)
-    if np.isnan(square_vals).any():
+    cells = layout.bar_cells_mm()
+    size = np.stack([cells[:, 2] - cells[:, 0], cells[:, 3] - cells[:, 1]], 1)
+    mid = 0.5 * (cells[:, :2] + cells[:, 2:])
+    pts = np.concatenate(
+        [
+            (centres[:, None, :] + offsets * s).reshape(-1, 2),
+            (mid[:, None, :] + offsets[None, :, :] * size[:, None, :]).reshape(-1, 2),
+        ]
+    )
+    pts.flags.writeable = False
+    is_black.flags.writeable = False
+    return pts, is_black
+
+
+def _bar_levels(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> np.ndarray | None:
+    """The numbering bar's samples (8, 9) scaled between the face's black (0) and white
+    (1) squares, or None when a sample falls outside the image or the squares show no
+    contrast."""
+    pts, is_black = _bar_samples_mm(layout)
+    n_squares = is_black.size
+    v = bilinear(grey, _apply(H, pts))
+    if np.isnan(v).any():
         return None
+    square_vals = v[: 9 * n_squares].reshape(n_squares, -1)
     black = np.median(square_vals[is_black])
     white = np.median(square_vals[~is_black])
     if not white - black > 0:
         return None
-    cells = layout.bar_cells_mm()
-    size = np.stack([cells[:, 2] - cells[:, 0], cells[:, 3] - cells[:, 1]], 1)
-    mid = 0.5 * (cells[:, :2] + cells[:, 2:])
-    pts = mid[:, None, :] + offsets[None, :, :] * size[:, None, :]
-    vals = bilinear(grey, _apply(H, pts.reshape(-1, 2))).reshape(CODE_LENGTH, -1)
-    if np.isnan(vals).any():
-        return None
+    vals = v[9 * n_squares :].reshape(CODE_LENGTH, -1)
     return (vals - black) / (white - black)
 
 
-def _read_bar(
-    grey: np.ndarray, H: np.ndarray, layout: FaceLayout, grid_ij: np.ndarray, p_mm: np.ndarray
-) -> int | None:
+def _read_bar(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> int | None:
     """The face id the numbering bar reads, or None when any cell is unclear."""
     level = _bar_levels(grey, H, layout)
     if level is None:
@@ -460,16 +497,17 @@ def _read_bar(
     return decode_face_code(dark.all(axis=1))
 
 
-def _bar_is_clearly_no_code(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> bool:
-    """Whether every bar cell reads clearly (a tenth of the black-white range inside the
-    thresholds of :func:`_read_bar`) and the cells are no code word."""
+def _read_bar_early(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple[bool, int | None]:
+    """(clear, face id or None): clear when every bar cell reads a tenth of the
+    black-white range inside the thresholds of :func:`_read_bar`, so that corners a
+    fraction of a pixel away read the same."""
     level = _bar_levels(grey, H, layout)
     if level is None:
-        return False
+        return False, None
     dark = (level < 0.25).all(axis=1)
     if not np.all(dark | (level > 0.75).all(axis=1)):
-        return False
-    return decode_face_code(dark) is None
+        return False, None
+    return True, decode_face_code(dark)
 
 
 # quality ----------------------------------------------------------------------------------

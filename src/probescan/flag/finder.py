@@ -109,7 +109,9 @@ def noise_sigma(grey: np.ndarray) -> float:
     return float(np.median(np.abs(np.diff(sub, axis=1)))) / 0.954
 
 
-def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> np.ndarray:
+def binarise(
+    grey: np.ndarray, *, windows_px: Sequence[int] | None = None, sigma: float | None = None
+) -> np.ndarray:
     """Dark masks of a grey image at several thresholds.
 
     Parameters
@@ -120,6 +122,8 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> np
         short side). The small window keeps a dim face's markers apart next to a bright
         one (a large window's mean there is the bright face's); the large one holds
         whole markers of close, large faces.
+    sigma : float, optional
+        The image's noise (default: :func:`noise_sigma`; pass it when already known).
 
     Returns
     -------
@@ -133,7 +137,8 @@ def binarise(grey: np.ndarray, *, windows_px: Sequence[int] | None = None) -> np
         short = min(h, w)
         windows_px = (max(11, short // 65), max(31, short // 20))
     lo, hi = np.percentile(grey[:: max(1, h // 200), :: max(1, w // 200)], [0.5, 99.5])
-    offset = max(4.0 * noise_sigma(grey), 0.02 * float(hi - lo), 1e-12)
+    sigma = noise_sigma(grey) if sigma is None else sigma
+    offset = max(4.0 * sigma, 0.02 * float(hi - lo), 1e-12)
     # The local means are smooth: compute them at a quarter size (several times cheaper).
     f = 4 if min(h, w) >= 16 * 4 else 1
     small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else grey
