@@ -50,6 +50,8 @@ _DIRECTIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1]])
 _MAX_ASPECT = 4.0
 # Line samples up to which one vectorised call beats calls grouped by reach.
 _ONE_CALL_SAMPLES = 200_000
+# Pixels per band of rows scanned at once.
+_BAND_PIXELS = 1 << 19
 
 
 @dataclass(frozen=True)
@@ -196,6 +198,19 @@ def row_hits(dark: np.ndarray, *, row_step: int = 1) -> tuple[np.ndarray, np.nda
     """
     b = dark[::row_step]
     h, w = b.shape
+    # In bands of rows (runs never cross a row): the temporaries stay in the cache.
+    band = max(1, _BAND_PIXELS // (w + 1))
+    parts = [_band_hits(b[r0 : r0 + band], r0) for r0 in range(0, h, band)]
+    q = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 2))
+    total = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0)
+    q[:, 1] *= row_step
+    return q, total
+
+
+def _band_hits(b: np.ndarray, row0: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`row_hits` in rows ``row0`` on of a mask, given as ``b``; rows counted in
+    scanned rows."""
+    h, w = b.shape
     padded = np.full((h, w + 1), _SEPARATOR, np.int8)
     padded[:, :w] = b
     flat = padded.ravel()
@@ -222,7 +237,7 @@ def row_hits(dark: np.ndarray, *, row_step: int = 1) -> tuple[np.ndarray, np.nda
     mid = 0.5 * (mid_centre + mid_inner)
     row = np.floor(mid / (w + 1))
     x = mid - row * (w + 1)
-    return np.stack([x, row * row_step], axis=1), total
+    return np.stack([x, row + row0], axis=1), total
 
 
 def _cluster(
