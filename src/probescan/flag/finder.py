@@ -222,10 +222,20 @@ def _band_hits(b: np.ndarray, row0: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, 2)), np.zeros(0)
     k = np.flatnonzero(values[2 : n - 2] == 1) + 2
     k = k[(values[k - 1] == 0) & (values[k + 1] == 0) & (values[k - 2] == 1) & (values[k + 2] == 1)]
-    # A cheap integer screen first, looser than the test that follows: the centre run
-    # at least 1.6 times the light runs beside it (most dark runs fail) and 5 px inside.
+    # A cheap integer screen first, a little looser than the test that follows (which
+    # decides): the centre run at least 1.6 times the light runs beside it (most dark
+    # runs fail), 5 px inside, each inner and outer run near its share of the inner three.
     light = lengths[k - 1] + lengths[k + 1]
     k = k[(10 * lengths[k] >= 8 * light) & (lengths[k] + light >= 5)]
+    a, b, c, d, e = (lengths[k + i] for i in (-2, -1, 0, 1, 2))
+    inner = b + c + d
+    k = k[
+        (100 * np.minimum(b, d) >= 6 * inner)
+        & (100 * np.maximum(b, d) <= 34 * inner)
+        & (50 * c >= 16 * inner)
+        & (50 * c <= 44 * inner)
+        & (100 * np.minimum(a, e) >= 6 * inner)
+    ]
     runs = np.stack([lengths[k - 2], lengths[k - 1], lengths[k], lengths[k + 1], lengths[k + 2]], 1)
     ok, total = _ratio_ok(runs.astype(np.float64))
     k, runs, total = k[ok], runs[ok], total[ok]
