@@ -139,8 +139,8 @@ class CaseStudyConfig:
 
 
 QUICK_CASE = CaseStudyConfig(scan_binning=2.0, realism=sim_flag.QUICK, clutter=False)
-"""The quick pass: the blade and the plates scanned at 800x600, cheaper sub-pixel sampling
-and no tremor blur in the flag views, a room without clutter; every point and face kept."""
+"""The quick pass: the blade scanned at 800x600, cheaper sub-pixel sampling and no tremor
+blur in the flag views, a room without clutter; every point and face kept."""
 
 
 @dataclass(frozen=True, eq=False)
