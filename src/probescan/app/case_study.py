@@ -65,10 +65,9 @@ from probescan.sim.case_study import (
     crop_camera,
     place_probe,
     probing_plan,
-    render_acquisition,
     windowed_rig,
 )
-from probescan.sim.flag import FlagRealism, ProbePose
+from probescan.sim.flag import FlagRealism, ProbePose, render_probe_images
 from probescan.sim.probe_geometry import P_TIP_FLAG, Grip
 from probescan.sim.rig import SimRig, paper_rig
 from probescan.sim.scan import render_scan
@@ -216,15 +215,15 @@ def _flag_pose(sim_rig, rig, flag, setup: CalibrationSetup, room, config, k: int
     None, reason) when the face is not seen in both cameras."""
     realism = _with_noise(config.static_realism, config.noise_scale)
     pose = ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
-    left, right = render_acquisition(
+    left, right = render_probe_images(
         sim_rig,
         flag,
         pose,
         room,
-        (),
         seed=config.seed * 7919 + 100 + k,
         realism=realism,
         hand=False,
+        threads=False,
     )
     dl, dr = detect_faces(left, flag), detect_faces(right, flag)
     obs = [o for o in match_detections(dl, dr) if o.face_id == setup.face_id]
@@ -353,14 +352,15 @@ def _measure(
     """Render, detect and measure one acquisition: (measurement or None, status, faces
     accepted left, right, grids found / good)."""
     realism = _with_noise(config.realism, config.noise_scale)
-    left, right = render_acquisition(
+    left, right = render_probe_images(
         sim_rig,
         flag,
         target.pose,
         room,
-        part.scene_objects,
         seed=config.seed * 7919 + 5000 + target.index,
         realism=realism,
+        near=part.scene_objects,
+        threads=False,
     )
     dl, dr = detect_faces(left, flag), detect_faces(right, flag)
     grids = (len(dl) + len(dr), sum(d.accepted for d in dl) + sum(d.accepted for d in dr))

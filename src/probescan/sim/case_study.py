@@ -69,8 +69,8 @@ from probescan.sim.probe_geometry import (
     hand_mesh,
     prism_mesh,
 )
-from probescan.sim.render import SceneObject, render_signal, sensor_readout, visible_points
-from probescan.sim.rig import SimCamera, SimRig
+from probescan.sim.render import SceneObject, render_signal, visible_points
+from probescan.sim.rig import SimRig
 from probescan.sim.scene import clutter_objects
 
 FIXTURE_BOXES_MM = {
@@ -585,76 +585,6 @@ def case_study_room(
         for which in ("left", "right")
     )
     return FlagRoom(tuple(room), lighting, plates, seed)
-
-
-def _window(cam: SimCamera, p_world: np.ndarray, pad_px: int = 8) -> tuple[int, int, int, int]:
-    p_cam = cam.T_world_cam.inverse().apply(p_world)
-    p_cam = p_cam[p_cam[:, 2] > 1.0]
-    q = cam.camera.project(p_cam)
-    q = q[np.all(np.isfinite(q), axis=1)]
-    w, h = cam.camera.image_size
-    lo = np.clip(np.floor(q.min(axis=0)) - pad_px, 0, [w - 1, h - 1]).astype(int)
-    hi = np.clip(np.ceil(q.max(axis=0)) + pad_px + 1, 1, [w, h]).astype(int)
-    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
-
-
-def render_acquisition(
-    sim_rig: SimRig,
-    flag: FlagModel,
-    pose: ProbePose,
-    room: FlagRoom,
-    near: Sequence[SceneObject],
-    *,
-    seed: int,
-    realism: FlagRealism,
-    hand: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Both cameras' images of the probe held in ``pose`` in ``room``.
-
-    The window around the probe (and hand) is rendered again with the probe, the hand and
-    ``near`` (the room's objects that may hide or shade it: the part), over the room's
-    noise-free render; the sensor is read out over the whole frame.
-
-    Returns
-    -------
-    (ndarray, ndarray)
-        Left and right images, uint8 (H, W).
-    """
-    grip = pose.grip if (hand and realism.hand) else None
-    motion = pose.motion(realism, flag)
-    probe = probe_objects(
-        flag,
-        pose.T_world_flag,
-        grip=grip,
-        skin_albedo=pose.skin_albedo,
-        realism=realism,
-        motion=motion,
-    )
-    p_all = np.concatenate(
-        [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
-    )
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
-    images = []
-    for which, cam in enumerate(sim_rig.cameras):
-        sig = render_signal(
-            sim_rig,
-            cam.name,
-            [*probe, *near],
-            room.lighting,
-            window=_window(cam, p_all),
-            samples_per_side=realism.samples_per_side,
-            refine_samples_per_side=realism.refine_samples_per_side,
-            backplate=room.plates[which],
-        )
-        signal = room.plates[which].signal_e.copy()
-        x0, y0, x1, y1 = sig.window
-        signal[y0:y1, x0:x1] = sig.signal_e
-        images.append(
-            sensor_readout(
-                cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
-            )
-        )
-    return images[0], images[1]
 
 
 def calibration_probe(flag: FlagModel, setup: CalibrationSetup, realism: FlagRealism):

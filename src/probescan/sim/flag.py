@@ -619,6 +619,101 @@ def flag_truth(
     return p_world, np.stack(q), np.stack(vis)
 
 
+def _posed_probe(
+    flag: FlagModel, pose: ProbePose, realism: FlagRealism, hand: bool
+) -> list[SceneObject]:
+    grip = pose.grip if (hand and realism.hand) else None
+    return probe_objects(
+        flag,
+        pose.T_world_flag,
+        grip=grip,
+        skin_albedo=pose.skin_albedo,
+        realism=realism,
+        motion=pose.motion(realism, flag),
+    )
+
+
+def _render_over_room(
+    sim_rig: SimRig,
+    probe: Sequence[SceneObject],
+    near: Sequence[SceneObject],
+    room: FlagRoom,
+    *,
+    seed: int,
+    realism: FlagRealism,
+    threads: bool,
+) -> tuple[list[np.ndarray], list[tuple[int, int, int, int]]]:
+    """Both cameras' images: the window around ``probe`` rendered again with ``probe`` and
+    ``near`` over the room's noise-free render, the sensor read out over the whole frame."""
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
+    p_all = np.concatenate(
+        [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
+    )
+
+    def one(which: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+        cam = sim_rig.cameras[which]
+        sig = render_signal(
+            sim_rig,
+            cam.name,
+            [*probe, *near],
+            room.lighting,
+            window=_window(sim_rig, which, p_all),
+            samples_per_side=realism.samples_per_side,
+            refine_samples_per_side=realism.refine_samples_per_side,
+            backplate=room.plates[which],
+        )
+        signal = room.plates[which].signal_e.copy()
+        x0, y0, x1, y1 = sig.window
+        signal[y0:y1, x0:x1] = sig.signal_e
+        image = sensor_readout(
+            cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
+        )
+        return image, sig.window
+
+    if threads:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            results = list(pool.map(one, (0, 1)))
+    else:
+        results = [one(0), one(1)]
+    return [r[0] for r in results], [r[1] for r in results]
+
+
+def render_probe_images(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    pose: ProbePose,
+    room: FlagRoom,
+    *,
+    seed: int,
+    realism: FlagRealism = REALISTIC,
+    near: Sequence[SceneObject] = (),
+    hand: bool = True,
+    threads: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both cameras' images of the probe held in ``pose`` in ``room``, without the truth.
+
+    Parameters
+    ----------
+    sim_rig, flag, pose, room, seed, realism, threads
+        As :func:`render_flag_view`.
+    near : sequence of SceneObject
+        Objects of the room that may hide or shade the probe (the part it touches), traced
+        with the probe in its window.
+    hand : bool
+        Hold the probe in the hand (False: clamped, as in a tip calibration).
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Left and right images (H, W), the sensor's dtype.
+    """
+    probe = _posed_probe(flag, pose, realism, hand)
+    images, _ = _render_over_room(
+        sim_rig, probe, near, room, seed=seed, realism=realism, threads=threads
+    )
+    return images[0], images[1]
+
+
 def render_flag_view(
     sim_rig: SimRig,
     flag: FlagModel,
@@ -649,49 +744,10 @@ def render_flag_view(
     -------
     FlagView
     """
-    grip = pose.grip if realism.hand else None
-    motion = pose.motion(realism, flag)
-    probe = probe_objects(
-        flag,
-        pose.T_world_flag,
-        grip=grip,
-        skin_albedo=pose.skin_albedo,
-        realism=realism,
-        motion=motion,
+    probe = _posed_probe(flag, pose, realism, hand=True)
+    images, windows = _render_over_room(
+        sim_rig, probe, (), room, seed=seed, realism=realism, threads=threads
     )
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
-    p_all = np.concatenate(
-        [T.apply(o.mesh.vertices) for o in probe for T in (o.motion or (o.T_world_obj,))]
-    )
-
-    def one(which: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-        cam = sim_rig.cameras[which]
-        win = _window(sim_rig, which, p_all)
-        sig = render_signal(
-            sim_rig,
-            cam.name,
-            probe,
-            room.lighting,
-            window=win,
-            samples_per_side=realism.samples_per_side,
-            refine_samples_per_side=realism.refine_samples_per_side,
-            backplate=room.plates[which],
-        )
-        signal = room.plates[which].signal_e.copy()
-        x0, y0, x1, y1 = sig.window
-        signal[y0:y1, x0:x1] = sig.signal_e
-        image = sensor_readout(
-            cam.config.sensor, signal, rng=rngs[which], noise_scale=realism.noise_scale
-        )
-        return image, sig.window
-
-    if threads:
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            results = list(pool.map(one, (0, 1)))
-    else:
-        results = [one(0), one(1)]
-    images = [r[0] for r in results]
-    windows = [r[1] for r in results]
     occluders = [SceneObject(o.mesh, o.T_world_obj, o.material, o.name) for o in probe]
     p_world, q_px, visible = flag_truth(sim_rig, flag, pose.T_world_flag, occluders)
     return FlagView(
