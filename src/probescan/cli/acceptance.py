@@ -10,6 +10,7 @@ from probescan.app.acceptance import TARGETS_MM, AcceptanceResult, acceptance_si
 from probescan.cli.common import (
     UsageError,
     add_debug_option,
+    add_world_options,
     print_json,
     progress_on_stderr,
     stdout_console,
@@ -35,14 +36,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--sim", action="store_true", help="on the virtual paper rig (the only test so far)"
     )
-    p.add_argument("--seed", type=int, default=0, help="seeds the sensor noise")
-    p.add_argument(
-        "--noise-scale",
-        type=float,
-        default=1.0,
-        metavar="K",
-        help="scale every noise source (1 realistic, 0 noiseless)",
-    )
+    add_world_options(p, seed_help="seeds the sensor noise")
     p.add_argument(
         "--positions", type=int, default=None, metavar="N", help="positions per body (default all)"
     )

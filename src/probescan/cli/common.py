@@ -93,6 +93,18 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{where}{message} (see '{self.prog} --help')")
 
 
+def add_world_options(parser: argparse.ArgumentParser, seed_help: str) -> None:
+    """``--seed`` and ``--noise-scale``: what changes the virtual rig's world."""
+    parser.add_argument("--seed", type=int, default=0, help=seed_help)
+    parser.add_argument(
+        "--noise-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="scale every noise source (1 realistic, 0 noiseless)",
+    )
+
+
 def add_debug_option(parser: argparse.ArgumentParser) -> None:
     """``--debug`` after a subcommand too (where users type it), without overriding it."""
     parser.add_argument(

@@ -11,6 +11,7 @@ from rich.table import Table
 from probescan.app.scan import SCAN_OBJECTS, scan_sim
 from probescan.cli.common import (
     add_debug_option,
+    add_world_options,
     print_json,
     print_warnings,
     progress_on_stderr,
@@ -39,14 +40,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         help=f"the object: {', '.join(SCAN_OBJECTS)}",
     )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="seeds the sensor noise")
-    p.add_argument(
-        "--noise-scale",
-        type=float,
-        default=1.0,
-        metavar="K",
-        help="scale every noise source (1 realistic, 0 noiseless)",
-    )
+    add_world_options(p, seed_help="seeds the sensor noise")
     p.add_argument(
         "--binning",
         type=float,
