@@ -8,7 +8,8 @@ import cv2
 
 from probescan.app.images import ImagePairs, describe_files, load_pairs
 from probescan.camera.boards import BoardSpec, CharucoSpec, ChessboardSpec
-from probescan.camera.calibration import StereoCalibration, calibrate_stereo
+from probescan.camera.calibration import calibrate_stereo
+from probescan.camera.calibration_report import StereoCalibration
 from probescan.camera.detection import detect_board
 from probescan.errors import EstimationError, IllConditionedError, InputError
 
