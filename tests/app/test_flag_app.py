@@ -115,7 +115,7 @@ def test_detect_in_file_with_overlay_and_bad_files(tmp_path, raster):
     image, dets = detect_in_file(image_path, FLAG)
     assert [d.face_id for d in dets] == [1, 2, 3, 4, 5, 6]
     d = detection_to_dict(dets[0])
-    assert d["id"] == 1 and d["accepted"] and len(d["q_px"]) == 35
+    assert d["id"] == 1 and d["accepted"] and len(d["q_px"]) == FLAG.layout.n_corners
     json.dumps(d)
     out = tmp_path / "overlay.png"
     write_overlay(out, image, dets)

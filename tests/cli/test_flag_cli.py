@@ -15,7 +15,7 @@ def test_model_and_artwork_commands(tmp_path, capsys):
     model = tmp_path / "flag.json"
     assert main(["flag", "model", "-o", str(model), "--name", "test flag", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["faces"] == 7 and summary["corners_per_face"] == 35
+    assert summary["faces"] == 7 and summary["corners_per_face"] == 30
     assert json.loads(model.read_text())["name"] == "test flag"
     pdf = tmp_path / "flag.pdf"
     assert main(["flag", "artwork", "-o", str(pdf), "--flag", str(model)]) == 0

@@ -154,7 +154,7 @@ def test_partly_hidden_face_keeps_only_true_corners():
     H = face_homography((500, 400), rot_deg=-20, tilt_deg=25)
     sc = scene([(1, H)], size=(1000, 800), seed=6)
     image = sc.image.copy()
-    hidden = apply_h(H, np.array([[12.0, 22.0], [40.0, 22.0], [40.0, 60.0], [12.0, 60.0]]))
+    hidden = apply_h(H, np.array([[12.0, 20.0], [40.0, 20.0], [40.0, 60.0], [12.0, 60.0]]))
     cv2.fillConvexPoly(image, np.round(hidden).astype(np.int32), 0.35)
     image = cv2.GaussianBlur(image, (0, 0), 0.5)
     dets = detect_faces(image, FLAG)

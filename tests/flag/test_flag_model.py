@@ -30,7 +30,7 @@ def test_code_words_are_far_apart_and_decode_exactly():
 def test_nominal_flag_geometry():
     flag = nominal_flag()
     layout = flag.layout
-    assert layout.n_corners == 35
+    assert layout.n_corners == 30
     for face in flag.faces:
         # Corners lie on the face plane, the 3.8 mm grid is kept, normals point outwards.
         p_face = face.p_face

@@ -83,7 +83,11 @@ def test_calibrate_probe_inspect_and_write(rig, flag, tmp_path):
     cal = read_probe_calibration(tmp_path / "probe.json", flag=model)
 
     # probe 12 points of the front face, 4 of them in the scan's hole
-    front = [np.r_[rng.uniform(-30, 30, 2), -20.0] for _ in range(8)]
+    front = []
+    while len(front) < 8:  # well clear of the hole (its 9 mm radius and the scan's spacing)
+        xy = rng.uniform(-30, 30, 2)
+        if np.linalg.norm(xy - HOLE_BOX[:2]) > 15.0:
+            front.append(np.r_[xy, -20.0])
     front += [HOLE_BOX + np.r_[rng.uniform(-3, 3, 2), 0.0] for _ in range(4)]
     measurements = []
     for p in T_WORLD_BOX.apply(np.array(front)):

@@ -61,7 +61,9 @@ def test_true_corners_land_on_the_rendered_saddles(rig2, flag, sharp_view):
         img = sharp_view.image(which).astype(np.float32)
         for k in range(7):
             vis = sharp_view.visible[which, k]
-            if vis.sum() < 35 or _facing_cos(sharp_view, flag, which, k, rig2) < 0.6:
+            if vis.sum() < flag.layout.n_corners:
+                continue
+            if _facing_cos(sharp_view, flag, which, k, rig2) < 0.6:
                 continue
             q = sharp_view.q_px[which, k]
             seed = (q + 0.3).astype(np.float32).reshape(-1, 1, 2)
@@ -80,7 +82,7 @@ def test_true_corners_sit_on_dark_light_saddles_of_the_right_face(rig2, flag, sh
     for which in (0, 1):
         img = sharp_view.image(which).astype(np.float64)
         for k in range(7):
-            if sharp_view.visible[which, k].sum() < 35:
+            if sharp_view.visible[which, k].sum() < flag.layout.n_corners:
                 continue
             if _facing_cos(sharp_view, flag, which, k, rig2) < 0.6:
                 continue
@@ -88,7 +90,7 @@ def test_true_corners_sit_on_dark_light_saddles_of_the_right_face(rig2, flag, sh
             T = sharp_view.T_world_flag @ face.T_flag_face
             cam = rig2.cameras[which]
             s = flag.layout.square_mm
-            for n in (0, 17, 34):
+            for n in (0, flag.layout.n_corners // 2, flag.layout.n_corners - 1):
                 p = face.p_face[n]
                 quads = []
                 for dx, dy in ((-0.3, -0.3), (0.3, -0.3), (-0.3, 0.3), (0.3, 0.3)):

@@ -51,8 +51,10 @@ from probescan.flag.layout import FaceLayout
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
 
-# Perspective can shorten one face axis against the other by up to ~2 (60 degrees).
-_RATIO_SLACK = 2.2
+# Perspective shortens one face axis against the other: by 3.5 at 73 degrees (the virtual
+# rig's tracking campaign: faces at 65-70 degrees, 7 px squares, whose finders are found,
+# made the difference between one common face and none; 2.2 stopped at 63 degrees).
+_RATIO_SLACK = 3.5
 _MIN_SIN_ANGLE = np.sin(np.deg2rad(25.0))
 _MODULE_SLACK = 2.5
 _MIN_SADDLE_CONTRAST = 1.5

@@ -11,9 +11,9 @@ facet; the top face centres the same rectangle inside its hexagon). Every face c
 - a chessboard of ``square_mm`` squares right of the numbering bar; its inner corners are
   the measurement points, indexed (i, j) with i along x and j along y, (0, 0) the corner
   nearest O; the top-left square is black;
-- the numbering bar: ``bar_cells`` cells stacked along y, left of the chessboard, black or
-  white by the face's code word (:mod:`probescan.flag.codes`), cell k level with
-  chessboard row k;
+- the numbering bar: :data:`~probescan.flag.codes.CODE_LENGTH` (8) cells stacked along y,
+  left of the chessboard and spanning its height, black or white by the face's code word
+  (:mod:`probescan.flag.codes`);
 - a black edge of ``edge_mm`` around the active area, then a white quiet zone.
 """
 
@@ -22,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from probescan.flag.codes import CODE_LENGTH
 
 
 @dataclass(frozen=True)
@@ -52,9 +54,9 @@ class FaceLayout:
     height_mm: float = 45.0
     square_mm: float = 3.8
     squares_x: int = 6
-    squares_y: int = 8
-    module_mm: float = 0.7
-    edge_mm: float = 0.8
+    squares_y: int = 7
+    module_mm: float = 1.0
+    edge_mm: float = 0.6
     quiet_mm: float = 0.8
     bar_width_mm: float = 3.0
     gap_mm: float = 1.0
@@ -62,11 +64,6 @@ class FaceLayout:
     def __post_init__(self) -> None:
         if self.squares_x < 2 or self.squares_y < 2:
             raise ValueError(f"the chessboard needs at least 2 x 2 squares, got {self}")
-        if self.bar_cells < 6:
-            raise ValueError(
-                f"the numbering bar needs at least 6 cells (one per chessboard row), "
-                f"got {self.bar_cells}"
-            )
         x0, y0 = self.board_origin_mm
         right = x0 + self.squares_x * self.square_mm
         bottom = y0 + self.squares_y * self.square_mm
@@ -78,17 +75,18 @@ class FaceLayout:
                 f"chessboard reaches x = {right:.2f} mm, past the quiet zone at "
                 f"{self.width_mm - inner:.2f} mm"
             )
-        if y0 < inner + marker + self.module_mm - 1e-9:
+        if y0 < inner + marker + self.quiet_mm - 1e-9:
             problems.append(f"chessboard top y = {y0:.2f} mm overlaps the top markers")
-        if bottom > self.height_mm - inner - marker - self.module_mm + 1e-9:
+        if bottom > self.height_mm - inner - marker - self.quiet_mm + 1e-9:
             problems.append(f"chessboard bottom y = {bottom:.2f} mm overlaps the bottom marker")
         if problems:
             raise ValueError("face layout does not fit: " + "; ".join(problems))
 
     @property
     def bar_cells(self) -> int:
-        """Cells in the numbering bar: one per chessboard row."""
-        return self.squares_y
+        """Cells in the numbering bar: one per code-word bit, together as tall as the
+        chessboard."""
+        return CODE_LENGTH
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -148,16 +146,18 @@ class FaceLayout:
         ).astype(np.float64)
 
     def bar_cells_mm(self) -> np.ndarray:
-        """Rectangles of the numbering-bar cells, shape (bar_cells, 4): x0, y0, x1, y1 mm."""
+        """Rectangles of the numbering-bar cells, shape (bar_cells, 4): x0, y0, x1, y1 mm;
+        cell 0 nearest O, the cells dividing the chessboard's height equally."""
         x0 = self.edge_mm + self.quiet_mm
         _, y_board = self.board_origin_mm
         k = np.arange(self.bar_cells)
+        cell = self.squares_y * self.square_mm / self.bar_cells
         return np.stack(
             [
                 np.full(k.shape, x0),
-                y_board + k * self.square_mm,
+                y_board + k * cell,
                 np.full(k.shape, x0 + self.bar_width_mm),
-                y_board + (k + 1) * self.square_mm,
+                y_board + (k + 1) * cell,
             ],
             axis=1,
         ).astype(np.float64)

@@ -321,7 +321,13 @@ def probe_poses(
     """Poses of a hand-held probe across the working volume.
 
     The tip is drawn uniformly in the rig's measuring volume
-    (:func:`~probescan.sim.objects.measuring_volume`); the flag's axis (top face up)
+    (:func:`~probescan.sim.objects.measuring_volume`, for the paper rig 240 x 180 x 200 mm
+    at 600-800 mm from the baseline), and the flag must be at a working distance too: all
+    12 vertices of its prism within the volume's depth range (the paper rig: 600-800 mm
+    along the rig's forward axis: no camera sees a point of the flag beyond about 845 mm);
+    without that bound a probe tilted away from the rig put the flag, 150 mm above the
+    tip, up to 930 mm away. Laterally the flag may leave the volume (it is held above the
+    part), but it must lie in both images. The flag's axis (top face up)
     within ``max_tilt_deg`` of the rig's up direction (uniform over that cap of
     directions); any rotation about the axis; the hand's grip with the palm and forearm
     on the far side of the handle from the rig (the operator's arm comes from behind the
@@ -347,6 +353,7 @@ def probe_poses(
     """
     rng = np.random.default_rng(seed)
     volume = measuring_volume(sim_rig)
+    half_depth = 0.5 * volume.size_mm[2]
     right, down, forward = rig_axes(sim_rig)
     up = -down
     prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
@@ -367,7 +374,11 @@ def probe_poses(
         x = np.cos(psi) * x0 + np.sin(psi) * y0
         R = np.stack([x, np.cross(z, x), z], axis=1)
         T = RigidTransform(R, tip - R @ P_TIP_FLAG, "world", "flag")
-        if not _inside_both(sim_rig, T.apply(prism), margin_px):
+        p_prism = T.apply(prism)
+        depth = volume.T_world_volume.inverse().apply(p_prism)[:, 2]
+        if np.abs(depth).max() > half_depth:
+            continue
+        if not _inside_both(sim_rig, p_prism, margin_px):
             continue
         if rng.random() < occluding_grip_fraction:
             thumb = rng.uniform(-42.0, -24.0)
