@@ -200,7 +200,7 @@ def reconstruct_files(
         warnings.simplefilter("ignore")
         result = reconstruct(maps[0], maps[1], rig, mode=mode)
     t = result.timings_s
-    seconds["match"] = t["matching"] + t["epipolar"]
+    seconds["match"] = t.get("smoothing", 0.0) + t["matching"] + t["epipolar"]
     seconds["triangulate"] = t["triangulating"]
     seconds["filter"] = t["filtering"]
 

@@ -253,10 +253,14 @@ def match_two_direction(
 
     The right maps are taken as bilinear over each quad of four neighbouring valid
     pixels. A quad is usable where its corners differ by less than ``max_step_px`` in u
-    and in v (a larger jump is a depth edge or a decoding error, not a surface). A table
-    from each integer (u, v) cell to a quad whose centre falls in it gives the start;
-    Newton steps on the bilinear patch of the quad the estimate lies in then solve
-    ``(u_right, v_right)(x, y) = (u_left, v_left)``, all left pixels at once.
+    and in v (a larger jump is a depth edge or a decoding error, not a surface). A
+    coarse table of the inverse map, every other projector pixel's right position and
+    Jacobian (:func:`_start_table`), gives each left (u, v) a start a few hundredths of
+    a pixel from the solution; Newton steps on the bilinear patch of the quad the
+    estimate lies in then solve ``(u_right, v_right)(x, y) = (u_left, v_left)``, all left
+    pixels at once. Most pixels need one evaluation of a patch: where a step stays
+    inside its quad, the patch's residual after it, and so the next step, is known in
+    closed form.
 
     Parameters
     ----------
@@ -272,7 +276,7 @@ def match_two_direction(
         A match is refused unless the right maps at the found point equal the left (u, v)
         to within this (evaluated before the last Newton step, below 1e-3 px).
     max_iterations : int
-        Newton steps; three or four are usual.
+        Evaluations of the patches; one or two are usual.
 
     Returns
     -------
@@ -281,153 +285,255 @@ def match_two_direction(
     """
     _check_same_kind(left, right)
     h, w = right.u.shape
-    C = _quad_coefficients(right, max_step_px)
+    maps = tuple(np.where(right.valid, m, np.float32(np.nan)).ravel() for m in (right.u, right.v))
     idx, u_l, v_l = _valid_queries(left)
     n_candidates = int(idx.size)
-    usable = np.isfinite(C[:, 0])  # NaN rows: unusable quads
-    if idx.size == 0 or not usable.any():
+    table = _start_table(maps[0].reshape(h, w), maps[1].reshape(h, w), max_step_px)
+    if idx.size == 0 or table is None:
         return _empty_matches(left, "two-direction", n_candidates)
-
-    # start: the quad whose centre shares the left pixel's integer (u, v) cell
-    quad = np.flatnonzero(usable)
-    uc = C[:, 0] + np.float32(0.5) * (C[:, 1] + C[:, 2]) + np.float32(0.25) * C[:, 3]
-    vc = C[:, 4] + np.float32(0.5) * (C[:, 5] + C[:, 6]) + np.float32(0.25) * C[:, 7]
-    cu = np.floor(uc[quad]).astype(np.int64)
-    cv = np.floor(vc[quad]).astype(np.int64)
-    u0, v0 = int(cu.min()), int(cv.min())
-    nu, nv = int(cu.max()) - u0 + 1, int(cv.max()) - v0 + 1
-    table = np.full(nu * nv, -1, np.int64)
-    table[(cv - v0) * nu + (cu - u0)] = quad
-    table = _fill_table(table.reshape(nv, nu)).ravel()
-
-    x = np.full(idx.size, np.nan)
-    y = np.full(idx.size, np.nan)
+    x = np.empty(idx.size)
+    y = np.empty(idx.size)
 
     def work(part: slice) -> None:
-        lu = np.floor(u_l[part]).astype(np.int64) - u0
-        lv = np.floor(v_l[part]).astype(np.int64) - v0
-        inside = (lu >= 0) & (lu < nu) & (lv >= 0) & (lv < nv)
-        seed = np.where(inside, table[np.where(inside, lv * nu + lu, 0)], -1)
-        x[part], y[part] = _invert_chunk(
-            C, w, h, seed, u_l[part], v_l[part], max_condition, max_residual_px, max_iterations
-        )
+        x[part], y[part] = _start(table, u_l[part], v_l[part])
+        args = (max_step_px, max_condition, max_residual_px, max_iterations)
+        _invert_chunk(maps, w, h, x[part], y[part], u_l[part], v_l[part], *args)
+        # near a depth edge the nearest node may hold the other surface: the failed
+        # pixels try the other corners of their cell
+        failed = np.flatnonzero(np.isnan(x[part])) + part.start
+        for corner in range(4):
+            if failed.size == 0:
+                break
+            xf, yf = _start(table, u_l[failed], v_l[failed], corner)
+            _invert_chunk(maps, w, h, xf, yf, u_l[failed], v_l[failed], *args)
+            x[failed], y[failed] = xf, yf
+            failed = failed[np.isnan(xf)]
 
     in_chunks(idx.size, work)
-    accept = np.flatnonzero(np.isfinite(x))
+    accept = np.isfinite(x)
     idx = idx[accept]
-    rows, cols = np.divmod(idx, left.u.shape[1])
     q_left = np.empty((idx.size, 2))
-    q_left[:, 0], q_left[:, 1] = cols, rows
+    q_left[:, 0] = _column_of(left.u.shape).take(idx)
+    q_left[:, 1] = _row_of(left.u.shape).take(idx)
     q_right = np.empty((idx.size, 2))
     q_right[:, 0], q_right[:, 1] = x[accept], y[accept]
-    return _matches(left, right, q_left, q_right, idx, left.u.shape, "two-direction", n_candidates)
+    return _matches(
+        left, right, q_left, q_right, idx, left.u.shape, "two-direction", n_candidates, idx
+    )
 
 
-def _quad_coefficients(right: DecodedMaps, max_step_px: float) -> np.ndarray:
-    """Bilinear coefficients of every quad of four neighbouring right pixels, (Q, 8).
+@functools.lru_cache(maxsize=4)
+def _column_of(shape: tuple[int, int]) -> np.ndarray:
+    """Column (float64) of every flat pixel index of an image of ``shape``."""
+    h, w = shape
+    out = np.tile(np.arange(w, dtype=np.float64), h)
+    out.setflags(write=False)
+    return out
 
-    Quad ``(y, x)`` (flat ``y (W - 1) + x``) spans pixels x..x+1, y..y+1; its row holds
-    ``(m00, m10 - m00, m01 - m00, m11 - m10 - m01 + m00)`` for u, then for v, so that
-    ``u(x + s, y + t) = c0 + s c1 + t c2 + s t c3``. NaN rows for quads with an invalid
-    corner or a jump of ``max_step_px`` or more along an edge (a depth edge or a decoding
-    error). float32, as the maps: one row is one 32-byte gather.
+
+@functools.lru_cache(maxsize=4)
+def _row_of(shape: tuple[int, int]) -> np.ndarray:
+    """Row (float64) of every flat pixel index of an image of ``shape``."""
+    h, w = shape
+    out = np.repeat(np.arange(h, dtype=np.float64), w)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _StartTable:
+    """The right position and its derivatives (x, y, dx/du, dx/dv, dy/du, dy/dv) at the
+    nodes ``(u0 + i spacing, v0 + j spacing)``: ``values`` (nv * nu, 6) float32, NaN rows
+    where nothing is known."""
+
+    values: np.ndarray
+    u0: float
+    v0: float
+    nu: int
+    nv: int
+    spacing: float
+
+
+_QUADS_PER_NODE_SQRT = 1.6  # the start table's node spacing over its quads' width
+
+
+def _start_table(u: np.ndarray, v: np.ndarray, max_step_px: float) -> _StartTable | None:
+    """The inverse of the right maps on a coarse grid of (u, v), for Newton's starts.
+
+    Made from the maps at every other pixel: each usable quad of that half-size grid
+    (2 x 2 pixels) gives its centre's position and inverse Jacobian, moved by that linear
+    model to the nearest node of a grid of ``_START_SPACING`` projector pixels. About
+    three quads fall on each node on the paper's rig (1.75 camera pixels per projector
+    pixel); nodes without one (a surface seen obliquely, the edges) take a neighbouring
+    node's model, moved the same way (two passes). A quarter of the map's pixels and no
+    exactness needed: starts within a few hundredths of a pixel of the solution where
+    the map is smooth. None where no quad is usable.
     """
-    h, w = right.u.shape
-    C = np.empty((h - 1, w - 1, 8), np.float32)
-    good = np.ones((h - 1, w - 1), bool)
-    for k, M in enumerate((right.u, right.v)):
-        M = np.where(right.valid, M, np.float32(np.nan))
-        a, b, c, d = M[:-1, :-1], M[:-1, 1:], M[1:, :-1], M[1:, 1:]
-        with np.errstate(invalid="ignore"):
-            for p, q in ((a, b), (c, d), (a, c), (b, d)):
-                good &= np.abs(p - q) < max_step_px  # False where NaN
-        C[..., 4 * k] = a
-        C[..., 4 * k + 1] = b - a
-        C[..., 4 * k + 2] = c - a
-        C[..., 4 * k + 3] = d - b - c + a
-    C[~good] = np.nan
-    return C.reshape(-1, 8)
+    corners = []
+    for m in (u, v):  # the corners of the half-size grid's quads
+        corners += [m[:-2:2, :-2:2], m[:-2:2, 2::2], m[2::2, :-2:2], m[2::2, 2::2]]
+    ok = np.ones(corners[0].shape, bool)
+    with np.errstate(invalid="ignore"):
+        for m in (corners[:4], corners[4:]):
+            for i, j in ((0, 1), (2, 3), (0, 2), (1, 3)):  # the four edges
+                ok &= np.abs(m[i] - m[j]) < 2.0 * max_step_px  # False where NaN
+    hq, wq = ok.shape
+    take = np.flatnonzero(ok)
+    if take.size == 0:
+        return None
+    ua, ub, uc, ud, va, vb, vc, vd = (m.ravel().take(take) for m in corners)
+    q = np.float32(0.25)  # derivatives per camera pixel: the quad is 2 pixels wide
+    u_x, u_y = q * ((ub - ua) + (ud - uc)), q * ((uc - ua) + (ud - ub))
+    v_x, v_y = q * ((vb - va) + (vd - vc)), q * ((vc - va) + (vd - vb))
+    u_m = q * ((ua + ub) + (uc + ud))
+    v_m = q * ((va + vb) + (vc + vd))
+    det = u_x * v_y - u_y * v_x
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+    x_u, x_v, y_u, y_v = v_y * inv, -u_y * inv, -v_x * inv, u_x * inv
+    # about three quads per node: spacing 3.2 J for quads 2 J projector pixels wide
+    scale = float(np.nanmedian(np.sqrt(np.abs(det[:: max(1, det.size // 10_000)]))))
+    sp = max(1.0, _QUADS_PER_NODE_SQRT * 2.0 * scale) if np.isfinite(scale) else 1.0
+    node_u, node_v = np.rint(u_m / sp), np.rint(v_m / sp)
+    du, dv = node_u * sp - u_m, node_v * sp - v_m
+    x_c = 2.0 * _column_of((hq, wq)).take(take) + 1.0  # the quad's centre, full-size pixels
+    y_c = 2.0 * _row_of((hq, wq)).take(take) + 1.0
+    i0, j0 = float(node_u.min()), float(node_v.min())
+    nu, nv = int(node_u.max() - i0) + 1, int(node_v.max() - j0) + 1
+    cell = (node_v - j0).astype(np.intp) * nu + (node_u - i0).astype(np.intp)
+    values = np.full((nv * nu, 6), np.nan, np.float32)
+    values[cell] = np.stack(
+        [x_c + x_u * du + x_v * dv, y_c + y_u * du + y_v * dv, x_u, x_v, y_u, y_v], axis=1
+    )
+    values = _fill_table(values.reshape(nv, nu, 6), sp).reshape(-1, 6)
+    return _StartTable(values, i0 * sp, j0 * sp, nu, nv, sp)
 
 
-def _invert_chunk(C, w, h, seed, u_l, v_l, max_condition, max_residual_px, max_iterations):
-    """Newton on the bilinear patches for one chunk of left pixels: (x, y), NaN if none.
-
-    A point is accepted at the iteration whose step falls below 1e-3 px, on a usable
-    quad, with the residual and the Jacobian of that evaluation (after that step the
-    point is within 1e-5 px of the solution, so evaluating again would change nothing).
-    """
-    n = seed.size
-    x = np.full(n, np.nan)
-    y = np.full(n, np.nan)
-    has = seed >= 0
-    sy, sx = np.divmod(seed[has], w - 1)
-    x[has] = sx + 0.5
-    y[has] = sy + 0.5
-    accepted = np.zeros(n, bool)
-    active = np.flatnonzero(has)
-    for _ in range(max_iterations):
-        xa, ya = x[active], y[active]
-        f_u, f_v, J, usable = _patch(C, w, h, xa, ya)
-        du, dv = u_l[active] - f_u, v_l[active] - f_v
-        det = J[0] * J[3] - J[1] * J[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dx = (J[3] * du - J[1] * dv) / det
-            dy = (J[0] * dv - J[2] * du) / det
-            norm = np.hypot(dx, dy)
-            scale = np.minimum(1.0, _NEWTON_MAX_STEP_PX / norm)
-            going = usable & np.isfinite(norm)
-            done = going & (norm <= _NEWTON_CONVERGED_PX)
-            accepted[active[done]] = (np.hypot(du, dv)[done] <= max_residual_px) & (
-                _condition(tuple(j[done] for j in J)) <= max_condition
-            )
-        x[active] = xa + np.where(going, dx * scale, 0.0)
-        y[active] = ya + np.where(going, dy * scale, 0.0)
-        active = active[going & ~done]
-        if active.size == 0:
-            break
-    x[~accepted] = np.nan  # failed, or still moving after max_iterations
-    y[~accepted] = np.nan
-    return x, y
-
-
-def _fill_table(table: np.ndarray, passes: int = 2) -> np.ndarray:
-    """Give empty cells (-1) a neighbouring cell's quad: a start near the solution."""
+def _fill_table(table: np.ndarray, spacing: float, passes: int = 2) -> np.ndarray:
+    """Give empty nodes (NaN) a neighbouring node's linear model, moved to the node."""
     for _ in range(passes):
-        empty = table < 0
+        empty = np.isnan(table[..., 0])
         if not empty.any():
             break
         filled = table.copy()
-        for shifted in (
-            np.pad(table[:, 1:], ((0, 0), (0, 1)), constant_values=-1),
-            np.pad(table[:, :-1], ((0, 0), (1, 0)), constant_values=-1),
-            np.pad(table[1:, :], ((0, 1), (0, 0)), constant_values=-1),
-            np.pad(table[:-1, :], ((1, 0), (0, 0)), constant_values=-1),
-        ):
-            take = (filled < 0) & (shifted >= 0)
-            filled[take] = shifted[take]
+        for axis, shift in ((1, 1), (1, -1), (0, 1), (0, -1)):
+            # the neighbour on the side ``shift`` along ``axis``, and the node's offset
+            # from it in (u, v)
+            src = np.roll(table, -shift, axis=axis)
+            edge = (slice(None),) * axis + ((-1 if shift > 0 else 0),)
+            src[edge] = np.nan
+            take = np.isnan(filled[..., 0]) & ~np.isnan(src[..., 0])
+            moved = src[take]
+            offset = -shift * spacing  # in u where axis == 1, in v where axis == 0
+            k = 2 if axis == 1 else 3  # dx/du or dx/dv
+            moved[:, 0] += moved[:, k] * offset
+            moved[:, 1] += moved[:, k + 2] * offset
+            filled[take] = moved
         table = filled
     return table
 
 
-def _patch(C: np.ndarray, w: int, h: int, x: np.ndarray, y: np.ndarray):
-    """(u, v) and their Jacobian on the bilinear patch of the quad holding (x, y).
+def _start(table: _StartTable, u_l: np.ndarray, v_l: np.ndarray, corner: int | None = None):
+    """Starts (x, y), float64 (N,), for left values: a node's linear model; NaN where
+    the node is off the table or empty.
 
-    Returns f_u, f_v (M,), J = (du/dx, du/dy, dv/dx, dv/dy) and whether the quad is
-    inside the image and usable.
+    The node is the nearest one, or with ``corner`` (0-3) that corner of the table's
+    cell holding the value (for a second try where the nearest node's model belongs to
+    another surface, near a depth edge); NaN then also where that corner is the nearest
+    node (already tried).
     """
-    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)  # False where NaN
-    # the last row and column belong to the quads before them
-    xi = np.minimum(np.where(inside, x, 0.0).astype(np.int64), w - 2)
-    yi = np.minimum(np.where(inside, y, 0.0).astype(np.int64), h - 2)
-    # float32 like the maps: u, v to 6e-5 projector px, the point to ~3e-5 px
-    s, t = (x - xi).astype(np.float32), (y - yi).astype(np.float32)
-    c = C.take(yi * (w - 1) + xi, axis=0).T  # (8, M)
-    u_x = c[1] + t * c[3]
-    v_x = c[5] + t * c[7]
-    f_u = c[0] + s * u_x + t * c[2]
-    f_v = c[4] + s * v_x + t * c[6]
-    J = (u_x, c[2] + s * c[3], v_x, c[6] + s * c[7])
-    return f_u, f_v, J, inside & np.isfinite(c[0])
+    fu = (u_l - np.float32(table.u0)) / np.float32(table.spacing)
+    fv = (v_l - np.float32(table.v0)) / np.float32(table.spacing)
+    iu, iv = np.rint(fu), np.rint(fv)
+    tried = None
+    if corner is not None:
+        ju, jv = np.floor(fu) + (corner & 1), np.floor(fv) + (corner >> 1)
+        tried = (ju == iu) & (jv == iv)
+        iu, iv = ju, jv
+    inside = (iu >= 0) & (iu < table.nu) & (iv >= 0) & (iv < table.nv)
+    node = np.where(inside, iv * table.nu + iu, 0).astype(np.intp)
+    t = table.values.take(node, axis=0).T
+    du = (fu - iu) * np.float32(table.spacing)
+    dv = (fv - iv) * np.float32(table.spacing)
+    x = t[0] + t[2] * du + t[3] * dv
+    y = t[1] + t[4] * du + t[5] * dv
+    x[~inside if tried is None else ~inside | tried] = np.nan
+    return x.astype(np.float64), y.astype(np.float64)
+
+
+def _invert_chunk(
+    maps, w, h, x, y, u_l, v_l, max_step_px, max_condition, max_residual_px, max_iterations
+):
+    """Newton on the bilinear patches for one chunk of left pixels, from the starts
+    ``x``, ``y`` (NaN: none), which it overwrites with the solution or NaN.
+
+    ``maps``: the right u and v, flat float32, NaN where invalid. Each evaluation on the
+    quad holding the estimate gives the step; a point is accepted when the step after it
+    is below 1e-3 px, with the residual and the Jacobian of the evaluation (the point is
+    then within 1e-5 px of the solution, so evaluating again would change nothing).
+    Where the step stays inside its quad the patch is exactly bilinear there: the
+    residual after it, ``(c3_u, c3_v) dx dy``, and the following step are known without
+    another evaluation, and both steps are taken.
+    """
+    active = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
+    xa, ya = x[active], y[active]
+    ua, va = u_l[active], v_l[active]
+    x[:] = np.nan
+    y[:] = np.nan
+    for _ in range(max_iterations):
+        xi = np.clip(np.floor(xa), 0.0, w - 2.0)  # the last row, column: the quad before
+        yi = np.clip(np.floor(ya), 0.0, h - 2.0)
+        s64, t64 = xa - xi, ya - yi
+        # float32 like the maps: u, v to 6e-5 projector px, the point to ~3e-5 px
+        s, t = s64.astype(np.float32), t64.astype(np.float32)
+        k = (yi * w + xi).astype(np.intp)
+        corners = (k, k + 1, k + w, k + w + 1)
+        spread = None
+        parts = []
+        for M, target in zip(maps, (ua, va), strict=True):
+            a, b, c, d = (M.take(i) for i in corners)
+            c1, c2 = b - a, c - a
+            # the largest jump along the quad's four edges (NaN: False below)
+            high = np.maximum(np.maximum(np.abs(c1), np.abs(c2)), np.abs(d - c))
+            high = np.maximum(high, np.abs(d - b), out=high)
+            spread = high if spread is None else np.maximum(spread, high, out=spread)
+            c3 = (d - b) - c2
+            g_x = c1 + t * c3
+            parts.append((g_x, c2 + s * c3, c3, target - (a + s * g_x + t * c2)))
+        (u_x, u_y, u3, du), (v_x, v_y, v3, dv) = parts
+        det = u_x * v_y - u_y * v_x
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            dx = (v_y * du - u_y * dv) / det
+            dy = (u_x * dv - v_x * du) / det
+            norm = np.hypot(dx, dy)
+            going = (spread < max_step_px) & (norm < np.inf)  # NaN fails
+            going &= (s64 >= 0) & (s64 <= 1) & (t64 >= 0) & (t64 <= 1)  # inside the image
+            s1, t1 = s + dx, t + dy
+            stays = going & (s1 >= 0) & (s1 <= 1) & (t1 >= 0) & (t1 <= 1)
+            # the residual after a step inside the quad, and the step that removes it
+            dxdy = dx * dy
+            r_u, r_v = u3 * dxdy, v3 * dxdy
+            dx2 = (v_y * r_u - u_y * r_v) / det
+            dy2 = (u_x * r_v - v_x * r_u) / det
+            converged = norm <= _NEWTON_CONVERGED_PX
+            converged |= stays & (np.hypot(dx2, dy2) <= _NEWTON_CONVERGED_PX)
+            done = going & converged
+            residual = np.where(stays, np.hypot(r_u, r_v), np.hypot(du, dv))
+            ok = done & (residual <= max_residual_px)
+            ok[ok] = _condition((u_x[ok], u_y[ok], v_x[ok], v_y[ok])) <= max_condition
+            # a step that leaves the quad is at most _NEWTON_MAX_STEP_PX long; one that
+            # stays is shorter than that and takes the following step too
+            scale = np.minimum(1.0, _NEWTON_MAX_STEP_PX / norm)
+            xa = xa + (dx * scale + dx2 * stays)
+            ya = ya + (dy * scale + dy2 * stays)
+        x[active[ok]] = xa[ok]
+        y[active[ok]] = ya[ok]
+        more = np.flatnonzero(going & ~done)
+        if more.size == 0:
+            break
+        active = active[more]
+        xa, ya = xa[more], ya[more]
+        ua, va = ua[more], va[more]
 
 
 def _condition(J) -> np.ndarray:
@@ -528,11 +634,13 @@ def _matches(
     grid_shape: tuple[int, int],
     mode: str,
     n_candidates: int,
+    left_pixel: np.ndarray | None = None,
 ) -> Matches:
-    """Matches with the quality maps read at the nearest pixel of each side."""
-    left_pixel, right_pixel = (
-        _nearest(m.u.shape, q) for m, q in ((left, q_left), (right, q_right))
-    )
+    """Matches with the quality maps read at the nearest pixel of each side (the left
+    pixels' flat indices ``left_pixel`` where they are whole pixels)."""
+    if left_pixel is None:
+        left_pixel = _nearest(left.u.shape, q_left)
+    right_pixel = _nearest(right.u.shape, q_right)
 
     def read(image: np.ndarray, pixel: np.ndarray) -> np.ndarray:
         return image.ravel().take(pixel).astype(np.float32, copy=False)

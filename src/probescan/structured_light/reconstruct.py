@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from probescan.camera.model import StereoRig
-from probescan.camera.stereo import epipolar_distance_px
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.triangulation import Triangulation
 from probescan.structured_light.cloud import PointCloud, grid_outliers, small_clusters
@@ -23,6 +22,7 @@ from probescan.structured_light.cloud import statistical_outliers as kdtree_outl
 from probescan.structured_light.decode import DecodedMaps
 from probescan.structured_light.matching import (
     Matches,
+    affine,
     ideal_coordinates,
     in_chunks,
     match_codes,
@@ -184,19 +184,23 @@ def reconstruct(
     timings["matching"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    median_epipolar = _median_epipolar(rig, matches)
-    timings["epipolar"] = time.perf_counter() - start
-
-    start = time.perf_counter()
     if chosen == "two-direction":  # whole left pixels: their rays without interpolation
         x_left = pixel_ideal_coordinates(rig.left, matches.grid_index)
     else:
         x_left = ideal_coordinates(rig.left, matches.q_left_px)
-    tri = triangulate_ideal(rig, x_left, ideal_coordinates(rig.right, matches.q_right_px))
-    timings["triangulating"] = time.perf_counter() - start
+    x_right = ideal_coordinates(rig.right, matches.q_right_px)
+    undistorting = time.perf_counter() - start
 
     start = time.perf_counter()
-    residual = np.max(tri.reprojection_px, axis=1)
+    median_epipolar = _median_epipolar(rig, x_left, x_right)
+    timings["epipolar"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    tri = triangulate_ideal(rig, x_left, x_right)
+    timings["triangulating"] = undistorting + time.perf_counter() - start
+
+    start = time.perf_counter()
+    residual = np.maximum(tri.reprojection_px[:, 0], tri.reprojection_px[:, 1])
     keep, removed = _filter(
         tri, residual, matches, max_reprojection_px, neighbour_filter, min_cluster_points
     )
@@ -217,7 +221,13 @@ def reconstruct(
 
 def _choose_mode(left: DecodedMaps, right: DecodedMaps) -> str:
     def coded(maps: DecodedMaps, values: np.ndarray) -> np.ndarray:
-        return values[maps.valid & np.isfinite(values)]
+        # every 4th pixel of every 4th row first: enough for any real scan, 16x faster
+        for step in (4, 1):
+            got = values[::step, ::step][maps.valid[::step, ::step]]
+            got = got[np.isfinite(got)]
+            if got.size or step == 1:
+                return got
+        raise AssertionError("unreachable")
 
     has_u = all(coded(m, m.u).size for m in (left, right))
     has_v = all(coded(m, m.v).size for m in (left, right))
@@ -225,7 +235,7 @@ def _choose_mode(left: DecodedMaps, right: DecodedMaps) -> str:
         integer = all(
             np.array_equal(c, np.rint(c))
             for m in (left, right)
-            for c in (coded(m, m.u)[::97], coded(m, m.v)[::97])
+            for c in (coded(m, m.u)[::7], coded(m, m.v)[::7])
         )
         return "codes" if integer else "two-direction"
     if has_u or has_v:
@@ -235,12 +245,21 @@ def _choose_mode(left: DecodedMaps, right: DecodedMaps) -> str:
     )
 
 
-def _median_epipolar(rig: StereoRig, matches: Matches) -> float:
-    n = len(matches)
+def _median_epipolar(rig: StereoRig, x_left: np.ndarray, x_right: np.ndarray) -> float:
+    """Median distance (undistorted right pixels) of the right points to the epipolar
+    lines of the left ones, over an even sample, from the ideal normalised coordinates
+    (N, 2) of both (as :func:`probescan.camera.stereo.epipolar_distance_px`)."""
+    n = x_left.shape[0]
     if n == 0:
         return float("nan")
     pick = np.linspace(0, n - 1, min(n, EPIPOLAR_SAMPLE)).astype(np.int64)
-    d = epipolar_distance_px(rig, matches.q_left_px[pick], matches.q_right_px[pick])
+    T = rig.T_right_left
+    tx = np.array([[0.0, -T.t[2], T.t[1]], [T.t[2], 0.0, -T.t[0]], [-T.t[1], T.t[0], 0.0]])
+    # the lines in right pixels, l_px = K^-T E x_left, and the right points in pixels
+    lines = affine(x_left[pick], np.linalg.inv(rig.right.K).T @ (tx @ T.R))
+    q_right = affine(x_right[pick], rig.right.K)
+    d = np.abs(lines[:, 0] * q_right[:, 0] + lines[:, 1] * q_right[:, 1] + lines[:, 2])
+    d = d / (np.hypot(lines[:, 0], lines[:, 1]) * q_right[:, 2])
     return float(np.nanmedian(d)) if np.isfinite(d).any() else float("nan")
 
 
@@ -413,10 +432,8 @@ class _Constants:
     Kl: tuple[float, ...]  # fx, skew, cx, fy, cy
     Kr: tuple[float, ...]
     F: tuple[tuple[float, ...], ...]  # x_r^T F x_l = 0 in ideal pixels
-    Rt: tuple[tuple[float, ...], ...]  # R^T: right frame directions to the left frame
-    R2: tuple[float, ...]  # last row of R
-    t2: float
-    centre: tuple[float, ...]  # right camera centre in the left frame
+    R: tuple[tuple[float, ...], ...]  # left frame to right frame: p_right = R p + t
+    t: tuple[float, ...]
 
     @classmethod
     def of(cls, rig: StereoRig) -> _Constants:
@@ -431,10 +448,8 @@ class _Constants:
             k(rig.left.K),
             k(rig.right.K),
             tuple(map(tuple, F.tolist())),
-            tuple(map(tuple, T.R.T.tolist())),
-            tuple(T.R[2].tolist()),
-            float(T.t[2]),
-            tuple((-T.R.T @ T.t).tolist()),
+            tuple(map(tuple, T.R.tolist())),
+            tuple(T.t.tolist()),
         )
 
 
@@ -492,35 +507,32 @@ def _triangulate_chunk(
     reproj[:, 0] = np.hypot(l0 - hl0, l1 - hl1)
     reproj[:, 1] = np.hypot(r0 - hr0, r1 - hr1)
 
-    # the corrected rays meet: intersect them (closest approach, as triangulate_linear)
+    # the corrected rays meet (to 1e-6 mm): the depth along the left ray m = (xl, yl, 1)
+    # at which R p + t lies on the right ray (xr, yr, 1), by least squares over its two
+    # equations depth (R0 m - xr R2 m) = xr t2 - t0 and the same in y
     yl = (hl1 - cyl) / fyl
-    xl = (hl0 - cxl - sl * yl) / fxl  # left ray (xl, yl, 1)
+    xl = (hl0 - cxl - sl * yl) / fxl
     yr = (hr1 - cyr) / fyr
     xr = (hr0 - cxr - sr * yr) / fxr
-    (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = k.Rt
-    d0 = R00 * xr + R01 * yr + R02  # right ray in the left frame
-    d1 = R10 * xr + R11 * yr + R12
-    d2 = R20 * xr + R21 * yr + R22
-    c0, c1, c2 = k.centre
-    aa = xl * xl + yl * yl + 1.0
-    bb = d0 * d0 + d1 * d1 + d2 * d2
-    ab = xl * d0 + yl * d1 + d2
-    ac = xl * c0 + yl * c1 + c2
-    bc = d0 * c0 + d1 * c1 + d2 * c2
-    det = aa * bb - ab * ab
+    (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = k.R
+    t0, t1, t2 = k.t
+    m2 = R20 * xl + R21 * yl + R22
+    a0 = R00 * xl + R01 * yl + R02 - xr * m2
+    a1 = R10 * xl + R11 * yl + R12 - yr * m2
+    b0 = xr * t2 - t0
+    b1 = yr * t2 - t1
+    den = a0 * a0 + a1 * a1
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (ac * bb - ab * bc) / det  # along the left ray
-        depth_r = (ab * ac - aa * bc) / det  # along the right ray
-    px = 0.5 * (depth * xl + c0 + depth_r * d0)
-    py = 0.5 * (depth * yl + c1 + depth_r * d1)
-    pz = 0.5 * (depth + c2 + depth_r * d2)
-    p[:, 0], p[:, 1], p[:, 2] = px, py, pz
-    z_right = k.R2[0] * px + k.R2[1] * py + k.R2[2] * pz + k.t2
+        depth = (a0 * b0 + a1 * b1) / den
+    p[:, 0] = depth * xl
+    p[:, 1] = depth * yl
+    p[:, 2] = depth
+    z_right = depth * m2 + t2
     with np.errstate(invalid="ignore"):
+        # den = |(R m) x (xr, yr, 1)|^2 less its third component: 0 for parallel rays
         valid[:] = (
-            np.isfinite(depth)
-            & np.isfinite(depth_r)
-            & (det > _PARALLEL_SIN2 * aa * bb)
-            & (pz > 0)
+            (den > _PARALLEL_SIN2 * (xl * xl + yl * yl + 1.0) * (xr * xr + yr * yr + 1.0))
+            & (depth > 0)
             & (z_right > 0)
+            & np.isfinite(depth)
         )
