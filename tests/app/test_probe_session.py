@@ -196,3 +196,127 @@ def test_triggered_cameras_pair_by_frame_number_in_the_loop(tmp_path):
         left, right = a.record.frames
         assert left.camera_seq == right.camera_seq and a.pair.left.seq == a.pair.right.seq
     assert verify_session(tmp_path / "s").ok
+
+
+# ------------------------------------------------------------------ measuring in the loop
+def _virtual_probe_files(tmp_path, flag=None):
+    """rig.json of the true paper rig and probe.json of the virtual probe's true tip."""
+    from probescan.app.probe_files import write_probe_calibration
+    from probescan.app.rig import save_rig
+    from probescan.flag.model import nominal_flag
+    from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
+    from probescan.sim.probe_geometry import P_TIP_FLAG
+    from probescan.sim.rig import paper_rig
+
+    flag = flag or nominal_flag()
+    faces = []
+    for face in flag.faces:
+        cov = np.eye(3) * 1e-8
+        p_face = face.T_flag_face.inverse().apply(P_TIP_FLAG)
+        faces.append(FaceTipCalibration(face.face_id, "three_planes", p_face, cov,
+                                        np.array(P_TIP_FLAG), cov, 0.0, (), 60.0, 0))  # fmt: skip
+    rig_json, probe_json = tmp_path / "rig.json", tmp_path / "probe.json"
+    save_rig(rig_json, paper_rig().stereo)
+    write_probe_calibration(probe_json, calibrate_probe(faces, flag))
+    return rig_json, probe_json
+
+
+def _truth_of(left):
+    from probescan.app.probe_session import sim_probe_views
+
+    (tip,) = [v[2] for v in sim_probe_views() if np.array_equal(v[0], left)]
+    return tip
+
+
+def test_probe_loop_measures_each_press_against_the_truth(tmp_path):
+    from probescan.app.probe_session import (
+        CameraSpec,
+        load_measurer,
+        open_cameras,
+        sim_probe_views,
+    )
+    from probescan.session.journal import export_csv, read_points
+
+    rig_json, probe_json = _virtual_probe_files(tmp_path)
+    measurer = load_measurer(probe_json, rig_json)
+    n = len(sim_probe_views())
+    trigger = VirtualTrigger([0.4 * (k + 1) for k in range(n)], source="sim")
+    seen = []
+    result = probe_session(tmp_path / "s", open_cameras(CameraSpec("sim"), probe=True), trigger,
+                           count=n, measurer=measurer, on_acquisition=seen.append)  # fmt: skip
+    assert len(result.acquisitions) == n and seen == list(result.acquisitions)
+    points = {p.acquisition_id: p for p in read_points(tmp_path / "s")}
+    n_ok = 0
+    for a in result.acquisitions:
+        o = a.outcome
+        assert o is not None and o.status in ("ok", "rejected", "failed")
+        assert a.record.meta["measurement_status"] == o.status
+        assert len(a.record.calibration_ids) == 2  # probe.json and rig.json, copied in
+        if o.measurement is None:
+            assert o.reason and a.point_id is None and a.record.id not in points
+            continue
+        m = o.measurement
+        truth = _truth_of(a.pair.left.image)
+        err = np.linalg.norm(m.p_world - truth)
+        # the predicted uncertainty covers the error (exact calibration: tracking alone)
+        assert err < 4 * m.std_mm + 0.01, (err, m.std_mm)
+        p = points[a.record.id]
+        assert p.id == a.point_id and p.meta["status"] == o.status
+        assert np.allclose(p.p_mm, m.p_world) and np.allclose(p.cov_mm2, m.cov)
+        n_ok += o.status == "ok"
+    assert n_ok >= 1
+    out = tmp_path / "points.csv"
+    export_csv(tmp_path / "s", out)
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == n
+    for r, a in zip(rows, result.acquisitions, strict=True):
+        assert r["status"] == a.outcome.status
+        if a.outcome.measurement is not None:
+            m = a.outcome.measurement
+            assert float(r["std_mm"]) == pytest.approx(m.std_mm, abs=1e-6)
+            assert float(r["x_mm"]) == pytest.approx(m.p_world[0], abs=1e-5)
+            assert len(r["cov_mm2"].split(";")) == 9
+        else:
+            assert r["x_mm"] == "" and r["note"] == a.outcome.reason
+
+
+def test_probe_cli_measures_with_probe_and_rig(tmp_path, capsys):
+    rig_json, probe_json = _virtual_probe_files(tmp_path)
+    argv = ["probe", "--session", str(tmp_path / "s"), "--cameras", "sim", "--trigger", "sim",
+            "--count", "2", "--probe", str(probe_json), "--rig", str(rig_json)]  # fmt: skip
+    assert main([*argv, "--json"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert len(lines) == 2
+    for x in lines:
+        assert x["status"] in ("ok", "rejected", "failed")
+        if x["status"] != "failed":
+            assert len(x["p_world_mm"]) == 3 and x["std_mm"] > 0 and x["point_id"] >= 1
+        assert x["measured"] == (x["status"] == "ok")
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert out.out.count("acquisition ") == 2
+    assert ("tip (" in out.out or "take it again" in out.out) and "frames only" not in out.err
+    assert "tip(s) measured" in out.err
+
+
+def test_probe_cli_refuses_a_half_or_foreign_measuring_setup(tmp_path, capsys):
+    import dataclasses
+
+    from probescan.flag.model import nominal_flag
+
+    rig_json, probe_json = _virtual_probe_files(tmp_path)
+    base = ["probe", "--session", str(tmp_path / "s"), "--cameras", "sim", "--trigger", "sim",
+            "--count", "1"]  # fmt: skip
+    assert main([*base, "--probe", str(probe_json)]) != 0
+    assert "--rig" in capsys.readouterr().err
+    # a calibration made with another flag (one face 10 um off): refused, named
+    other = tmp_path / "other"
+    other.mkdir()
+    nominal = nominal_flag()
+    moved = dataclasses.replace(nominal.faces[0], p_flag=nominal.faces[0].p_flag + [0.01, 0, 0])
+    flag = dataclasses.replace(nominal, faces=(moved, *nominal.faces[1:]), measured=True)
+    _, foreign = _virtual_probe_files(other, flag)
+    assert main([*base, "--probe", str(foreign), "--rig", str(rig_json)]) != 0
+    assert "flag" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -18,6 +18,7 @@ from probescan.sim.boards import (
     board_object,
     board_points_world,
     board_poses_handheld,
+    board_room,
     chessboard_albedo,
     pattern_extent_mm,
     render_board_view,
@@ -202,3 +203,25 @@ def test_board_alone_in_a_void_is_still_available(rig2, poses):
     assert np.allclose(view.p_world_true, poses[3].apply(PAPER_BOARD.object_points()))
     # outside the board the image is the dark room's background level
     assert np.median(view.left[:20, :20]) < 10 or np.median(view.left[-20:, -20:]) < 10
+
+
+def test_views_in_a_room_rendered_once_are_the_full_renders():
+    rig4 = paper_rig(binning=4.0)
+    pose = board_poses_handheld(rig4, PAPER_BOARD, 1, seed=3)[0]
+    room = board_room(rig4)
+    full = render_board_view(rig4, PAPER_BOARD, pose, seed=5, noise_scale=0.0)
+    fast = render_board_view(rig4, PAPER_BOARD, pose, seed=5, noise_scale=0.0, room=room)
+    for a, b in ((full.left, fast.left), (full.right, fast.right)):
+        d = a.astype(float) - b.astype(float)
+        # the sub-pixel samples differ where traced again (edges: two estimates of a
+        # pixel's integral, of 36 samples each), the scene (board, room, the board's
+        # shadow on the wall) does not: no bias, no region that differs
+        assert np.median(np.abs(d)) == 0 and abs(d.mean()) < 0.05
+        assert np.mean(np.abs(d) > 3) < 0.05
+        blur = cv2.blur(d, (15, 15))  # a missing shadow or patch would stand out
+        assert np.abs(blur).max() < 2
+    assert np.array_equal(full.visible_left, fast.visible_left)
+    assert np.array_equal(full.q_right_true_px, fast.q_right_true_px)
+    # the same noise streams: a noisy view differs from its noiseless one as the full does
+    noisy = render_board_view(rig4, PAPER_BOARD, pose, seed=5, room=room)
+    assert 0.5 < np.std(noisy.left.astype(float) - fast.left) < 5

@@ -13,6 +13,7 @@ from probescan.sim.render import (
     Lighting,
     Material,
     SceneObject,
+    render_over_backplate,
     render_signal,
     render_view,
 )
@@ -150,3 +151,50 @@ def test_surfaces_without_refine_edges_are_not_supersampled_again(rig4):
     )
     assert np.array_equal(coarse.signal_e, skipped.signal_e)
     assert not np.array_equal(coarse.signal_e, refined.signal_e)
+
+
+def _shadow_scene():
+    """A card 0.7 m away in front of a wall at 0.9 m, lit by a lamp above the rig: the
+    card's shadow falls on the wall below the card, apart from it in the image."""
+    wall_mesh = trimesh.creation.box(extents=(1500.0, 1200.0, 10.0))
+    wall = SceneObject(
+        wall_mesh,
+        RigidTransform(np.eye(3), [0.0, 0.0, 905.0], "world", "obj"),
+        Material(albedo=0.7),
+        "wall",
+    )
+    card = _card(RigidTransform(np.eye(3), [0.0, -40.0, 700.0], "world", "card"), _checker)
+    lamp = Lamp(np.array([0.0, -300.0, 400.0]), np.array([0.0, 0.0, 900.0]), 1.0, 0.0)
+    return card, wall, Lighting(ambient=0.3, lamps=(lamp,))
+
+
+def test_render_over_backplate_is_the_full_render_with_the_shadow(rig4):
+    card, wall, lighting = _shadow_scene()
+    full = render_signal(rig4, "left", [card, wall], lighting)
+    plate = render_signal(rig4, "left", [wall], lighting)
+    comp, windows = render_over_backplate(rig4, "left", [card], [wall], lighting, plate)
+    assert comp.window == full.window
+    # two windows: the card and, apart from it, its shadow on the wall
+    assert len(windows) == 2
+    diff = np.abs(comp.signal_e - full.signal_e) / full.signal_e.max()
+    assert np.median(diff) < 1e-4
+    assert np.percentile(diff, 99.5) < 0.05
+    assert comp.signal_e.mean() == pytest.approx(full.signal_e.mean(), rel=2e-3)
+    # the shadow is there: without it (the plain backplate) the wall is brighter
+    on_wall = full.depth_mm > 850.0
+    shadow = on_wall & ((plate.signal_e - full.signal_e) > 0.2 * plate.signal_e)
+    x0, y0, x1, y1 = windows[1]
+    assert shadow[y0:y1, x0:x1].sum() > 0.95 * shadow.sum() > 100
+    assert np.abs(comp.signal_e - full.signal_e)[shadow].max() < 0.05 * full.signal_e.max()
+
+
+def test_render_over_backplate_without_change_is_the_backplate(rig4):
+    card, wall, lighting = _shadow_scene()
+    plate = render_signal(rig4, "left", [wall], lighting)
+    behind = _card(RigidTransform(np.eye(3), [0.0, 0.0, -500.0], "world", "card"), _checker)
+    comp, windows = render_over_backplate(rig4, "left", [behind], [wall], lighting, plate)
+    assert windows == ()
+    assert np.array_equal(comp.signal_e, plate.signal_e)
+    with pytest.raises(ValueError, match="whole image"):
+        part = render_signal(rig4, "left", [wall], lighting, window=(0, 0, 50, 50))
+        render_over_backplate(rig4, "left", [card], [wall], lighting, part)

@@ -54,7 +54,12 @@ from probescan.camera.model import Camera, StereoRig
 from probescan.camera.stereo import triangulate_pixels
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.registration import register_rigid
-from probescan.sim.boards import PAPER_BOARD, board_poses_handheld, render_board_view
+from probescan.sim.boards import (
+    PAPER_BOARD,
+    board_poses_handheld,
+    board_room,
+    render_board_view,
+)
 from probescan.sim.rig import SimRig, paper_rig
 
 Progress = Callable[[str, int, int], None]
@@ -229,10 +234,20 @@ def run_demo(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
+    # The cameras and the room stand still: the room is rendered once, each view renders
+    # again only the pixels its board changes (where it is seen and where it shadows the
+    # room; sim.boards.BoardRoom).
+    _tick(progress, "rendering board views", 0, len(poses))
+    room = board_room(sim_rig)
 
     def render(k: int):
         return render_board_view(
-            sim_rig, spec, poses[k], seed=config.seed * 1000 + k, noise_scale=config.noise_scale
+            sim_rig,
+            spec,
+            poses[k],
+            seed=config.seed * 1000 + k,
+            noise_scale=config.noise_scale,
+            room=room,
         )
 
     holdout = []

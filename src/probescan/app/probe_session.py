@@ -1,10 +1,18 @@
-"""The probing loop: wait for the button, keep the stereo pair of the press, store it.
+"""The probing loop: wait for the button, keep the stereo pair of the press, measure the tip,
+store both.
 
 ``probescan probe`` is :func:`probe_session` over the sources named on its command line
 (:func:`open_cameras`, :func:`open_trigger`). Each press is one acquisition of kind
 ``probe`` in the session: both frames (lossless PNG) and the trigger's sequence number
-and time. Measuring the tip from the flag's pose comes with the probe calibration; until
-then the loop stores the frames only, and says so (``measured`` is False).
+and time. With a :class:`TipMeasurer` (``probe.json``, ``rig.json`` and the flag model:
+:func:`load_measurer`) each pair is also measured: the flag's faces detected in both
+images, the pose fitted, the tip in the rig's world with its covariance
+(:func:`probescan.probe.measure.measure_tip_from_detections`). The outcome is the
+operator's live feedback (``ok``; ``rejected`` with the limit that failed; ``failed``
+with the reason, e.g. no face in both cameras) and is journalled with the acquisition:
+its status and reason in the acquisition's meta, the tip (accepted or rejected, with its
+covariance) as a point of the session, the calibration files copied into the session and
+referenced. Without a measurer the loop stores the frames only, and says so.
 
 Camera set-ups:
 
@@ -27,7 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from probescan.errors import InputError
+from probescan.app.flag import load_flag_model
+from probescan.app.probe_files import read_probe_calibration
+from probescan.app.rig import load_rig
+from probescan.camera.model import StereoRig
+from probescan.errors import InputError, ProbescanError
+from probescan.flag.detect import detect_faces
+from probescan.flag.model import FlagModel, nominal_flag
 from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
@@ -39,6 +53,13 @@ from probescan.hardware.trigger import (
     TriggerSource,
     VirtualTrigger,
 )
+from probescan.probe.measure import (
+    MeasureLimits,
+    TipMeasurement,
+    check_calibration,
+    measure_tip_from_detections,
+)
+from probescan.probe.tip_calibration import ProbeCalibration
 from probescan.session.journal import AcquisitionRecord, RawFrame, RecoveryReport, open_session
 
 NOT_MEASURED = "frames only: the tip is measured once the probe calibration exists"
@@ -135,14 +156,44 @@ def sim_board_views(
     return tuple(views)
 
 
-def open_cameras(spec: CameraSpec) -> StereoCapture:
+@functools.lru_cache(maxsize=2)
+def sim_probe_views(
+    n: int = SIM_VIEWS, *, seed: int = 0
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """``n`` stereo views of the virtual probe held by hand on the paper rig (1600x1200,
+    the simulator's quick realism: one ray a pixel, 3x3 on edges, no tremor blur; the
+    hand, gloss and sensor noise kept; a dark room), each with its true tip in the rig's world (the
+    left camera's frame), mm; rendered once per process, read only."""
+    from probescan.sim import flag as sim_flag
+    from probescan.sim.rig import paper_rig
+
+    sim_rig = paper_rig()
+    flag = nominal_flag()
+    room = sim_flag.flag_room(
+        sim_rig, flag, seed, clutter=False, decoys=False, realism=sim_flag.QUICK
+    )
+    T_left_world = sim_rig.left.T_world_cam.inverse()
+    views = []
+    for k, pose in enumerate(sim_flag.probe_poses(sim_rig, flag, n, seed=seed)):
+        left, right = sim_flag.render_probe_images(
+            sim_rig, flag, pose, room, seed=seed * 1000 + k, realism=sim_flag.QUICK
+        )
+        tip = T_left_world.apply(pose.p_tip_world)
+        for a in (left, right, tip):
+            a.flags.writeable = False
+        views.append((left, right, tip))
+    return tuple(views)
+
+
+def open_cameras(spec: CameraSpec, *, probe: bool = False) -> StereoCapture:
     """The stereo capture for ``spec`` (not opened).
 
-    ``sim``: :func:`sim_board_views` shown in turn, each for ``SIM_PRESS_INTERVAL_S``
-    (so consecutive presses see different poses), by virtual cameras on the host clock.
+    ``sim``: :func:`sim_board_views` (or, with ``probe``, :func:`sim_probe_views`: the
+    hand-held probe, for measuring) shown in turn, each for ``SIM_PRESS_INTERVAL_S`` (so
+    consecutive presses see different poses), by virtual cameras on the host clock.
     """
     if spec.kind == "sim":
-        views = sim_board_views()
+        views = sim_probe_views() if probe else sim_board_views()
         hold = max(1, round(SIM_PRESS_INTERVAL_S / SIM_PERIOD_S))
 
         def cam(side: int, name: str) -> VirtualCamera:
@@ -179,6 +230,98 @@ def open_trigger(spec: TriggerSpec, *, count: int | None = None) -> TriggerSourc
 
 
 @dataclass(frozen=True, eq=False)
+class TipOutcome:
+    """What the measurement of one stereo pair gave.
+
+    Attributes
+    ----------
+    status : str
+        ``ok`` (a tip within the limits), ``rejected`` (a tip, limits not met) or
+        ``failed`` (no tip).
+    reason : str
+        Why it was rejected or failed ("" when ok).
+    measurement : TipMeasurement or None
+        The tip (None when failed).
+    """
+
+    status: str
+    reason: str
+    measurement: TipMeasurement | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class TipMeasurer:
+    """What turns a press's stereo pair into a tip: the calibrated rig, the flag model and
+    the tip calibration made with it.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    flag : FlagModel
+    calibration : ProbeCalibration
+        Checked against ``flag`` (InputError for a calibration of another flag).
+    limits : MeasureLimits
+        When an acquisition is rejected.
+    files : tuple of (str, str)
+        ``(kind, path)`` of the files the parts were read from, copied into the session
+        (``rig``, ``tip``, ``flag``).
+    """
+
+    rig: StereoRig
+    flag: FlagModel
+    calibration: ProbeCalibration
+    limits: MeasureLimits = MeasureLimits()
+    files: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        check_calibration(self.calibration, self.flag)
+
+    def measure(self, left: np.ndarray, right: np.ndarray) -> TipOutcome:
+        """The tip from one stereo pair (never raises for what the images show)."""
+        for side, image, cam in (("left", left, self.rig.left), ("right", right, self.rig.right)):
+            h, w = image.shape[:2]
+            if (w, h) != tuple(cam.image_size):
+                return TipOutcome(
+                    "failed",
+                    f"the {side} frame is {w}x{h}, the rig's {side} camera "
+                    f"{cam.image_size[0]}x{cam.image_size[1]}: not this rig's cameras",
+                )
+        dl, dr = detect_faces(left, self.flag), detect_faces(right, self.flag)
+        try:
+            m = measure_tip_from_detections(
+                dl, dr, self.rig, self.flag, self.calibration, limits=self.limits
+            )
+        except ProbescanError as exc:
+            return TipOutcome("failed", str(exc))
+        return TipOutcome("ok" if m.accepted else "rejected", m.reason, m)
+
+
+def load_measurer(
+    probe_json: str | Path,
+    rig_json: str | Path,
+    flag_json: str | Path | None = None,
+    *,
+    limits: MeasureLimits | None = None,
+) -> TipMeasurer:
+    """The measurer of ``probe.json`` (the tip calibration), ``rig.json`` and the flag model
+    (``flag.json``; default the nominal flag).
+
+    Raises
+    ------
+    InputError
+        A file missing or malformed, or a tip calibration made with another flag (the
+        message says which).
+    """
+    flag = nominal_flag() if flag_json is None else load_flag_model(flag_json)
+    calibration = read_probe_calibration(probe_json, flag=flag)
+    rig = load_rig(rig_json)
+    files = [("tip", str(probe_json)), ("rig", str(rig_json))]
+    if flag_json is not None:
+        files.append(("flag", str(flag_json)))
+    return TipMeasurer(rig, flag, calibration, limits or MeasureLimits(), tuple(files))
+
+
+@dataclass(frozen=True, eq=False)
 class ProbeAcquisition:
     """One press and what was stored for it.
 
@@ -188,14 +331,22 @@ class ProbeAcquisition:
         As committed in the session.
     event : TriggerEvent
     pair : StereoFrame
-    measured : bool
-        Whether a tip point was measured (not yet: :data:`NOT_MEASURED`).
+    outcome : TipOutcome or None
+        The measurement (None: frames only, no measurer).
+    point_id : int or None
+        The journalled tip's id in the session (None: no tip).
     """
 
     record: AcquisitionRecord
     event: TriggerEvent
     pair: StereoFrame
-    measured: bool = False
+    outcome: TipOutcome | None = None
+    point_id: int | None = None
+
+    @property
+    def measured(self) -> bool:
+        """Whether a tip within the limits was measured."""
+        return self.outcome is not None and self.outcome.status == "ok"
 
     @property
     def delay_s(self) -> float:
@@ -224,6 +375,7 @@ def probe_session(
     idle_timeout_s: float | None = None,
     on_open: Callable[[RecoveryReport], None] | None = None,
     on_acquisition: Callable[[ProbeAcquisition], None] | None = None,
+    measurer: TipMeasurer | None = None,
 ) -> ProbeResult:
     """Run the probing loop until ``count`` presses, ``idle_timeout_s`` without one, or an
     interrupt (Ctrl-C ends the loop; what was stored stays).
@@ -244,6 +396,12 @@ def probe_session(
         Called with the recovery report once the session is open.
     on_acquisition : callable, optional
         Called with each :class:`ProbeAcquisition` once committed.
+    measurer : TipMeasurer, optional
+        Measure the tip of each pair; its files are copied into the session, each
+        acquisition references them, its outcome is in its meta
+        (``measurement_status``, ``measurement_reason``) and its tip (accepted or
+        rejected) is journalled as a point with its covariance (meta: ``status``,
+        ``reason``, ``std_mm``, ``faces``...). None: frames only.
 
     Returns
     -------
@@ -263,6 +421,10 @@ def probe_session(
         session = open_session(session_dir, create=True)
         if on_open is not None:
             on_open(session.recovery)
+        cal_ids: dict[str, int] = {}
+        if measurer is not None:
+            for kind, path in measurer.files:
+                cal_ids[kind] = session.add_calibration(kind, path).id
         free_running = stereo.pair_by == "timestamp"
         if free_running:
             stereo.start()
@@ -277,20 +439,40 @@ def probe_session(
             # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
             pressed_s = event.time_s - event.latency_s
             pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
+            meta = {
+                "skew_s": pair.skew_s,
+                "delay_s": pair.time_s - pressed_s,
+                "trigger_latency_s": event.latency_s,
+            }
+            frames = [_raw("left", pair.left), _raw("right", pair.right)]
+            outcome = None
+            if measurer is None:
+                meta["measurement"] = NOT_MEASURED
+            else:
+                try:
+                    outcome = measurer.measure(pair.left.image, pair.right.image)
+                except BaseException:
+                    # whatever stopped the measurement, the press's frames are kept
+                    meta.update(measurement_status="error", measurement_reason="interrupted")
+                    session.add_acquisition(
+                        "probe", frames, time_s=pressed_s, trigger_seq=event.seq,
+                        trigger_source=event.source, calibration_ids=cal_ids.values(), meta=meta,
+                    )  # fmt: skip
+                    raise
+                meta.update(measurement_status=outcome.status, measurement_reason=outcome.reason)
             record = session.add_acquisition(
                 "probe",
-                [_raw("left", pair.left), _raw("right", pair.right)],
+                frames,
                 time_s=pressed_s,
                 trigger_seq=event.seq,
                 trigger_source=event.source,
-                meta={
-                    "skew_s": pair.skew_s,
-                    "delay_s": pair.time_s - pressed_s,
-                    "trigger_latency_s": event.latency_s,
-                    "measurement": NOT_MEASURED,
-                },  # fmt: skip
+                calibration_ids=cal_ids.values(),
+                meta=meta,
             )
-            acq = ProbeAcquisition(record, event, pair)
+            point_id = None
+            if outcome is not None and outcome.measurement is not None:
+                point_id = _journal_tip(session, record.id, outcome, cal_ids.get("tip"))
+            acq = ProbeAcquisition(record, event, pair, outcome, point_id)
             done.append(acq)
             if on_acquisition is not None:
                 on_acquisition(acq)
@@ -305,6 +487,24 @@ def probe_session(
                 session.close()
     recovery = session.recovery if session is not None else RecoveryReport()
     return ProbeResult(Path(session_dir), recovery, tuple(done), time.monotonic() - t0)
+
+
+def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int | None) -> int:
+    m = outcome.measurement
+    meta = {
+        "status": outcome.status,
+        "reason": outcome.reason,
+        "std_mm": m.std_mm,
+        "std_tracking_mm": m.std_tracking_mm,
+        "faces": list(m.face_ids),
+        "faces_ignored": list(m.faces_ignored),
+        "mode": m.mode,
+        "tip": m.tip.kind,
+        "tip_radius_mm": m.tip.radius_mm,
+    }
+    return session.add_point(
+        acquisition_id, m.p_world, frame="world", cov_mm2=m.cov, calibration_id=cal_id, meta=meta
+    )
 
 
 def _raw(camera: str, frame) -> RawFrame:

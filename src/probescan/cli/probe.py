@@ -9,6 +9,7 @@ import sys
 from probescan.app.probe_session import (
     NOT_MEASURED,
     ProbeAcquisition,
+    load_measurer,
     open_cameras,
     open_trigger,
     parse_cameras,
@@ -16,17 +17,21 @@ from probescan.app.probe_session import (
     probe_session,
 )
 from probescan.cli.common import add_debug_option
+from probescan.errors import InputError
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
     p = subcommands.add_parser(
         "probe",
-        help="probing loop: on each trigger keep the stereo pair and store it in a session",
+        help="probing loop: on each trigger keep the stereo pair, measure the tip, store both",
         description=(
             "Wait for the probe's button (or another trigger), keep the stereo pair taken at "
             "the press, store both frames and the acquisition in the session folder (created, "
-            "or reopened and recovered after a crash), print one line per press. Until the "
-            "probe calibration exists the tip is not measured: frames only."
+            "or reopened and recovered after a crash), print one line per press. With --probe "
+            "(probe.json) and --rig (rig.json) each pair is measured: the tip in the rig's "
+            "world with its uncertainty, or why the acquisition was rejected (take it again); "
+            "the tip is journalled with the acquisition (session export --csv lists it). "
+            "Without them: frames only."
         ),
     )
     p.add_argument("--session", required=True, metavar="DIR", help="the session folder")
@@ -36,6 +41,11 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--count", type=_positive_int, metavar="N", help="stop after N presses")
     p.add_argument("--timeout", type=float, metavar="S",
                    help="stop after S seconds without a press")  # fmt: skip
+    p.add_argument("--probe", metavar="probe.json",
+                   help="the tip calibration: measure each acquisition (needs --rig)")  # fmt: skip
+    p.add_argument("--rig", metavar="rig.json", help="the calibrated rig (with --probe)")
+    p.add_argument("--flag", metavar="flag.json",
+                   help="the flag model of the calibration (default: nominal)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="one JSON object per line instead of text")
     add_debug_option(p)
     p.set_defaults(run=run)
@@ -44,7 +54,16 @@ def register(subcommands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     cameras = parse_cameras(args.cameras)
     trigger_spec = parse_trigger(args.trigger)
-    stereo = open_cameras(cameras)
+    if (args.probe is None) != (args.rig is None):
+        raise InputError(
+            "--probe", "measuring needs both --probe (probe.json) and --rig (rig.json)"
+        )
+    if args.flag is not None and args.probe is None:
+        raise InputError("--flag", "a flag model is used only with --probe and --rig")
+    measurer = None
+    if args.probe is not None:
+        measurer = load_measurer(args.probe, args.rig, args.flag)
+    stereo = open_cameras(cameras, probe=measurer is not None)
     trigger = open_trigger(trigger_spec, count=args.count)
 
     def on_open(recovery) -> None:
@@ -52,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"probescan: recovered {args.session}: {len(recovery.removed_temporaries)} "
                   f"interrupted write(s) removed, {len(recovery.orphan_frames)} uncommitted "
                   "frame(s) moved to orphans/", file=sys.stderr)  # fmt: skip
-        if not args.json:
+        if not args.json and measurer is None:
             print(f"probescan: {NOT_MEASURED}", file=sys.stderr)
 
     def on_acquisition(a: ProbeAcquisition) -> None:
@@ -62,14 +81,36 @@ def run(args: argparse.Namespace) -> int:
         r = a.record
         print(f"acquisition {r.id}: trigger {a.event.seq} ({a.event.source}), pair "
               f"{a.delay_s * 1e3:+.0f} ms from the press, skew {a.pair.skew_s * 1e3:.1f} ms, "
-              f"frames {' '.join(f.path for f in r.frames)}; not measured", flush=True)  # fmt: skip
+              f"frames {' '.join(f.path for f in r.frames)}; {_feedback(a)}",
+              flush=True)  # fmt: skip
 
     result = probe_session(args.session, stereo, trigger, count=args.count,
                            idle_timeout_s=args.timeout, on_open=on_open,
-                           on_acquisition=on_acquisition)  # fmt: skip
-    print(f"probescan: {len(result.acquisitions)} acquisition(s) stored in {args.session}",
+                           on_acquisition=on_acquisition, measurer=measurer)  # fmt: skip
+    n = len(result.acquisitions)
+    tail = ""
+    if measurer is not None:
+        ok = sum(a.measured for a in result.acquisitions)
+        tail = f", {ok} tip(s) measured, {n - ok} to take again"
+    print(f"probescan: {n} acquisition(s) stored in {args.session}{tail}",
           file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _feedback(a: ProbeAcquisition) -> str:
+    """The operator's line: the tip and its uncertainty, or why to take it again."""
+    o = a.outcome
+    if o is None:
+        return "not measured"
+    if o.measurement is None:
+        return f"FAILED: {o.reason}; take it again"
+    m = o.measurement
+    x, y, z = m.p_world
+    faces = ",".join(map(str, m.face_ids))
+    tip = f"tip ({x:.3f}, {y:.3f}, {z:.3f}) mm +- {m.std_mm:.3f} mm (faces {faces})"
+    if o.status == "ok":
+        return tip
+    return f"REJECTED: {o.reason}; {tip}; take it again"
 
 
 def _positive_int(text: str) -> int:
@@ -93,5 +134,21 @@ def _line(a: ProbeAcquisition) -> dict:
         "skew_s": a.pair.skew_s,
         "frames": [f.path for f in r.frames],
         "measured": a.measured,
-        "note": NOT_MEASURED,
+        **_measurement(a),
     }
+
+
+def _measurement(a: ProbeAcquisition) -> dict:
+    o = a.outcome
+    if o is None:
+        return {"note": NOT_MEASURED}
+    out: dict = {"status": o.status, "reason": o.reason, "point_id": a.point_id}
+    if o.measurement is not None:
+        m = o.measurement
+        out.update(
+            p_world_mm=[float(v) for v in m.p_world],
+            std_mm=m.std_mm,
+            cov_mm2=[[float(v) for v in row] for row in m.cov],
+            faces=list(m.face_ids),
+        )
+    return out

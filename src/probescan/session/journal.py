@@ -690,7 +690,7 @@ def verify_session(path: str | os.PathLike) -> VerifyReport:
 EXPORT_COLUMNS = (
     "acquisition_id", "kind", "time_utc", "time_s", "trigger_seq", "trigger_source",
     "n_frames", "frames", "point_id", "x_mm", "y_mm", "z_mm", "point_frame",
-    "point_calibration_id", "calibration_ids",
+    "point_calibration_id", "calibration_ids", "std_mm", "cov_mm2", "status", "note",
 )  # fmt: skip
 
 
@@ -699,7 +699,12 @@ def export_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
 
     Columns :data:`EXPORT_COLUMNS`; ``frames`` lists the frame files (relative to the
     session folder) separated by ``;``; the point's columns are empty where the
-    acquisition has no point yet. Written atomically (temporary, then rename).
+    acquisition has no point yet. ``std_mm`` is the point's 3-D standard deviation
+    (``sqrt(trace(cov))``) and ``cov_mm2`` its covariance (9 values, row by row,
+    separated by ``;``) where journalled; ``status`` and ``note`` are the point's
+    ``status`` and ``reason`` (meta), or the acquisition's ``measurement_status`` and
+    ``measurement_reason`` where it has no point (a measurement that failed). Written
+    atomically (temporary, then rename).
 
     Returns
     -------
@@ -726,10 +731,17 @@ def export_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
         cal = " ".join(str(c) for c in a.calibration_ids)
         for p in points.get(a.id, [None]):
             if p is None:
-                rows.append([*base, "", "", "", "", "", "", cal])
+                status = [a.meta.get(f"measurement_{k}", "") for k in ("status", "reason")]
+                rows.append([*base, "", "", "", "", "", "", cal, "", "", *status])
             else:
+                uncertainty = ["", ""]
+                if p.cov_mm2 is not None:
+                    cov = np.asarray(p.cov_mm2, dtype=np.float64)
+                    uncertainty = [f"{np.sqrt(max(np.trace(cov), 0.0)):.6f}",
+                                   ";".join(f"{v:.9g}" for v in cov.ravel())]  # fmt: skip
                 rows.append([*base, p.id, *(f"{v:.6f}" for v in p.p_mm), p.frame,
-                             _blank(p.calibration_id), cal])  # fmt: skip
+                             _blank(p.calibration_id), cal, *uncertainty,
+                             p.meta.get("status", ""), p.meta.get("reason", "")])  # fmt: skip
     out = Path(out)
     tmp = out.with_name(f".{out.name}.tmp")
     try:

@@ -16,6 +16,7 @@ error.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -26,7 +27,18 @@ from scipy.spatial.transform import Rotation
 from probescan.camera.boards import BoardSpec, CharucoSpec, ChessboardSpec
 from probescan.errors import ProbescanError
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.render import Lighting, Material, SceneObject, render_stereo, visible_points
+from probescan.sim.render import (
+    Lighting,
+    Material,
+    SceneObject,
+    SignalWindow,
+    camera_ray_maps,
+    render_over_backplate,
+    render_signal,
+    render_stereo,
+    sensor_readout,
+    visible_points,
+)
 from probescan.sim.rig import SimRig
 from probescan.sim.scene import clutter_objects, room_lighting
 
@@ -527,6 +539,89 @@ def board_poses_handheld(
 
 
 # -------------------------------------------------------------------------- views
+@dataclass(frozen=True, eq=False)
+class BoardRoom:
+    """The room behind the hand-held boards of a calibration, rendered once.
+
+    The cameras stand still and the room is the same in every view of one calibration,
+    so both cameras' noise-free signal of the room (clutter and lights) is rendered once
+    (:func:`board_room`); each view then renders again only the pixels its board changes:
+    where the board is seen and where it shadows the room from the lamp
+    (:func:`~probescan.sim.render.render_over_backplate`). The images are those of a
+    full render of board and room, up to the sub-pixel sample positions.
+
+    Parameters
+    ----------
+    objects : tuple of SceneObject
+        The room (empty: a dark void).
+    lighting : Lighting
+    plates : tuple of SignalWindow
+        The room's signal in the left and right camera.
+    samples_per_side, refine_samples_per_side : int
+        The sampling of the plates, used for the views too.
+    """
+
+    objects: tuple[SceneObject, ...]
+    lighting: Lighting
+    plates: tuple[SignalWindow, SignalWindow]
+    samples_per_side: int
+    refine_samples_per_side: int
+
+
+def board_room(
+    sim_rig: SimRig,
+    *,
+    lighting: Lighting | None = None,
+    clutter: bool = True,
+    clutter_seed: int = 0,
+    samples_per_side: int = 2,
+    refine_samples_per_side: int = 6,
+) -> BoardRoom:
+    """Render the room of :func:`render_board_view` once, for many views.
+
+    Parameters as :func:`render_board_view` (the same defaults: the clutter of
+    :func:`~probescan.sim.scene.clutter_objects` under
+    :func:`~probescan.sim.scene.room_lighting`).
+
+    Returns
+    -------
+    BoardRoom
+    """
+    objects = tuple(clutter_objects(sim_rig, clutter_seed)) if clutter else ()
+    if lighting is None:
+        lighting = room_lighting(sim_rig)
+
+    def plate(cam) -> SignalWindow:
+        if not objects:
+            return _void_plate(cam, lighting)
+        return render_signal(
+            sim_rig,
+            cam.name,
+            objects,
+            lighting,
+            samples_per_side=samples_per_side,
+            refine_samples_per_side=refine_samples_per_side,
+        )
+
+    # Embree and the large numpy operations release the GIL: one thread per camera
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        plates = list(pool.map(plate, sim_rig.cameras))
+    return BoardRoom(
+        objects, lighting, (plates[0], plates[1]), samples_per_side, refine_samples_per_side
+    )
+
+
+def _void_plate(cam, lighting: Lighting) -> SignalWindow:
+    """The signal of nothing: the lighting's background radiance through the optics."""
+    w, h = cam.camera.image_size
+    radiance = np.full((h, w), lighting.background, np.float32)
+    signal = radiance.astype(np.float64) * cam.config.sensor.exposure_e
+    if cam.config.sensor.vignetting:
+        signal = signal * camera_ray_maps(cam.camera)[2]
+    nothing = np.full((h, w), np.nan, np.float32)
+    return SignalWindow(signal, nothing, np.zeros((h, w), np.float32), (0, 0, w, h), radiance)
+
+
 def render_board_view(
     sim_rig: SimRig,
     board_spec: BoardSpec,
@@ -541,6 +636,7 @@ def render_board_view(
     clutter: bool = True,
     clutter_seed: int = 0,
     warp: BoardWarp | None = DEFAULT_WARP,
+    room: BoardRoom | None = None,
 ) -> BoardView:
     """Render a board seen by both cameras, with the true corner pixels.
 
@@ -572,30 +668,65 @@ def render_board_view(
         The room (the same in every view of one calibration).
     warp : BoardWarp, optional
         The board's out-of-plane shape (the same in every view); None: flat.
+    room : BoardRoom, optional
+        The room rendered once (:func:`board_room`): its objects, lighting and sampling
+        replace ``clutter``, ``clutter_seed``, ``lighting`` and the sampling arguments,
+        and only the pixels the board (and ``extra_objects``) change are rendered.
 
     Returns
     -------
     BoardView
     """
     board = board_object(board_spec, T_world_board, warp=warp)
-    objects = [board, *extra_objects]
-    if clutter:
-        objects += clutter_objects(sim_rig, clutter_seed)
-    if lighting is None:
-        lighting = room_lighting(sim_rig)
-    left, right = render_stereo(
-        sim_rig,
-        objects,
-        lighting,
-        seed=seed,
-        noise_scale=noise_scale,
-        samples_per_side=samples_per_side,
-        refine_samples_per_side=refine_samples_per_side,
-    )
+    moving = [board, *extra_objects]
+    if room is not None:
+        images = _render_in_room(sim_rig, moving, room, seed, noise_scale)
+        objects = [*moving, *room.objects]
+    else:
+        objects = list(moving)
+        if clutter:
+            objects += clutter_objects(sim_rig, clutter_seed)
+        if lighting is None:
+            lighting = room_lighting(sim_rig)
+        left, right = render_stereo(
+            sim_rig,
+            objects,
+            lighting,
+            seed=seed,
+            noise_scale=noise_scale,
+            samples_per_side=samples_per_side,
+            refine_samples_per_side=refine_samples_per_side,
+        )
+        images = (left.image, right.image)
     p_world = board_points_world(board_spec, T_world_board, warp)
     q = []
     vis = []
     for cam in sim_rig.cameras:
         q.append(cam.camera.project(cam.T_world_cam.inverse().apply(p_world)))
         vis.append(visible_points(sim_rig, cam.name, objects, p_world))
-    return BoardView(left.image, right.image, q[0], q[1], vis[0], vis[1], T_world_board, p_world)
+    return BoardView(images[0], images[1], q[0], q[1], vis[0], vis[1], T_world_board, p_world)
+
+
+def _render_in_room(
+    sim_rig: SimRig, moving: list[SceneObject], room: BoardRoom, seed: int, noise_scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both cameras' images of ``moving`` in the room: the pixels they change rendered
+    over the room's plates, the sensor read out over the whole frame (noise streams as
+    :func:`~probescan.sim.render.render_stereo`'s)."""
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
+    images = []
+    for cam, plate, rng in zip(sim_rig.cameras, room.plates, rngs, strict=True):
+        sig, _ = render_over_backplate(
+            sim_rig,
+            cam.name,
+            moving,
+            room.objects,
+            room.lighting,
+            plate,
+            samples_per_side=room.samples_per_side,
+            refine_samples_per_side=room.refine_samples_per_side,
+        )
+        images.append(
+            sensor_readout(cam.config.sensor, sig.signal_e, rng=rng, noise_scale=noise_scale)
+        )
+    return images[0], images[1]

@@ -35,6 +35,7 @@ the same lens with its principal point moved).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -130,9 +131,38 @@ class CaseStudyPart:
         return d
 
     def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the part (blade, hub, fixture), positive outside, (N,) mm."""
+        """Signed distance to the part (blade, hub, fixture), positive outside, (N,) mm.
+
+        The blade's mesh is searched only where it can be the nearest: its unsigned
+        distance is at least the distance to its nearest vertex less its longest edge,
+        and no point inside it lies deeper than its half thickness, so where that bound
+        exceeds both the half thickness and the distance to the rest, the rest's is the
+        part's (exactly; the search for points far from the mesh is the slow one)."""
         p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
-        return np.minimum(self.blade.truth.distance_mm(p), self.fixture_distance_mm(p))
+        truth = self.blade.truth
+        d = np.minimum(truth.hub_distance_mm(p), self.fixture_distance_mm(p))
+        tree, edge_mm, depth_mm = self._blade_bound
+        lower = tree.query(p)[0] - edge_mm
+        near = np.flatnonzero(lower <= np.maximum(np.abs(d), depth_mm))
+        if len(near):
+            d[near] = np.minimum(d[near], truth.distance_mm(p[near]))
+        return d
+
+    @functools.cached_property
+    def _blade_bound(self) -> tuple[cKDTree, float, float]:
+        """The blade mesh's vertices (world) in a k-d tree, its longest edge and a bound
+        of its half thickness (the thickest section's, mm)."""
+        truth = self.blade.truth
+        mesh = truth.mesh
+        edges = mesh.vertices[mesh.edges_unique]
+        edge_mm = float(np.linalg.norm(edges[:, 0] - edges[:, 1], axis=1).max())
+        c = truth.config
+        depth_mm = (
+            0.5
+            * max(c.root_thickness, c.tip_thickness)
+            * (max(c.root_chord_mm, c.tip_chord_mm) + c.chord_bulge_mm)
+        )
+        return cKDTree(truth.T_world_obj.apply(mesh.vertices)), edge_mm, float(depth_mm)
 
     def hidden_point_world(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Points on the jaw's inner face at rig-axis coordinates x, y, (N, 3) world."""

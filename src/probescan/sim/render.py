@@ -20,8 +20,9 @@ an albedo-1 Lambertian surface under unit irradiance into electrons.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
-import functools
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -293,10 +294,8 @@ def _unproject_fast(camera: Camera, q_px: np.ndarray) -> np.ndarray:
     return np.concatenate([x, np.ones((len(x), 1))], axis=1)
 
 
-@functools.lru_cache(maxsize=4)
-def _ray_maps_cached(K: bytes, dist: bytes, size: tuple[int, int]):
-    camera = Camera(np.frombuffer(K).reshape(3, 3), np.frombuffer(dist), size)
-    w, h = size
+def _compute_ray_maps(camera: Camera):
+    w, h = camera.image_size
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
     q = np.stack([xs.ravel(), ys.ravel()], axis=1)
     centre = np.empty((len(q), 2))
@@ -320,6 +319,53 @@ def _ray_maps_cached(K: bytes, dist: bytes, size: tuple[int, int]):
     return centre, J, cos4
 
 
+_RAY_MAP_CACHE_BYTES = 1 << 30
+"""The ray maps kept, in bytes (64 MB a 1600x1200 camera; a region of interest's camera a
+few MB): the full cameras of a session and every window camera of a tip calibration."""
+
+
+class _RayMapCache:
+    """Least recently used ray maps, bounded by their size in bytes, shared by threads
+    (a camera's maps are computed once even when two threads ask for them at once)."""
+
+    def __init__(self, max_bytes: int):
+        self.max_bytes = max_bytes
+        self.maps: collections.OrderedDict = collections.OrderedDict()
+        self.lock = threading.Lock()
+        self.pending: dict = {}
+
+    def get(self, camera: Camera):
+        key = (camera.K.tobytes(), camera.dist.tobytes(), tuple(camera.image_size))
+        with self.lock:
+            if key in self.maps:
+                self.maps.move_to_end(key)
+                return self.maps[key]
+            event = self.pending.get(key)
+            owner = event is None
+            if owner:
+                event = self.pending[key] = threading.Event()
+        if not owner:
+            event.wait()
+            return self.get(camera)
+        try:
+            maps = _compute_ray_maps(camera)
+            with self.lock:
+                self.maps[key] = maps
+                while (
+                    len(self.maps) > 1
+                    and sum(a.nbytes for m in self.maps.values() for a in m) > self.max_bytes
+                ):
+                    self.maps.popitem(last=False)
+            return maps
+        finally:
+            with self.lock:
+                del self.pending[key]
+            event.set()
+
+
+_RAY_MAPS = _RayMapCache(_RAY_MAP_CACHE_BYTES)
+
+
 def camera_ray_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every pixel's ray and its derivative, cached per camera model.
 
@@ -338,7 +384,7 @@ def camera_ray_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     cos4 : ndarray of shape (H, W), read-only
         cos^4 of each pixel centre's angle to the optical axis (natural vignetting).
     """
-    return _ray_maps_cached(camera.K.tobytes(), camera.dist.tobytes(), camera.image_size)
+    return _RAY_MAPS.get(camera)
 
 
 def sample_rays(camera: Camera, pixels: np.ndarray, offsets_px: np.ndarray) -> np.ndarray:
@@ -855,25 +901,38 @@ def _render_signal(
     n_refine: int,
     window: tuple[int, int, int, int] | None = None,
     backplate: tuple[np.ndarray, np.ndarray] | None = None,
+    reuse: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Expected electrons, depth, coverage and (pre-optics) radiance of the pixels of
     ``window`` (x0, y0, x1, y1; the whole image when None), each of shape
-    (y1 - y0, x1 - x0); ``backplate`` as :func:`_trace`'s."""
+    (y1 - y0, x1 - x0); ``backplate`` as :func:`_trace`'s.
+
+    ``reuse`` (retrace, coverage), each (H * W,), with ``backplate``: only the pixels
+    with ``retrace`` set are traced; the others keep the backplate's radiance, depth and
+    coverage (the same scene there), and the optics blur them all together."""
     W, H = cam.camera.image_size
     x0, y0, x1, y1 = (0, 0, W, H) if window is None else window
     w, h = x1 - x0, y1 - y0
     n_pix = w * h
-    all_pixels = None
+    all_pixels = np.arange(n_pix)
     if window is not None:
         all_pixels = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).ravel()
     radiance = np.empty(n_pix)
     depth = np.full(n_pix, np.nan)
     coverage = np.empty(n_pix)
-    albedo = np.empty(n_pix)
-    irradiance = np.empty(n_pix)
-    geometric = np.empty(n_pix, bool)
-    albedo_spread = np.empty(n_pix)
+    albedo = np.zeros(n_pix)
+    irradiance = np.zeros(n_pix)
+    geometric = np.zeros(n_pix, bool)
+    albedo_spread = np.zeros(n_pix)
     eligible = np.ones(n_pix, bool)
+    traced = np.arange(n_pix)
+    if reuse is not None:
+        traced = np.flatnonzero(reuse[0][all_pixels])
+        radiance[:] = backplate[0][all_pixels]
+        depth[:] = backplate[1][all_pixels]
+        coverage[:] = reuse[1][all_pixels]
+        eligible[:] = False
+        eligible[traced] = True
     first_scene = scene if isinstance(scene, _Scene) else scene[0]
     # object index + 1 (0: no hit) -> may its edges be refined
     refinable = np.array(
@@ -893,11 +952,11 @@ def _render_signal(
             )
 
     def pix(rows):
-        return rows if all_pixels is None else all_pixels[rows]
+        return all_pixels[rows]
 
     chunk = max(1, _CHUNK_RAYS // (n * n))
-    for p0 in range(0, n_pix, chunk):
-        rows = np.arange(p0, min(n_pix, p0 + chunk))
+    for p0 in range(0, len(traced), chunk):
+        rows = traced[p0 : p0 + chunk]
         offsets = _stratified(sampler, len(rows), n)
         smp = _trace(cam, scene, lighting, light, pix(rows), offsets, backplate)
         store(rows, smp)
@@ -947,11 +1006,35 @@ def _render_camera(
     )
 
 
+_SCENE_CACHE_SIZE = 8
+_SCENES: collections.OrderedDict = collections.OrderedDict()
+_SCENES_LOCK = threading.Lock()
+
+
+def _scene(objects: Sequence[SceneObject], origin: np.ndarray) -> _Scene:
+    """The Embree scene of ``objects``, built once for the same objects (the same
+    instances: objects are immutable) and origin, and kept for the next renders of them
+    (a scan's patterns, a room's views, the part a probe touches); the least recently
+    used of :data:`_SCENE_CACHE_SIZE` scenes is dropped."""
+    origin = np.asarray(origin, dtype=np.float64)
+    key = (tuple(objects), origin.tobytes())
+    with _SCENES_LOCK:
+        if key in _SCENES:
+            _SCENES.move_to_end(key)
+            return _SCENES[key]
+    scene = _Scene(objects, origin)
+    with _SCENES_LOCK:
+        _SCENES[key] = scene
+        while len(_SCENES) > _SCENE_CACHE_SIZE:
+            _SCENES.popitem(last=False)
+    return scene
+
+
 def _motion_scenes(objects: Sequence[SceneObject], origin: np.ndarray) -> list[_Scene]:
     """One scene per instant of the exposure (a single scene when nothing moves)."""
     counts = {len(o.motion) for o in objects if o.motion}
     if not counts:
-        return [_Scene(objects, origin)]
+        return [_scene(objects, origin)]
     if len(counts) > 1:
         raise ValueError(f"moving objects must share one number of poses, got {sorted(counts)}")
     n_poses = counts.pop()
@@ -1014,6 +1097,7 @@ def render_signal(
     samples_per_side: int = 2,
     refine_samples_per_side: int = 6,
     backplate: SignalWindow | None = None,
+    retrace: np.ndarray | None = None,
 ) -> SignalWindow:
     """The noise-free signal of one camera, of the whole image or of a window of it.
 
@@ -1036,6 +1120,11 @@ def render_signal(
         of the lighting's background. The objects then need not include the room, whose
         shading is not repeated; what the objects would change in the room (shadows,
         reflected light) is left out.
+    retrace : ndarray of shape (H, W), bool, optional
+        With ``backplate``: only these pixels are traced; every other pixel keeps the
+        backplate's radiance, depth and coverage (for pixels where the backplate's scene
+        is what ``objects`` show: :func:`render_over_backplate`), and the optics blur
+        them all together.
 
     Returns
     -------
@@ -1064,8 +1153,21 @@ def render_signal(
         if backplate.window != (0, 0, W, H):
             raise ValueError(f"a backplate must cover the whole image, got {backplate.window}")
         plate = (backplate.radiance.ravel(), backplate.depth_mm.ravel())
+    reuse = None
+    if retrace is not None:
+        if plate is None or np.shape(retrace) != (H, W):
+            raise ValueError("retrace needs a backplate and one flag per pixel of the image")
+        reuse = (np.asarray(retrace, bool).ravel(), backplate.coverage.ravel())
     signal, depth, coverage, radiance = _render_signal(
-        cam, scene, lighting, light, samples_per_side, refine_samples_per_side, traced, plate
+        cam,
+        scene,
+        lighting,
+        light,
+        samples_per_side,
+        refine_samples_per_side,
+        traced,
+        plate,
+        reuse,
     )
     if traced is not None:
         crop = np.s_[
@@ -1075,6 +1177,227 @@ def render_signal(
     return SignalWindow(
         signal, depth.astype(np.float32), coverage.astype(np.float32), win, radiance
     )
+
+
+def _footprint_window(
+    cam: SimCamera, objects: Sequence[SceneObject], pad_px: int
+) -> tuple[int, int, int, int] | None:
+    """Pixel bounds of the objects' vertices (every pose of their motion) seen by ``cam``,
+    padded; None when they lie outside the image."""
+    p_world = np.concatenate(
+        [T.apply(o.mesh.vertices) for o in objects for T in (o.motion or (o.T_world_obj,))]
+    )
+    p_cam = cam.T_world_cam.inverse().apply(p_world)
+    w, h = cam.camera.image_size
+    front = p_cam[:, 2] > 1.0
+    if not np.any(front):
+        return None
+    if not np.all(front):
+        # something crosses the camera's plane: no bounds from a projection
+        return (0, 0, w, h)
+    q = cam.camera.project(p_cam)
+    q = q[np.all(np.isfinite(q), axis=1)]
+    if len(q) == 0:
+        return None
+    lo = np.floor(q.min(axis=0)) - pad_px
+    hi = np.ceil(q.max(axis=0)) + pad_px + 1
+    x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+    x1, y1 = int(min(hi[0], w)), int(min(hi[1], h))
+    return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+
+_SHADOW_DILATE_PX = 3
+
+
+def _shadow_mask(
+    cam: SimCamera,
+    objects: Sequence[SceneObject],
+    backplate: SignalWindow,
+    lights_world: Sequence[np.ndarray],
+    origin: np.ndarray,
+) -> np.ndarray | None:
+    """The pixels, (H, W) bool, where ``objects`` shadow the backplate's surfaces from the point
+    lights ``lights_world``: each pixel's surface point (its centre ray at the backplate's
+    depth) is tested with a ray to each light against the objects alone (every pose of
+    their motion), the shadowed pixels dilated by 3 px (a pixel whose mean depth misses a
+    shadow its samples catch lies next to pixels that catch it); None when nothing is
+    shadowed."""
+    if not lights_world:
+        return None
+    centre, _, _ = camera_ray_maps(cam.camera)
+    z = backplate.depth_mm.ravel().astype(np.float64)
+    rows = np.flatnonzero(np.isfinite(z) & np.isfinite(centre[:, 0]))
+    if len(rows) == 0:
+        return None
+    p_cam = np.stack([centre[rows, 0] * z[rows], centre[rows, 1] * z[rows], z[rows]], axis=1)
+    p_rel = _apply(cam.T_world_cam, p_cam) - origin
+    shadowed = np.zeros(len(rows), bool)
+    for scene in _motion_scenes(objects, origin):
+        for light in lights_world:
+            shadowed |= scene.blocked(p_rel, np.asarray(light) - origin - p_rel)
+    if not np.any(shadowed):
+        return None
+    w, h = cam.camera.image_size
+    mask = np.zeros(h * w, np.uint8)
+    mask[rows[shadowed]] = 1
+    return _dilate(mask.reshape(h, w), _SHADOW_DILATE_PX)
+
+
+def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
+    k = 2 * px + 1
+    return cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+
+
+def _bounds(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+_COVER_DILATE_PX = 2
+
+
+def _seen_mask(
+    cam: SimCamera,
+    objects: Sequence[SceneObject],
+    window: tuple[int, int, int, int],
+    origin: np.ndarray,
+) -> np.ndarray:
+    """Pixels of ``window`` whose centre ray hits ``objects`` (any pose of their
+    motion), dilated by 2 px (a pixel's samples lie within 0.5 px of its centre, and
+    its neighbours decide its refinement): (H, W) bool."""
+    W, H = cam.camera.image_size
+    x0, y0, x1, y1 = window
+    pixels = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).ravel()
+    d = _world_rays(cam, pixels, np.zeros((len(pixels), 1, 2)))
+    ok = np.isfinite(d[:, 0])
+    d[~ok] = (0.0, 0.0, 1.0)
+    hit = np.zeros(len(pixels), bool)
+    for scene in _motion_scenes(objects, origin):
+        tri, t = scene.first_hit(cam.T_world_cam.t - scene.origin, d)
+        hit |= (tri >= 0) & (t > 0) & ok
+    mask = np.zeros(H * W, np.uint8)
+    mask[pixels[hit]] = 1
+    return _dilate(mask.reshape(H, W), _COVER_DILATE_PX)
+
+
+def _box(window: tuple[int, int, int, int], H: int, W: int) -> np.ndarray:
+    x0, y0, x1, y1 = window
+    out = np.zeros((H, W), bool)
+    out[y0:y1, x0:x1] = True
+    return out
+
+
+def _overlap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def render_over_backplate(
+    sim_rig: SimRig,
+    which: str,
+    moving: Sequence[SceneObject],
+    static: Sequence[SceneObject],
+    lighting: Lighting,
+    backplate: SignalWindow,
+    *,
+    samples_per_side: int = 2,
+    refine_samples_per_side: int = 6,
+    pad_px: int = 8,
+) -> tuple[SignalWindow, tuple[tuple[int, int, int, int], ...]]:
+    """The full image's signal of ``static`` with ``moving`` added, re-rendering only the
+    pixels that ``moving`` changes, over a render of ``static`` alone made once.
+
+    Without interreflections, objects change a render of a scene in two places only:
+    where they are seen (pixels whose centre ray hits them, dilated by 2 px) and where
+    they shadow the rest from a point light (the room's lamps with ``shadows``, the
+    projector's centre when a pattern is on and ``lighting.shadows``; found by a shadow
+    ray from each backplate pixel's surface point, dilated by 3 px). Those pixels are
+    traced again with every object, ``moving`` and ``static``, with the sampling and
+    refinement of :func:`render_signal`; the other pixels keep the backplate's radiance
+    and depth (the scene there is the same); the optics blur them together in the
+    windows around the changed pixels (one when they overlap, else two; ``pad_px`` wider
+    than the changed pixels), which are pasted into the backplate's signal. The result
+    is the render of the whole scene, up to the sub-pixel sample positions (drawn again
+    where traced) -- unlike the plain ``backplate`` argument of :func:`render_signal`,
+    which leaves what the objects do to the room out.
+
+    Parameters
+    ----------
+    sim_rig, which, lighting, samples_per_side, refine_samples_per_side
+        As :func:`render_view`.
+    moving : sequence of SceneObject
+        What differs from the backplate's scene (a hand-held board, its hand).
+    static : sequence of SceneObject
+        The backplate's scene (the room), the same instances every call.
+    backplate : SignalWindow
+        :func:`render_signal` of ``static`` under ``lighting``, the whole image, with the
+        same sampling.
+    pad_px : int
+        Margin of the blurred windows around the changed pixels.
+
+    Returns
+    -------
+    (SignalWindow, tuple of (int, int, int, int))
+        The whole image's signal (``window`` the whole image), and the windows rendered
+        again.
+
+    Raises
+    ------
+    ValueError
+        When the backplate does not cover the whole image.
+    """
+    cam = _camera(sim_rig, which)
+    W, H = cam.camera.image_size
+    if backplate.window != (0, 0, W, H):
+        raise ValueError(f"a backplate must cover the whole image, got {backplate.window}")
+    lights = [lamp.position_world for lamp in lighting.lamps if lamp.shadows]
+    if lighting.pattern is not None and lighting.shadows:
+        lights.append(sim_rig.projector.T_world_proj.t)
+    origin = sim_rig.rig_centre_world
+    changed = np.zeros((H, W), bool)
+    footprint = _footprint_window(cam, moving, pad_px) if moving else None
+    if footprint is not None:
+        changed |= _seen_mask(cam, moving, footprint, origin)
+    shadow = _shadow_mask(cam, moving, backplate, lights, origin) if moving else None
+    if shadow is not None:
+        changed |= shadow
+    seen = None if footprint is None else changed & _box(footprint, H, W)
+    windows: list[tuple[int, int, int, int]] = []
+    for mask in (seen, shadow):
+        win = None if mask is None else _bounds(mask)
+        if win is None:
+            continue
+        # the optics spread the changed pixels' light over their neighbours
+        win = (max(win[0] - pad_px, 0), max(win[1] - pad_px, 0), min(win[2] + pad_px, W),
+               min(win[3] + pad_px, H))  # fmt: skip
+        for w in [w for w in windows if _overlap(w, win)]:
+            windows.remove(w)
+            win = (min(w[0], win[0]), min(w[1], win[1]), max(w[2], win[2]), max(w[3], win[3]))
+        windows.append(win)
+    signal = backplate.signal_e.copy()
+    depth = backplate.depth_mm.copy()
+    coverage = backplate.coverage.copy()
+    radiance = backplate.radiance.copy()
+    objects = (*moving, *static)
+    for win in windows:
+        sig = render_signal(
+            sim_rig,
+            which,
+            objects,
+            lighting,
+            window=win,
+            samples_per_side=samples_per_side,
+            refine_samples_per_side=refine_samples_per_side,
+            backplate=backplate,
+            retrace=changed,
+        )
+        x0, y0, x1, y1 = sig.window
+        signal[y0:y1, x0:x1] = sig.signal_e
+        depth[y0:y1, x0:x1] = sig.depth_mm
+        coverage[y0:y1, x0:x1] = sig.coverage
+        radiance[y0:y1, x0:x1] = sig.radiance
+    return SignalWindow(signal, depth, coverage, (0, 0, W, H), radiance), tuple(windows)
 
 
 def _camera(sim_rig: SimRig, which: str) -> SimCamera:
@@ -1213,7 +1536,7 @@ def visible_points(
     w, h = cam.camera.image_size
     inside = np.all(np.isfinite(q), axis=1)
     inside &= (q[:, 0] >= -0.5) & (q[:, 0] <= w - 0.5) & (q[:, 1] >= -0.5) & (q[:, 1] <= h - 0.5)
-    scene = _Scene(objects, sim_rig.rig_centre_world)
+    scene = _scene(objects, sim_rig.rig_centre_world)
     o_rel = cam.T_world_cam.t - scene.origin
     d = p_world - cam.T_world_cam.t
     _, t = scene.first_hit(o_rel, d)
