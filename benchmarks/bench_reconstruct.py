@@ -7,10 +7,13 @@ epipolar check, triangulating, filtering), the point count and the noise.
 
 The paper's rig at full size (two 1600x1200 cameras, 1024x768 projector): a tilted plane
 at 700 mm whose (u, v) maps are computed from the projector's model (noise 0.02
-projector px), matched in two directions; and the same scan as images (the scanner's
+projector px), reconstructed from those maps (smoothing, matching in two directions,
+triangulating, filtering: no decoding); and the same scan as images (the scanner's
 sequence for the rig, ``app.scan.default_sequence``: 16 steps, 8 px period, 50 frames per
-camera, 8-bit with 1 grey level of noise) decoded then reconstructed: the issue's "full
-two-direction reconstruct of a 1600x1200 scan".
+camera, 8-bit with 1 grey level of noise) decoded then reconstructed. The issue's "full
+two-direction reconstruct of a 1600x1200 scan" is read as the second, images in, cloud
+out (what ``probescan reconstruct`` does, less reading the files and writing the PLY);
+the first is its reconstruction part alone.
 
 Peer, in the same run: OpenCV's triangulation of the same 1.9 million pixel pairs
 (``cv2.undistortPoints`` of both cameras, ``cv2.triangulatePoints`` with the two
@@ -301,7 +304,7 @@ def main() -> None:
           f"{s['noise_plane_median_mm']:.4f} mm, row second differences "
           f"{s['noise_row_second_difference_mm']:.4f} mm")  # fmt: skip
     for k, m in paper["maps"].items():
-        print(f"paper rig 1600x1200 maps, two-direction, {k} thread(s)")
+        print(f"paper rig 1600x1200, from (u, v) maps (no decoding), two-direction, {k} thread(s)")
         print(f"  reconstruct: cold {m['cold_s']:.3f} s, warm {m['warm_s']:.3f} s "
               f"(CPU {m['warm_cpu_s']:.3f} s; {_steps(m['warm_steps_s'])})")  # fmt: skip
         print(f"  peak traced {m['peak_traced_mib']:.0f} MiB, max RSS growth "
@@ -313,8 +316,8 @@ def main() -> None:
           f"{t['ratio']:.1f}x; max error {t['max_error_mm']['probescan'] * 1000:.2g} um vs "
           f"{t['max_error_mm']['opencv'] * 1000:.2g} um")  # fmt: skip
     for k, m in paper["scan"].items():
-        print(f"paper rig 1600x1200 scan, {m['frames_per_camera']} frames per camera, "
-              f"{k} thread(s)")  # fmt: skip
+        print(f"paper rig 1600x1200, from images ({m['frames_per_camera']} frames per camera): "
+              f"decode + reconstruct, {k} thread(s)")  # fmt: skip
         print(f"  decode both {m['decode_s']:.3f} s + reconstruct "
               f"({_steps(m['steps_s'])}) = {m['total_s']:.3f} s (CPU {m['cpu_s']:.3f} s); "
               f"{m['n_points']} points, "

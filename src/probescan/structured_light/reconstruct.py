@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.triangulation import Triangulation
+from probescan.structured_light import matching
 from probescan.structured_light.cloud import PointCloud, grid_outliers, small_clusters
 from probescan.structured_light.cloud import statistical_outliers as kdtree_outliers
 from probescan.structured_light.decode import DecodedMaps
@@ -169,9 +171,7 @@ def reconstruct(
 
     start = time.perf_counter()
     if chosen == "two-direction":
-        decoded_left, decoded_right = (
-            smooth_maps(m, window_px=smoothing_window_px) for m in (decoded_left, decoded_right)
-        )
+        decoded_left, decoded_right = _smooth_both(decoded_left, decoded_right, smoothing_window_px)
         timings["smoothing"] = time.perf_counter() - start
         start = time.perf_counter()
         matches = match_two_direction(decoded_left, decoded_right)
@@ -217,6 +217,19 @@ def reconstruct(
 
     found = _warnings(matches, median_epipolar, max_epipolar_px)
     return Reconstruction(cloud, median_epipolar, chosen, len(matches), removed, found, timings)
+
+
+def _smooth_both(
+    left: DecodedMaps, right: DecodedMaps, window_px: int
+) -> tuple[DecodedMaps, DecodedMaps]:
+    """:func:`~.smoothing.smooth_maps` of both cameras, one thread each where
+    :data:`.matching.WORKERS` allows (numpy and OpenCV release the GIL)."""
+    if matching.WORKERS < 2:
+        return smooth_maps(left, window_px=window_px), smooth_maps(right, window_px=window_px)
+    with ThreadPoolExecutor(2) as pool:
+        done = pool.map(lambda m: smooth_maps(m, window_px=window_px), (left, right))
+        smoothed_left, smoothed_right = done
+    return smoothed_left, smoothed_right
 
 
 def _choose_mode(left: DecodedMaps, right: DecodedMaps) -> str:
