@@ -94,6 +94,9 @@ class DemoConfig:
         The scan, tip calibration, probing and inspection after the calibration (its seed
         and noise scale are this config's); None stops after the calibration. Needs the
         full-size rig (``binning`` 1).
+    board_samples_per_side, board_refine_samples_per_side : int
+        Sub-pixel rays per pixel side of the board views, first pass and on edges (see
+        :func:`~probescan.sim.render.render_view`).
     """
 
     n_calibration_views: int = 18
@@ -103,6 +106,8 @@ class DemoConfig:
     binning: float = 1.0
     board: ChessboardSpec = PAPER_BOARD
     case_study: CaseStudyConfig | None = CaseStudyConfig()
+    board_samples_per_side: int = 2
+    board_refine_samples_per_side: int = 6
 
     def __post_init__(self) -> None:
         if self.n_calibration_views < 3:
@@ -115,9 +120,16 @@ class DemoConfig:
             raise InputError("binning", "the case study runs on the full-size rig (binning 1)")
 
 
-QUICK = DemoConfig(n_calibration_views=15, n_holdout_views=3, case_study=QUICK_CASE)
-"""A lighter pass: the fewest views the job allows, on the full-size rig, and the quick
-case study (:data:`~probescan.app.case_study.QUICK_CASE`)."""
+QUICK = DemoConfig(
+    n_calibration_views=15,
+    n_holdout_views=3,
+    case_study=QUICK_CASE,
+    board_samples_per_side=1,
+    board_refine_samples_per_side=3,
+)
+"""A lighter pass: the fewest views the job allows, on the full-size rig, rendered with
+one ray a pixel and 3x3 on edges (the default: 2x2 and 6x6), and the quick case study
+(:data:`~probescan.app.case_study.QUICK_CASE`)."""
 
 
 @dataclass(frozen=True)
@@ -238,7 +250,11 @@ def run_demo(
     # again only the pixels its board changes (where it is seen and where it shadows the
     # room; sim.boards.BoardRoom).
     _tick(progress, "rendering board views", 0, len(poses))
-    room = board_room(sim_rig)
+    room = board_room(
+        sim_rig,
+        samples_per_side=config.board_samples_per_side,
+        refine_samples_per_side=config.board_refine_samples_per_side,
+    )
 
     def render(k: int):
         return render_board_view(
