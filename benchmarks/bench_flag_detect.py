@@ -20,6 +20,10 @@ one face, with its default flags and with ``EXHAUSTIVE | ACCURACY`` (as the trac
 benchmark times it), least of ``--sb-repeat`` runs. OpenCV finds one board per call and
 reads no face id: the comparison is of what each costs per image, not of equal work.
 
+Stereo pairs (the renders' left and right images): detection of both images and the
+tracking, one image after the other and in two threads (``detect_stereo``), least CPU
+and wall time of ``--repeat`` runs; the tracking alone.
+
 Accuracy on the same images, against the renders' truth: faces accepted, wrong answers
 (a face given an id it does not have in the image, or a corner more than 0.5 px from its
 true place) and the RMS of the accepted corners.
@@ -41,8 +45,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from probescan.flag.detect import detect_faces
+from probescan.errors import EstimationError
+from probescan.flag.detect import detect_faces, detect_stereo
 from probescan.flag.model import FlagModel, nominal_flag
+from probescan.flag.tracking import track_flag_details
 
 TESTS_FLAG = Path(__file__).resolve().parents[1] / "tests" / "flag"
 SB_FLAGS = {"sb_default": 0, "sb_exhaustive": cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY}
@@ -140,6 +146,44 @@ def score(detections, q_true: np.ndarray, flag: FlagModel) -> tuple[int, int, li
     return accepted, wrong, errors
 
 
+def stereo_pairs(images, flag: FlagModel, repeat: int) -> list[dict]:
+    """The renders' left/right pairs detected and tracked as the campaign does: both
+    images one after the other and in two threads (:func:`detect_stereo`), least CPU and
+    wall time of ``repeat`` runs each, with the tracking (paper rig)."""
+    from probescan.sim.rig import paper_rig
+
+    stereo = paper_rig().stereo
+    by_name = {name: image for name, image, _ in images}
+    out = []
+    for name in sorted(by_name):
+        if not name.endswith("_L") or name[:-2] + "_R" not in by_name:
+            continue
+        left, right = by_name[name], by_name[name[:-2] + "_R"]
+        row = {"pair": name[:-2]}
+        for mode, threads in (("sequential", False), ("threads", True)):
+            cpu, wall, _ = _least_time(
+                lambda t=threads, a=left, b=right: pair_track(
+                    detect_stereo(a, b, flag, threads=t), stereo, flag
+                ),
+                repeat,
+            )
+            row[f"pair_ms_cpu_{mode}"], row[f"pair_ms_wall_{mode}"] = cpu, wall
+        dets = detect_stereo(left, right, flag, threads=False)
+        row["tracking_ms_cpu"], _, _ = _least_time(
+            lambda d=dets: pair_track(d, stereo, flag), repeat
+        )
+        out.append(row)
+    return out
+
+
+def pair_track(dets, stereo, flag: FlagModel):
+    """The tracking of one pair's detections (None without a common face)."""
+    try:
+        return track_flag_details(dets[0], dets[1], stereo, flag)
+    except EstimationError:
+        return None
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--poses", default="0,1,2,100", help="pose indices, comma-separated")
@@ -170,6 +214,7 @@ def main(argv: list[str] | None = None) -> dict:
             row[f"{key}_ms_cpu"], row[f"{key}_ms_wall"] = sb_cpu, sb_wall
             row[f"{key}_found"] = bool(found)
         rows.append(row)
+    pairs = stereo_pairs(images, flag, args.repeat)
     errs = [e for r in rows for e in r["errors"]]
     err = np.concatenate(errs) if errs else np.zeros((0, 2))
 
@@ -188,6 +233,17 @@ def main(argv: list[str] | None = None) -> dict:
         "faces_accepted": int(sum(r["faces_accepted"] for r in rows)),
         "wrong_answers": int(sum(r["wrong"] for r in rows)),
         "corner_rms_px": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) if err.size else None,
+        "stereo_pairs": len(pairs),
+        **{
+            key: float(np.mean([p[key] for p in pairs])) if pairs else None
+            for key in (
+                "pair_ms_cpu_sequential",
+                "pair_ms_wall_sequential",
+                "pair_ms_cpu_threads",
+                "pair_ms_wall_threads",
+                "tracking_ms_cpu",
+            )
+        },
         "load_average": list(os.getloadavg()),
         "cpus": os.cpu_count(),
         "machine": platform.processor() or platform.machine(),
@@ -212,6 +268,15 @@ def main(argv: list[str] | None = None) -> dict:
         f" {mean('sb_exhaustive_ms_cpu'):.0f} ms (EXHAUSTIVE | ACCURACY); ratio ours / SB"
         f" {summary['ratio_cpu_vs_sb_default']:.3f} and {summary['ratio_cpu_vs_sb_exhaustive']:.3f}"
     )
+    if pairs:
+        print(
+            f"stereo pair ({len(pairs)} pairs; detection of both images + tracking):"
+            f" one after the other {summary['pair_ms_cpu_sequential']:.1f} ms CPU"
+            f" ({summary['pair_ms_wall_sequential']:.1f} ms wall); in two threads"
+            f" {summary['pair_ms_cpu_threads']:.1f} ms CPU"
+            f" ({summary['pair_ms_wall_threads']:.1f} ms wall); tracking alone"
+            f" {summary['tracking_ms_cpu']:.1f} ms CPU"
+        )
     rms = summary["corner_rms_px"]
     print(
         f"faces accepted {summary['faces_accepted']}, wrong answers {summary['wrong_answers']},"

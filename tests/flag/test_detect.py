@@ -9,7 +9,7 @@ from flag_scenes import apply_h, face_homography, paste_face, scene
 
 from probescan.errors import InputError
 from probescan.flag.codes import FACE_IDS, face_code
-from probescan.flag.detect import QualityLimits, detect_faces
+from probescan.flag.detect import QualityLimits, detect_faces, detect_stereo
 from probescan.flag.model import nominal_flag
 
 FLAG = nominal_flag()
@@ -216,3 +216,18 @@ def test_a_corner_off_its_grid_is_dropped_not_reported():
     assert not keep[12] and keep.sum() == N - 1
     wavy = q + np.stack([np.sin(q[:, 1] / 7.0), np.cos(q[:, 0] / 5.0)], 1)
     assert _drop_outliers(p, wavy, LAYOUT.square_mm).sum() >= N - N // 5
+
+
+def test_stereo_pair_in_threads_gives_the_single_image_results():
+    left = scene([(1, face_homography((300, 260), rot_deg=10, tilt_deg=20))], size=(640, 480))
+    right = scene([(1, face_homography((340, 250), rot_deg=-15, tilt_deg=40)),
+                   (3, face_homography((150, 200), rot_deg=80, tilt_deg=10, px_per_mm=3.5))],
+                  size=(640, 480), seed=2)  # fmt: skip
+    threaded = detect_stereo(left.image, right.image, FLAG)
+    for dets, sc in zip(threaded, (left, right), strict=True):
+        alone = detect_faces(sc.image, FLAG)
+        assert [d.face_id for d in dets] == [d.face_id for d in alone] == sorted(sc.truth)
+        for a, b in zip(dets, alone, strict=True):
+            np.testing.assert_array_equal(a.q_px, b.q_px)
+            np.testing.assert_array_equal(a.grid_ij, b.grid_ij)
+    assert detect_stereo(left.image, right.image, FLAG, threads=False)[1][1].face_id == 3

@@ -14,10 +14,11 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
-``ms_per_stereo_pair`` times our detection of both images and the tracking (wall clock),
-not the rendering; ``cpu_ms_per_stereo_pair`` is the CPU time of the same (all threads),
-which a machine shared with other jobs inflates less. False positives are counted on as
-many further frames of the rooms with no probe in them.
+``ms_per_stereo_pair`` times our detection of both images (in two threads,
+:func:`~probescan.flag.detect.detect_stereo`, as a live loop runs it) and the tracking
+(wall clock), not the rendering; ``cpu_ms_per_stereo_pair`` is the CPU time of the
+same (all threads), which a machine shared with other jobs inflates less. False
+positives are counted on as many further frames of the rooms with no probe in them.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 
 from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
-from probescan.flag.detect import detect_faces
+from probescan.flag.detect import detect_faces, detect_stereo
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
 from probescan.flag.tracking import track_flag_details
 from probescan.sim import flag as simflag
@@ -136,10 +137,8 @@ def _score_pose(
 ) -> _PoseScore:
     score = _PoseScore(index)
     grid = view.grid_ij
-    detections = []
     t0, c0 = time.perf_counter(), time.process_time()
-    for which in (0, 1):
-        detections.append(detect_faces(view.image(which), flag))
+    detections = detect_stereo(view.image(0), view.image(1), flag)
     try:
         tracking = track_flag_details(detections[0], detections[1], sim_rig.stereo, flag)
     except EstimationError as exc:

@@ -33,6 +33,7 @@ The paper's steps (§3.1), each made safe against a wrong answer:
 from __future__ import annotations
 
 import functools
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -142,6 +143,43 @@ def detect_faces(
             found.append(detection)
             used.update(triplet)
     return _merge(found)
+
+
+def detect_stereo(
+    left: np.ndarray,
+    right: np.ndarray,
+    flag: FlagModel,
+    *,
+    threads: bool = True,
+    limits: QualityLimits | None = None,
+) -> tuple[list[FaceDetection], list[FaceDetection]]:
+    """:func:`detect_faces` on both images of a stereo pair, the two in parallel threads.
+
+    The detector's heavy steps (OpenCV's filters and corner search, numpy's whole-image
+    array work) release the GIL, so on two cores the pair takes less wall time than
+    the two images one after the other (the CPU time is the same); the results are
+    identical either way.
+
+    Parameters
+    ----------
+    left, right : ndarray of shape (H, W) or (H, W, 3)
+        The two images (as :func:`detect_faces` takes them).
+    flag : FlagModel
+    threads : bool
+        False: one image after the other in this thread.
+    limits : QualityLimits, optional
+
+    Returns
+    -------
+    (list of FaceDetection, list of FaceDetection)
+        The left and the right image's faces.
+    """
+    if not threads:
+        return detect_faces(left, flag, limits=limits), detect_faces(right, flag, limits=limits)
+    with ThreadPoolExecutor(max_workers=1) as pool:  # ~0.1 ms to start and join
+        future = pool.submit(detect_faces, right, flag, limits=limits)
+        found_left = detect_faces(left, flag, limits=limits)
+        return found_left, future.result()
 
 
 # triplets -------------------------------------------------------------------------------
