@@ -447,9 +447,13 @@ def find_finders(
     stack = masks if isinstance(masks, np.ndarray) and masks.ndim == 3 else np.stack(masks)
     centres, widths, support, which = [], [], [], []
     for m, dark in enumerate(stack):
-        q, total = row_hits(dark, row_step=row_step)
-        centre, width, count = _cluster(q, total, row_step)
-        keep = count >= np.maximum(min_hits, 0.2 * 3.0 * (width / 7.0) / row_step)
+        # The masks after the first (larger local-mean windows) matter for markers too
+        # large for the first's window, whose 3-module centre spans many rows: every
+        # second row is enough there.
+        step = row_step if m == 0 else 2 * row_step
+        q, total = row_hits(dark, row_step=step)
+        centre, width, count = _cluster(q, total, step)
+        keep = count >= np.maximum(min_hits, 0.2 * 3.0 * (width / 7.0) / step)
         centres.append(centre[keep])
         widths.append(width[keep])
         support.append(count[keep])
