@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from flag_scenes import apply_h, face_homography, scene
 
+from probescan.camera.detection import refine_corners
 from probescan.flag.corners import (
     bilinear,
     coarse_corners,
@@ -93,20 +94,92 @@ def _neighbour_residuals(q, ij):
     return out
 
 
+def _subpix(grey8, q, half):
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3)
+    seed = q.astype(np.float32).reshape(-1, 1, 2)
+    return cv2.cornerSubPix(grey8, seed, (half, half), (-1, -1), crit).reshape(-1, 2)
+
+
+def _board_render(H, rng, *, size=(640, 512), ss=4, blur_px=0.6, noise=5.0, jpeg=60):
+    """A 9 x 6 chessboard (inner corners at integer board coordinates) seen through H,
+    supersampled, blurred, with noise and JPEG as the real 640 x 512 set; and its truth."""
+    w, h = size
+    x = (np.arange(w * ss) + 0.5) / ss - 0.5
+    y = (np.arange(h * ss) + 0.5) / ss - 0.5
+    X, Y = np.meshgrid(x, y)
+    Hi = np.linalg.inv(H)
+    d = Hi[2, 0] * X + Hi[2, 1] * Y + Hi[2, 2]
+    u = (Hi[0, 0] * X + Hi[0, 1] * Y + Hi[0, 2]) / d
+    v = (Hi[1, 0] * X + Hi[1, 1] * Y + Hi[1, 2]) / d
+    inside = (u >= -1) & (u < 9) & (v >= -1) & (v < 6)
+    img = np.where(inside & ((np.floor(u) + np.floor(v)) % 2 == 0), 60.0, 170.0)
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), blur_px * ss)
+    img = img.reshape(h, ss, w, ss).mean(axis=(1, 3)) + rng.normal(0, noise, (h, w))
+    _, buf = cv2.imencode(".jpg", np.clip(np.round(img), 0, 255).astype(np.uint8),
+                          [cv2.IMWRITE_JPEG_QUALITY, jpeg])  # fmt: skip
+    ij = np.stack(np.meshgrid(np.arange(9), np.arange(6)), -1).reshape(-1, 2)
+    t = np.c_[ij, np.ones(len(ij))] @ H.T
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), t[:, :2] / t[:, 2:], ij
+
+
+def test_cornersubpix_agreement_is_bounded_by_its_own_error():
+    """Why the issue's "agree with cornerSubPix within 0.05 px" is no accuracy figure:
+    on renders made like the real 640 x 512 set (squares of ~21 px, blur 0.6 px, noise
+    5 DN, JPEG; with these, ours against cornerSubPix 11 x 11 and cornerSubPix 7 x 7
+    against 11 x 11 differ as on the real images, 0.09 px), cornerSubPix is itself
+    ~0.1 px from the truth and ours ~0.03, so an accurate refiner cannot agree with it
+    to 0.05 px."""
+    rng = np.random.default_rng(1)
+    ours, sub11, sub7, truth = [], [], [], []
+    for _ in range(3):
+        a, b, g = np.radians(rng.uniform(-35, 35, 3) * [1, 1, 0.6])
+        Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+        Ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+        Rz = np.array([[np.cos(g), -np.sin(g), 0], [np.sin(g), np.cos(g), 0], [0, 0, 1]])
+        R = Rx @ Ry @ Rz
+        sq, f = rng.uniform(18, 24), 700.0
+        K = np.array([[f, 0, 320], [0, f, 256], [0, 0, 1]])
+        t = np.array([0.0, 0.0, f]) - R @ [4 * sq, 2.5 * sq, 0]
+        H = K @ np.c_[R[:, 0] * sq, R[:, 1] * sq, t]
+        image, q_true, ij = _board_render(H / H[2, 2], rng)
+        found, q = cv2.findChessboardCorners(image, (9, 6))
+        assert found
+        q = q.reshape(-1, 2).astype(np.float64)
+        if np.linalg.norm(q[0] - q_true[0]) > np.linalg.norm(q[-1] - q_true[0]):
+            q = q[::-1]
+        assert np.abs(q - q_true).max() < 2.0
+        grey = image.astype(np.float32)
+        e_x, e_y = grid_steps(q, ij)
+        fine, fitted = fine_corners(grey, coarse_corners(grey, q, 5), e_x, e_y)
+        assert fitted.all()
+        ours.append(fine)
+        sub11.append(_subpix(image, q, 5))
+        sub7.append(_subpix(image, q, 3))
+        truth.append(q_true)
+    ours, sub11, sub7, truth = map(np.concatenate, (ours, sub11, sub7, truth))
+    med = lambda a, b: float(np.median(np.linalg.norm(a - b, axis=1)))  # noqa: E731
+    assert med(ours, truth) < 0.045
+    assert med(sub11, truth) > 2 * med(ours, truth)
+    assert med(sub7, sub11) > 0.05  # cornerSubPix against itself: the same level
+    assert med(ours, sub11) > 0.05  # ... as the disagreement, made by its error
+
+
 @pytest.mark.real_data
 def test_refined_corners_on_real_chessboards(real_data_dir):
     """Seeded from OpenCV's coarse corners on the real 640x512 stereo set.
 
     Ours and cornerSubPix (11 x 11, the set's reference) agree without bias (a pixel-
-    convention slip would show as ~0.5 px); their median disagreement is 0.09 to 0.10 px, at the
-    level of cornerSubPix against itself with another window (7 x 7: 0.07 px), so the
-    issue's 0.05 px median is not met literally; ours is the more self-consistent
-    (smaller residual about the neighbours' homography)."""
+    convention slip would show as ~0.5 px); their median disagreement is 0.096 px (0.085
+    with cornerSubPix's window at 15 x 15, nearest our fit's disc), at the level of
+    cornerSubPix against itself with another window (7 x 7: 0.078 px), so the issue's
+    0.05 px median is not met; the renders of the test above show why (cornerSubPix's
+    own error). Ours is the more self-consistent: it moves 0.017 px with a smaller fit
+    disc, and fits the neighbours' homography better."""
     folder = real_data_dir / "stereo-chessboard-640x512"
     names = ["left01", "left07", "left13", "left19", "right04", "right10", "right16", "right25"]
     cols, rows = 9, 6
     ij = np.stack(np.meshgrid(np.arange(cols), np.arange(rows)), -1).reshape(-1, 2)
-    diffs, ours_res, opencv_res = [], [], []
+    diffs, diffs15, moves, ours_res, opencv_res = [], [], [], [], []
     for name in names:
         grey8 = cv2.imread(str(folder / f"{name}.jpg"), cv2.IMREAD_GRAYSCALE)
         assert grey8 is not None, name
@@ -122,10 +195,22 @@ def test_refined_corners_on_real_chessboards(real_data_dir):
         ours, fitted = fine_corners(grey, coarse_corners(grey, q, 5), e_x, e_y)
         assert fitted.all(), name
         diffs.append(ours - reference)
+        # the window nearest our fit's disc (0.35 squares of ~21 px: 7 px radius)
+        diffs15.append(ours - _subpix(grey8, q, 7))
+        # our fit with a smaller disc (0.25 squares) moves far less than cornerSubPix
+        # does between its 7 x 7 and 11 x 11 windows
+        spacing = np.minimum(np.linalg.norm(e_x, axis=1), np.linalg.norm(e_y, axis=1))
+        small, _ = refine_corners(grey, coarse_corners(grey, q, 5), e_x, e_y, 0.25 * spacing)
+        moves.append((np.linalg.norm(small - ours, axis=1),
+                      np.linalg.norm(_subpix(grey8, q, 3) - reference, axis=1)))  # fmt: skip
         ours_res.append(_neighbour_residuals(ours, ij))
         opencv_res.append(_neighbour_residuals(reference, ij))
     diffs = np.concatenate(diffs)
     assert np.all(np.abs(diffs.mean(axis=0)) <= 0.02)
-    assert np.median(np.linalg.norm(diffs, axis=1)) <= 0.12
+    assert np.median(np.linalg.norm(diffs, axis=1)) <= 0.12  # 0.096 measured
+    assert np.median(np.linalg.norm(np.concatenate(diffs15), axis=1)) <= 0.10  # 0.085
+    ours_move = np.median(np.concatenate([m[0] for m in moves]))
+    subpix_move = np.median(np.concatenate([m[1] for m in moves]))
+    assert ours_move < 0.03 and subpix_move > 2 * ours_move  # 0.017 and 0.078
     rms = lambda r: float(np.sqrt(np.mean(np.concatenate(r) ** 2)))  # noqa: E731
     assert rms(ours_res) < rms(opencv_res)
