@@ -26,7 +26,13 @@ first reconstruction with a rig builds and caches each camera's per-pixel ray gr
 ``--repeat``) are the steady state. Peak memory: tracemalloc's peak over a warm run
 (numpy's allocations) and the growth of the process's maximum resident set.
 
+SLMaster's ``bound``: why rectified left samples find no match (docs/reconstruction.md,
+"Figures on the real captures"). ``--incidence-bias`` runs only the sphere's radial bias
+against incidence, from exact maps to images (``--rendered``: also rendered scans; docs/
+reconstruction.md, "The incidence bias").
+
     python benchmarks/bench_reconstruct.py [--data DIR] [--repeat N] [--workers 1 2] [--json]
+    python benchmarks/bench_reconstruct.py --incidence-bias [--rendered] [--json]
 """
 
 from __future__ import annotations
@@ -122,6 +128,57 @@ def bench_slmaster(folder: Path, repeat: int) -> dict:
         "noise_quadric_rms_mm": noise.rms_mm,
         "noise_plane_median_mm": plane.median_mm,
         "noise_row_second_difference_mm": _row_noise_mm(result.cloud),
+        "bound": slmaster_bound(maps[0], maps[1], rig),
+    }
+
+
+def slmaster_bound(left: DecodedMaps, right: DecodedMaps, rig) -> dict:
+    """Why rectified left samples find no match (docs/reconstruction.md, the 400,000 bound).
+
+    On the matcher's own rectified maps and runs: each left sample's value is looked up
+    among the right runs of its row; ``held`` counts the runs whose range holds it
+    (``held_slack``: allowing one more sample step beyond each end).
+    """
+    rect, sampler_left, sampler_right = matching._rectified(rig)
+    L = matching._resample(left.u.astype(np.float64), left.valid, sampler_left, 4.0)
+    R = matching._resample(right.u.astype(np.float64), right.valid, sampler_right, 4.0)
+    index = np.flatnonzero(np.isfinite(L.ravel()))
+    row, col = np.divmod(index, L.shape[1])
+    value = L.ravel()[index]
+    runs = matching._Runs(R, 4.0, 3)
+    x_right = runs.crossing(row, value)
+    x_self = matching._Runs(L, 4.0, 3).crossing(row, value)
+    matched = np.isfinite(x_right) & (np.abs(x_self - col) <= 1.0)
+    order = np.argsort(runs.row, kind="stable")
+    run_row, lo, hi = runs.row[order], runs.lo[order], runs.hi[order]
+    step_lo = runs.vals[np.minimum(runs.first + 1, runs.end - 1)][order] - lo
+    step_hi = hi - runs.vals[np.maximum(runs.end - 2, runs.first)][order]
+    first = np.searchsorted(run_row, row, "left")
+    stop = np.searchsorted(run_row, row, "right")
+    held = np.zeros(index.size, np.int64)
+    held_slack = np.zeros(index.size, np.int64)
+    for k in range(int((stop - first).max(initial=0))):
+        j = np.minimum(first + k, max(run_row.size - 1, 0))
+        live = first + k < stop
+        held += live & (lo[j] <= value) & (value <= hi[j])
+        held_slack += live & (lo[j] - step_lo[j] <= value) & (value <= hi[j] + step_hi[j])
+    unmatched = ~matched
+    strong = 5.0  # grey levels
+    return {
+        "rectified_left_samples": int(index.size),
+        "matched": int(np.count_nonzero(matched)),
+        "unmatched_held_by_no_right_run": int(np.count_nonzero(unmatched & (held == 0))),
+        "unmatched_held_by_no_right_run_with_slack": int(
+            np.count_nonzero(unmatched & (held_slack == 0))
+        ),
+        "unmatched_held_by_one_right_run": int(np.count_nonzero(unmatched & (held == 1))),
+        "unmatched_held_by_several_right_runs": int(np.count_nonzero(unmatched & (held >= 2))),
+        "undecoded_left_pixels_modulation_above_5": int(
+            np.count_nonzero(~left.valid & (left.modulation > strong))
+        ),
+        "undecoded_right_pixels_modulation_above_5": int(
+            np.count_nonzero(~right.valid & (right.modulation > strong))
+        ),
     }
 
 
@@ -262,6 +319,115 @@ def bench_triangulation(sim, coords, repeat: int) -> dict:
     }
 
 
+INCIDENCE_BANDS_DEG = (0, 30, 45, 60, 70, 75, 80, 90)
+
+
+def _sphere_views(sim, centre: np.ndarray, radius: float) -> list[tuple]:
+    """Per camera: exact (u, v) of every pixel seeing the lit sphere, the mask, and the
+    cosine of the projector light's incidence there (Lambertian shading)."""
+    o_p = sim.T_world_proj.t
+    views = []
+    for cam in (sim.left, sim.right):
+        w, h = cam.camera.image_size
+        ys, xs = np.mgrid[0:h, 0:w].astype(float)
+        d = cam.camera.unproject(np.stack([xs.ravel(), ys.ravel()], 1)) @ cam.T_world_cam.R.T
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        oc = cam.T_world_cam.t - centre
+        b = d @ oc
+        disc = b * b - (oc @ oc - radius**2)
+        p = cam.T_world_cam.t + (-b - np.sqrt(np.maximum(disc, 0.0)))[:, None] * d
+        n = (p - centre) / radius
+        light = o_p - p
+        light /= np.linalg.norm(light, axis=1, keepdims=True)
+        shade = np.einsum("ij,ij->i", n, light)
+        uv = sim.projector.camera.project(sim.T_world_proj.inverse().apply(p))
+        pw, ph = sim.projector.camera.image_size
+        valid = (disc > 0) & (shade > 0) & (uv[:, 0] > -0.5) & (uv[:, 0] < pw - 0.5)
+        valid &= (uv[:, 1] > -0.5) & (uv[:, 1] < ph - 0.5)
+        views.append(
+            (uv[:, 0].reshape(h, w), uv[:, 1].reshape(h, w), valid.reshape(h, w),
+             np.clip(shade, 0.0, 1.0).reshape(h, w))
+        )  # fmt: skip
+    return views
+
+
+def _sphere_images(views, sequence, blur_px: float, shaded: bool) -> list[list[np.ndarray]]:
+    """Noiseless 8-bit images sampled at the pixel centres, optionally shaded and blurred."""
+    cams = []
+    for u, v, valid, shade in views:
+        images = []
+        for frame in sequence.frames:
+            k = shade if shaded else 1.0
+            level = 20.0 + 200.0 * k * frame_intensity(frame, np.where(valid, u, 0.0),
+                                                       np.where(valid, v, 0.0))  # fmt: skip
+            level[~valid] = 3.0
+            if blur_px:
+                level = cv2.GaussianBlur(level, (0, 0), blur_px)
+            images.append(np.clip(np.rint(level), 0, 255).astype(np.uint8))
+        cams.append(images)
+    return cams
+
+
+def _radial_bias_um(sim, result, centre: np.ndarray, radius: float) -> list[float | None]:
+    """Mean signed radial error (um) of the cloud over bands of the left camera's incidence."""
+    T = sim.left.T_world_cam
+    p = T.apply(result.cloud.p)
+    out = p - centre
+    r = np.linalg.norm(out, axis=1)
+    ray = p - T.t
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    incidence = np.degrees(np.arccos(np.clip(-np.einsum("ij,ij->i", out / r[:, None], ray), -1, 1)))
+    band = np.digitize(incidence, INCIDENCE_BANDS_DEG) - 1
+    return [
+        float(np.mean(r[band == i] - radius) * 1000) if np.count_nonzero(band == i) > 50 else None
+        for i in range(len(INCIDENCE_BANDS_DEG) - 1)
+    ]
+
+
+def bench_incidence_bias(rendered: bool) -> list[dict]:
+    """The sphere's radial bias against incidence, from exact maps to rendered images
+    (docs/reconstruction.md, "The incidence bias")."""
+    from probescan.app.scan import sim_object
+    from probescan.sim.scan import render_scan
+
+    sim = paper_rig()
+    truth = sim_object("sphere", sim).truth
+    centre, radius = truth.centre_world, truth.radius_mm
+    views = _sphere_views(sim, centre, radius)
+    sequence = default_sequence(sim)
+    # the renderer's camera blur: PSF, the pixel's box, the defocus at the sphere
+    depth = float(np.linalg.norm(centre - sim.left.T_world_cam.t))
+    blur = float(np.sqrt(sim.left.psf_sigma_px**2 + 1 / 12 + (sim.left.coc_px(depth) / 4) ** 2))
+    cases: list[tuple[str, list]] = []
+    exact = []
+    for u, v, valid, _ in views:
+        level = np.full(u.shape, 100.0, np.float32)
+        exact.append(DecodedMaps(np.where(valid, u, np.nan).astype(np.float32),
+                                 np.where(valid, v, np.nan).astype(np.float32), valid, level,
+                                 level, level, level, np.zeros(u.shape, bool)))  # fmt: skip
+    cases.append(("exact (u, v) maps", exact))
+    for name, blur_px, shaded in (
+        ("point-sampled 8-bit images", 0.0, False),
+        (f"the same, Gaussian blur {blur:.2f} px", blur, False),
+        (f"shaded by cos(projector incidence), blur {blur:.2f} px", blur, True),
+    ):
+        cams = _sphere_images(views, sequence, blur_px, shaded)
+        cases.append((name, [decode(images, sequence) for images in cams]))
+    if rendered:
+        obj = sim_object("sphere", sim)
+        for noise in (0.0, 1.0):
+            scan = render_scan(sim, [obj], sequence, seed=0, noise_scale=noise)
+            maps = [decode(images, sequence) for images in (scan.left, scan.right)]
+            cases.append((f"rendered, noise {noise:g}", maps))
+    rows = []
+    for name, (left, right) in cases:
+        for window in (1, 7):
+            result = reconstruct(left, right, sim.stereo, smoothing_window_px=window)
+            rows.append({"case": name, "window_px": window, "n_points": len(result.cloud),
+                         "bias_um": _radial_bias_um(sim, result, centre, radius)})  # fmt: skip
+    return rows
+
+
 def _steps(steps: dict) -> str:
     return ", ".join(f"{k} {v:.3f}" for k, v in steps.items())
 
@@ -272,7 +438,27 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--incidence-bias",
+        action="store_true",
+        help="only the sphere's radial bias against incidence (no timings)",
+    )
+    parser.add_argument(
+        "--rendered", action="store_true", help="with --incidence-bias: also rendered scans"
+    )
     args = parser.parse_args()
+    if args.incidence_bias:
+        rows = bench_incidence_bias(args.rendered)
+        if args.json:
+            print(json.dumps(rows, indent=2))
+            return
+        bands = INCIDENCE_BANDS_DEG
+        names = " ".join(f"{a}-{b}" for a, b in zip(bands[:-1], bands[1:], strict=True))
+        print(f"mean radial error (um) by incidence band (deg): {names}")
+        for row in rows:
+            cells = " ".join("-" if b is None else f"{b:+.1f}" for b in row["bias_um"])
+            print(f"  {row['case']}, window {row['window_px']}: {cells}")
+        return
     load_before = _load()
     slmaster = bench_slmaster(args.data / "slmaster-binocular", args.repeat)
     paper = bench_paper_rig(args.repeat, args.workers)
@@ -303,6 +489,16 @@ def main() -> None:
           f"(RMS {s['noise_quadric_rms_mm']:.4f}), plane k=24 median "
           f"{s['noise_plane_median_mm']:.4f} mm, row second differences "
           f"{s['noise_row_second_difference_mm']:.4f} mm")  # fmt: skip
+    b = s["bound"]
+    most = b["matched"] + b["unmatched_held_by_one_right_run"]
+    most += b["unmatched_held_by_several_right_runs"]
+    print(f"  bound: {b['rectified_left_samples']} rectified left samples, {b['matched']} "
+          f"matched; unmatched held by no right run {b['unmatched_held_by_no_right_run']} "
+          f"({b['unmatched_held_by_no_right_run_with_slack']} with one end step of slack), by "
+          f"one {b['unmatched_held_by_one_right_run']}, by several "
+          f"{b['unmatched_held_by_several_right_runs']}: at most {most} matches; undecoded "
+          f"pixels with modulation > 5: left {b['undecoded_left_pixels_modulation_above_5']}, "
+          f"right {b['undecoded_right_pixels_modulation_above_5']}")  # fmt: skip
     for k, m in paper["maps"].items():
         print(f"paper rig 1600x1200, from (u, v) maps (no decoding), two-direction, {k} thread(s)")
         print(f"  reconstruct: cold {m['cold_s']:.3f} s, warm {m['warm_s']:.3f} s "

@@ -188,6 +188,33 @@ def test_two_direction_matching_refuses_depth_edges_and_shadows(sim):
     assert error.max() < 0.01
 
 
+def test_two_direction_matching_inverts_a_linear_map_on_any_size():
+    """An affine right map is inverted exactly, on a 40x30 map and on one too small for
+    the start table's half-size grid (2x3 pixels)."""
+    rng = np.random.default_rng(8)
+    A = np.array([[0.6, 0.1], [0.05, 0.7]])
+    for h, w in ((30, 40), (2, 3)):
+        ys, xs = np.mgrid[0:h, 0:w].astype(float)
+        level = np.full((h, w), 100.0, np.float32)
+        none = np.zeros((h, w), bool)
+        u = (10 + A[0, 0] * xs + A[0, 1] * ys).astype(np.float32)
+        v = (20 + A[1, 0] * xs + A[1, 1] * ys).astype(np.float32)
+        right = DecodedMaps(u, v, ~none, level, level, level, level, none)
+        truth = rng.uniform([0, 0], [w - 1, h - 1], (50, 2))
+        uv = np.array([10.0, 20.0]) + truth @ A.T
+        one = np.ones((1, 50), bool)
+        left = DecodedMaps(
+            uv[:, 0].reshape(1, 50).astype(np.float32),
+            uv[:, 1].reshape(1, 50).astype(np.float32),
+            one,
+            *(np.full((1, 50), 100.0, np.float32),) * 4,
+            ~one,
+        )
+        m = match_two_direction(left, right)
+        assert len(m) == 50
+        assert np.abs(m.q_right_px - truth[m.grid_index]).max() < 1e-4  # float32 maps
+
+
 # ----------------------------------------------------------------------------- codes
 def test_code_centroids_match_pure_gray_codes():
     """Integer codes (OpenCV's Gray code): centroids of projector pixels seen 3-4 px wide."""

@@ -357,47 +357,52 @@ class _StartTable:
 _QUADS_PER_NODE_SQRT = 1.6  # the start table's node spacing over its quads' width
 
 
-def _start_table(u: np.ndarray, v: np.ndarray, max_step_px: float) -> _StartTable | None:
+def _start_table(
+    u: np.ndarray, v: np.ndarray, max_step_px: float, stride: int = 2
+) -> _StartTable | None:
     """The inverse of the right maps on a coarse grid of (u, v), for Newton's starts.
 
-    Made from the maps at every other pixel: each usable quad of that half-size grid
-    (2 x 2 pixels) gives its centre's position and inverse Jacobian, moved by that linear
-    model to the nearest node of a grid of ``_START_SPACING`` projector pixels. About
-    three quads fall on each node on the paper's rig (1.75 camera pixels per projector
-    pixel); nodes without one (a surface seen obliquely, the edges) take a neighbouring
+    Made from the maps at every ``stride``-th pixel: each usable quad of that grid
+    (``stride`` pixels wide) gives its centre's position and inverse Jacobian, moved by
+    that linear model to the nearest node of a (u, v) grid whose spacing is 1.6 quad
+    widths in projector pixels (from the median Jacobian): about three quads fall on each
+    node; nodes without one (a surface seen obliquely, the edges) take a neighbouring
     node's model, moved the same way (two passes). A quarter of the map's pixels and no
     exactness needed: starts within a few hundredths of a pixel of the solution where
-    the map is smooth. None where no quad is usable.
+    the map is smooth. Maps too small for the half-size grid use every pixel; None where
+    no quad is usable.
     """
+    n = stride
     corners = []
-    for m in (u, v):  # the corners of the half-size grid's quads
-        corners += [m[:-2:2, :-2:2], m[:-2:2, 2::2], m[2::2, :-2:2], m[2::2, 2::2]]
+    for m in (u, v):  # the corners of the coarse grid's quads
+        corners += [m[:-n:n, :-n:n], m[:-n:n, n::n], m[n::n, :-n:n], m[n::n, n::n]]
     ok = np.ones(corners[0].shape, bool)
     with np.errstate(invalid="ignore"):
         for m in (corners[:4], corners[4:]):
             for i, j in ((0, 1), (2, 3), (0, 2), (1, 3)):  # the four edges
-                ok &= np.abs(m[i] - m[j]) < 2.0 * max_step_px  # False where NaN
+                ok &= np.abs(m[i] - m[j]) < n * max_step_px  # False where NaN
     hq, wq = ok.shape
     take = np.flatnonzero(ok)
     if take.size == 0:
-        return None
+        return _start_table(u, v, max_step_px, 1) if n > 1 else None
     ua, ub, uc, ud, va, vb, vc, vd = (m.ravel().take(take) for m in corners)
-    q = np.float32(0.25)  # derivatives per camera pixel: the quad is 2 pixels wide
+    q = np.float32(0.5 / n)  # derivatives per camera pixel: the quad is n pixels wide
     u_x, u_y = q * ((ub - ua) + (ud - uc)), q * ((uc - ua) + (ud - ub))
     v_x, v_y = q * ((vb - va) + (vd - vc)), q * ((vc - va) + (vd - vb))
+    q = np.float32(0.25)
     u_m = q * ((ua + ub) + (uc + ud))
     v_m = q * ((va + vb) + (vc + vd))
     det = u_x * v_y - u_y * v_x
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / det
     x_u, x_v, y_u, y_v = v_y * inv, -u_y * inv, -v_x * inv, u_x * inv
-    # about three quads per node: spacing 3.2 J for quads 2 J projector pixels wide
+    # about three quads per node: spacing 1.6 n J for quads n J projector pixels wide
     scale = float(np.nanmedian(np.sqrt(np.abs(det[:: max(1, det.size // 10_000)]))))
-    sp = max(1.0, _QUADS_PER_NODE_SQRT * 2.0 * scale) if np.isfinite(scale) else 1.0
+    sp = max(1.0, _QUADS_PER_NODE_SQRT * n * scale) if np.isfinite(scale) else 1.0
     node_u, node_v = np.rint(u_m / sp), np.rint(v_m / sp)
     du, dv = node_u * sp - u_m, node_v * sp - v_m
-    x_c = 2.0 * _column_of((hq, wq)).take(take) + 1.0  # the quad's centre, full-size pixels
-    y_c = 2.0 * _row_of((hq, wq)).take(take) + 1.0
+    x_c = n * _column_of((hq, wq)).take(take) + 0.5 * n  # the quad's centre, in pixels
+    y_c = n * _row_of((hq, wq)).take(take) + 0.5 * n
     i0, j0 = float(node_u.min()), float(node_v.min())
     nu, nv = int(node_u.max() - i0) + 1, int(node_v.max() - j0) + 1
     cell = (node_v - j0).astype(np.intp) * nu + (node_u - i0).astype(np.intp)
