@@ -4,9 +4,9 @@ Three matchers, all vectorised over pixels (docs/reconstruction.md):
 
 - :func:`match_two_direction`: both directions coded with sub-pixel values (phase shift).
   For every valid left pixel, the right sub-pixel position where the right maps take the
-  left pixel's (u, v), by inverting the right maps locally: a table from integer (u, v)
-  cells to right pixel quads gives a start, then Newton steps on the bilinear patch of
-  the quad the estimate is in. No rectification.
+  left pixel's (u, v), by inverting the right maps locally: a coarse table of the
+  inverse map gives a start, then Newton steps on the bilinear patch of the quad the
+  estimate is in (one evaluation for most pixels). No rectification.
 - :func:`match_codes`: both directions coded by a pure Gray code (integer codes, OpenCV's
   sequence): the centroid of each code's pixels in one camera matches the centroid of
   the same code in the other.
