@@ -298,10 +298,11 @@ def match_two_direction(
         x[part], y[part] = _start(table, u_l[part], v_l[part])
         args = (max_step_px, max_condition, max_residual_px, max_iterations)
         _invert_chunk(maps, w, h, x[part], y[part], u_l[part], v_l[part], *args)
-        # near a depth edge the nearest node may hold the other surface: the failed
-        # pixels try the other corners of their cell
+        # near a depth edge the nearest node may hold the other surface, and at a limb
+        # its model may point off the surface: the failed pixels try the other corners of
+        # their cell, then the centre of the nearest node's quad
         failed = np.flatnonzero(np.isnan(x[part])) + part.start
-        for corner in range(4):
+        for corner in range(5):
             if failed.size == 0:
                 break
             xf, yf = _start(table, u_l[failed], v_l[failed], corner)
@@ -343,8 +344,8 @@ def _row_of(shape: tuple[int, int]) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class _StartTable:
     """The right position and its derivatives (x, y, dx/du, dx/dv, dy/du, dy/dv) at the
-    nodes ``(u0 + i spacing, v0 + j spacing)``: ``values`` (nv * nu, 6) float32, NaN rows
-    where nothing is known."""
+    nodes ``(u0 + i spacing, v0 + j spacing)``, and the centre (x, y) of the quad whose
+    model that is: ``values`` (nv * nu, 8) float32, NaN rows where nothing is known."""
 
     values: np.ndarray
     u0: float
@@ -358,7 +359,7 @@ _QUADS_PER_NODE_SQRT = 1.6  # the start table's node spacing over its quads' wid
 
 
 def _start_table(
-    u: np.ndarray, v: np.ndarray, max_step_px: float, stride: int = 2
+    u: np.ndarray, v: np.ndarray, max_step_px: float, stride: int = 3
 ) -> _StartTable | None:
     """The inverse of the right maps on a coarse grid of (u, v), for Newton's starts.
 
@@ -367,10 +368,10 @@ def _start_table(
     that linear model to the nearest node of a (u, v) grid whose spacing is 1.6 quad
     widths in projector pixels (from the median Jacobian): about three quads fall on each
     node; nodes without one (a surface seen obliquely, the edges) take a neighbouring
-    node's model, moved the same way (two passes). A quarter of the map's pixels and no
+    node's model, moved the same way (two passes). A ninth of the map's pixels and no
     exactness needed: starts within a few hundredths of a pixel of the solution where
-    the map is smooth. Maps too small for the half-size grid use every pixel; None where
-    no quad is usable.
+    the map is smooth. Maps too small for the coarse grid use every pixel; None where no
+    quad is usable.
     """
     n = stride
     corners = []
@@ -406,11 +407,12 @@ def _start_table(
     i0, j0 = float(node_u.min()), float(node_v.min())
     nu, nv = int(node_u.max() - i0) + 1, int(node_v.max() - j0) + 1
     cell = (node_v - j0).astype(np.intp) * nu + (node_u - i0).astype(np.intp)
-    values = np.full((nv * nu, 6), np.nan, np.float32)
+    values = np.full((nv * nu, 8), np.nan, np.float32)
     values[cell] = np.stack(
-        [x_c + x_u * du + x_v * dv, y_c + y_u * du + y_v * dv, x_u, x_v, y_u, y_v], axis=1
+        [x_c + x_u * du + x_v * dv, y_c + y_u * du + y_v * dv, x_u, x_v, y_u, y_v, x_c, y_c],
+        axis=1,
     )
-    values = _fill_table(values.reshape(nv, nu, 6), sp).reshape(-1, 6)
+    values = _fill_table(values.reshape(nv, nu, 8), sp).reshape(-1, 8)
     return _StartTable(values, i0 * sp, j0 * sp, nu, nv, sp)
 
 
@@ -445,13 +447,14 @@ def _start(table: _StartTable, u_l: np.ndarray, v_l: np.ndarray, corner: int | N
     The node is the nearest one, or with ``corner`` (0-3) that corner of the table's
     cell holding the value (for a second try where the nearest node's model belongs to
     another surface, near a depth edge); NaN then also where that corner is the nearest
-    node (already tried).
+    node (already tried). ``corner=4``: the centre of the nearest node's quad, inside
+    the surface, where the model's extrapolation left it (at a limb).
     """
     fu = (u_l - np.float32(table.u0)) / np.float32(table.spacing)
     fv = (v_l - np.float32(table.v0)) / np.float32(table.spacing)
     iu, iv = np.rint(fu), np.rint(fv)
     tried = None
-    if corner is not None:
+    if corner is not None and corner < 4:
         ju, jv = np.floor(fu) + (corner & 1), np.floor(fv) + (corner >> 1)
         tried = (ju == iu) & (jv == iv)
         iu, iv = ju, jv
@@ -460,8 +463,11 @@ def _start(table: _StartTable, u_l: np.ndarray, v_l: np.ndarray, corner: int | N
     t = table.values.take(node, axis=0).T
     du = (fu - iu) * np.float32(table.spacing)
     dv = (fv - iv) * np.float32(table.spacing)
-    x = t[0] + t[2] * du + t[3] * dv
-    y = t[1] + t[4] * du + t[5] * dv
+    if corner == 4:
+        x, y = t[6].copy(), t[7].copy()
+    else:
+        x = t[0] + t[2] * du + t[3] * dv
+        y = t[1] + t[4] * du + t[5] * dv
     x[~inside if tried is None else ~inside | tried] = np.nan
     return x.astype(np.float64), y.astype(np.float64)
 
