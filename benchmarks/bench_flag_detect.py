@@ -15,7 +15,7 @@ Images (a fixed set, made once and kept with ``--cache DIR``):
 Both detectors run in this process on images already in memory. Ours: ``detect_faces``
 on each image, the least CPU time (``time.process_time``, all threads) and the least wall
 time of ``--repeat`` runs (the machine is shared: the least is the cost without the other
-jobs' interference). The peer: ``findChessboardCornersSB`` for the 5 x 7 inner corners of
+jobs' interference). The peer: ``findChessboardCornersSB`` for the 5 x 6 inner corners of
 one face, with its default flags and with ``EXHAUSTIVE | ACCURACY`` (as the tracking
 benchmark times it), least of ``--sb-repeat`` runs. OpenCV finds one board per call and
 reads no face id: the comparison is of what each costs per image, not of equal work.

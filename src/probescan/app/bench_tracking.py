@@ -10,7 +10,7 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   detector leaves it), window half-size 0.4 of the local square (its shortest side in the
   image; 2 to 7 px), 40 iterations to 0.001 px;
 - ``findChessboardCornersSB`` (``EXHAUSTIVE | ACCURACY``) on a crop of each accepted face
-  whose 5 x 7 inner corners are all visible (the crop spans the corners plus 1.2 local
+  whose inner corners (5 x 6) are all visible (the crop spans the corners plus 1.2 local
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
