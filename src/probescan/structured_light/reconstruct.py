@@ -211,7 +211,11 @@ def reconstruct(
         _full_scale(full_scale, decoded_left),
     )
     cloud = PointCloud(
-        tri.p[keep], matches.intensity[keep], quality, matches.grid_index[keep], matches.grid_shape
+        _rows(tri.p, keep),
+        matches.intensity[keep],
+        quality,
+        matches.grid_index[keep],
+        matches.grid_shape,
     )
     timings["filtering"] = time.perf_counter() - start
 
@@ -322,7 +326,7 @@ def _filter(
     if neighbour_filter == "none" or keep.size == 0:
         return keep, removed
     every = keep.size == len(matches)  # no copies of the arrays then
-    p = tri.p if every else tri.p[keep]
+    p = tri.p if every else _rows(tri.p, keep)
     if neighbour_filter == "grid":
         index = matches.grid_index if every else matches.grid_index[keep]
         isolated, small = grid_outliers(
@@ -344,6 +348,12 @@ def _filter(
     removed["isolated"] = int(np.count_nonzero(isolated))
     removed["small_clusters"] = int(np.count_nonzero(small))
     return keep[~(isolated | small)], removed
+
+
+def _rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``a[index]`` for a 2-D array and an index array: ``take`` along the rows, four times
+    faster than fancy indexing for (N, 3) float64 (numpy 2.4)."""
+    return np.take(a, index, axis=0)
 
 
 def _warnings(
