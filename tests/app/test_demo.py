@@ -83,12 +83,10 @@ def test_the_quick_case_study_figures(quick_demo):
 
 
 def test_a_rerun_with_fewer_views_does_not_pick_up_old_renders(tmp_path):
-    small = DemoConfig(n_calibration_views=4, n_holdout_views=1, binning=4.0, case_study=None)
-    run_demo(tmp_path, small)
-    result = run_demo(
-        tmp_path,
-        DemoConfig(n_calibration_views=3, n_holdout_views=1, binning=4.0, case_study=None),
-    )
+    # what is checked is the folder, not the accuracy: the cheapest renders do
+    cheap = {"binning": 4.0, "case_study": None, "board_refine_samples_per_side": 1}
+    run_demo(tmp_path, DemoConfig(n_calibration_views=4, n_holdout_views=1, **cheap))
+    result = run_demo(tmp_path, DemoConfig(n_calibration_views=3, n_holdout_views=1, **cheap))
     assert result.metrics["n_calibration_views"] == 3
     assert len(list((tmp_path / "calibration").glob("left_*.png"))) == 3
 
