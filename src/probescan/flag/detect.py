@@ -59,7 +59,10 @@ _RATIO_SLACK = 3.5
 _MIN_SIN_ANGLE = np.sin(np.deg2rad(25.0))
 _MODULE_SLACK = 2.5
 _MIN_SADDLE_CONTRAST = 1.5
-_MAX_TRIPLETS = 200
+# Triplets kept for the screen, most plausible first. The screen is vectorised and cheap;
+# 200 (session 2) cut real faces in cluttered rooms once the ratio slack was 3.5 (300-450
+# triplets pass the geometric checks there).
+_MAX_TRIPLETS = 2000
 
 
 @dataclass(frozen=True)
