@@ -223,11 +223,11 @@ def test_stereo_pair_in_threads_gives_the_single_image_results():
     right = scene([(1, face_homography((340, 250), rot_deg=-15, tilt_deg=40)),
                    (3, face_homography((150, 200), rot_deg=80, tilt_deg=10, px_per_mm=3.5))],
                   size=(640, 480), seed=2)  # fmt: skip
-    threaded = detect_stereo(left.image, right.image, FLAG)
+    threaded = detect_stereo(left.image, right.image, FLAG, threads=True)
     for dets, sc in zip(threaded, (left, right), strict=True):
         alone = detect_faces(sc.image, FLAG)
         assert [d.face_id for d in dets] == [d.face_id for d in alone] == sorted(sc.truth)
         for a, b in zip(dets, alone, strict=True):
             np.testing.assert_array_equal(a.q_px, b.q_px)
             np.testing.assert_array_equal(a.grid_ij, b.grid_ij)
-    assert detect_stereo(left.image, right.image, FLAG, threads=False)[1][1].face_id == 3
+    assert detect_stereo(left.image, right.image, FLAG)[1][1].face_id == 3

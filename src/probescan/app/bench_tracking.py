@@ -14,8 +14,8 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
-``ms_per_stereo_pair`` times our detection of both images (in two threads,
-:func:`~probescan.flag.detect.detect_stereo`, as a live loop runs it) and the tracking
+``ms_per_stereo_pair`` times our detection of both images
+(:func:`~probescan.flag.detect.detect_stereo`, one after the other) and the tracking
 (wall clock), not the rendering; ``cpu_ms_per_stereo_pair`` is the CPU time of the
 same (all threads), which a machine shared with other jobs inflates less. False
 positives are counted on as many further frames of the rooms with no probe in them.

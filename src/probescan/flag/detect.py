@@ -153,15 +153,17 @@ def detect_stereo(
     right: np.ndarray,
     flag: FlagModel,
     *,
-    threads: bool = True,
+    threads: bool = False,
     limits: QualityLimits | None = None,
 ) -> tuple[list[FaceDetection], list[FaceDetection]]:
-    """:func:`detect_faces` on both images of a stereo pair, the two in parallel threads.
+    """:func:`detect_faces` on both images of a stereo pair, optionally in two threads.
 
-    The detector's heavy steps (OpenCV's filters and corner search, numpy's whole-image
-    array work) release the GIL, so on two cores the pair takes less wall time than
-    the two images one after the other (the CPU time is the same); the results are
-    identical either way.
+    Measured on this 2-core machine (benchmarks/bench_flag_detect.py, 4 pairs of
+    1600 x 1200 renders): at a load of 2 the two threads take as long as one image after
+    the other (49 vs 48 ms wall, same CPU): the detector holds the GIL nearly all the
+    time (its OpenCV and whole-image numpy steps are a small share), so the default is
+    one after the other. Under a heavy load (17) the threads took 14 % less wall time.
+    The results are identical either way.
 
     Parameters
     ----------
@@ -169,7 +171,7 @@ def detect_stereo(
         The two images (as :func:`detect_faces` takes them).
     flag : FlagModel
     threads : bool
-        False: one image after the other in this thread.
+        True: the right image in a second thread.
     limits : QualityLimits, optional
 
     Returns
