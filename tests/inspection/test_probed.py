@@ -182,3 +182,52 @@ def test_measurements_are_inspected_with_their_ids_and_faces():
         inspect_measurements([ball])
     with pytest.raises(InputError, match="no accepted measurement"):
         inspect_measurements([ms[1]])
+
+
+def _gap_case(sphere_cloud, rng, gap_radius_mm=5.0, from_centre_mm=3.8):
+    """A hole in the sphere's scan and a point on the sphere inside it, near its rim."""
+    d = rng.normal(size=3)
+    d[2] = -abs(d[2]) - 1.5
+    d /= np.linalg.norm(d)
+    on_sphere = (
+        CENTRE
+        + R * (sphere_cloud - CENTRE) / np.linalg.norm(sphere_cloud - CENTRE, axis=1)[:, None]
+    )
+    keep = np.linalg.norm(on_sphere - (CENTRE + R * d), axis=1) > gap_radius_mm
+    t = np.cross(d, rng.normal(size=3))
+    t /= np.linalg.norm(t)
+    q = np.cos(from_centre_mm / R) * d + np.sin(from_centre_mm / R) * t
+    return sphere_cloud[keep], CENTRE + R * q
+
+
+def test_a_point_at_a_scan_gap_is_measured_from_neighbours_around_it(sphere_cloud):
+    """The 3 mm neighbours of a point 1.2 mm inside a 5 mm hole lie on one side: the quadric
+    extrapolated by them is off by up to 0.06 mm; widening until they surround the point
+    brings it back to the surrounded case's accuracy."""
+    rng = np.random.default_rng(5)
+    errors, radii = [], []
+    for _ in range(12):
+        cloud, p = _gap_case(sphere_cloud, rng)
+        dev = deviations_from_cloud(p, cloud, model="quadric")
+        assert dev.status == ("ok",)
+        errors.append(dev.distance_mm[0])
+        radii.append(dev.fit_radius_mm[0])
+    assert np.sqrt(np.mean(np.square(errors))) < 0.005
+    assert set(radii) <= {6.0, 9.0} and 6.0 in radii
+
+
+def test_a_point_beyond_the_scans_edge_is_marked_extrapolated(sphere_cloud):
+    # the scan is the front half (z < 700); a point on the sphere's silhouette just
+    # beyond it has all its neighbours on one side, however wide the neighbourhood
+    p = CENTRE + R * np.array([np.cos(0.02), 0.0, np.sin(0.02)])
+    dev = deviations_from_cloud(p, sphere_cloud, model="quadric")
+    assert dev.status == ("one-sided scan: extrapolated",)
+    assert np.isfinite(dev.distance_mm[0]) and dev.fit_radius_mm[0] == 6.0
+    inside = deviations_from_cloud(CENTRE - [0, 0, R], sphere_cloud, model="quadric")
+    assert inside.status == ("ok",) and inside.fit_radius_mm[0] == 3.0
+
+
+def test_a_plane_fit_is_not_widened_but_marked_at_a_gap(sphere_cloud):
+    cloud, p = _gap_case(sphere_cloud, np.random.default_rng(6))
+    dev = deviations_from_cloud(p, cloud, model="plane")
+    assert dev.status == ("one-sided scan: extrapolated",) and dev.fit_radius_mm[0] == 3.0

@@ -5,7 +5,17 @@ points within a radius are fitted by a plane or a quadric surface; the signed di
 measured along the fitted normal, oriented towards the scanner (positive: the probed point
 lies on the scanner's side of the scanned surface, outside the material). Where the scan
 has too few points near a probed point (a hidden surface) the distance is NaN and the
-status says why.
+status says why. A point at the edge of a gap in the scan (its neighbours all on one side:
+an angular gap of more than 180 degrees around it in the tangent plane) would be measured
+by extrapolating the fit, which a quadric does badly (0.025 mm RMS on a 50 mm sphere with
+0.01 mm noise, against 0.002 mm when surrounded); for the quadric the radius is widened
+(``WIDENING_FACTORS``) until the neighbours surround the point, and where they never do
+the distance is measured from the first widened neighbourhood (twice the support, half the
+relative extrapolation: on the demo's seed-0 quick scan the nine seen points at the scan's
+edge were off the true surface's distance by 0.033 mm RMS, 0.093 at worst, with the 3 mm
+quadric, by 0.006 and 0.009 with the 6 mm one) and its status says it was extrapolated.
+A plane is not widened (its curvature bias grows with the radius squared); its status
+says the same.
 
 Against a mesh (:func:`deviations_from_mesh`): the exact closest point on the triangles,
 signed by the triangle's normal (positive outside for a consistently wound mesh). When the
@@ -32,6 +42,8 @@ from probescan.probe.measure import TipMeasurement
 SURFACE_MODELS = ("plane", "quadric")
 RADIUS_MM = 3.0
 MIN_NEIGHBOURS = 15
+WIDENING_FACTORS = (2.0, 3.0)
+"""The neighbourhoods (times ``radius_mm``) tried in turn to surround a point at a gap."""
 _MIN_QUADRIC = 10
 _CANDIDATES = 16
 
@@ -67,11 +79,17 @@ class CloudDeviation:
     normal_world : ndarray of shape (N, 3)
         The fitted surface's unit normal at the point, towards the scanner; NaN where none.
     n_neighbours : ndarray of shape (N,), int
-        Scan points within the radius.
+        Scan points within the radius the fit used.
     fit_rms_mm : ndarray of shape (N,), float64, mm
         RMS residual of the local fit; NaN where none.
+    fit_radius_mm : ndarray of shape (N,), float64, mm
+        The neighbourhood's radius: ``radius_mm``, or wider where the scan has a gap next to
+        the point (module doc); NaN where no surface was fitted.
     status : tuple of str
-        ``"ok"``, or why there is no distance (``"no scan: 3 points within 3 mm"``).
+        ``"ok"``, or why there is no distance (``"no scan: 3 points within 3 mm"``), or
+        ``"one-sided scan: extrapolated"`` where no neighbourhood up to
+        ``max(WIDENING_FACTORS) * radius_mm`` surrounds the point (distance measured from the
+        first widened one, less sure).
     model : str
         ``"plane"`` or ``"quadric"``.
     radius_mm : float
@@ -81,9 +99,31 @@ class CloudDeviation:
     normal_world: np.ndarray
     n_neighbours: np.ndarray
     fit_rms_mm: np.ndarray
+    fit_radius_mm: np.ndarray
     status: tuple[str, ...]
     model: str
     radius_mm: float
+
+
+def _largest_angular_gap(nb: np.ndarray, p: np.ndarray) -> float:
+    """Largest empty angle around p among its neighbours, in their tangent plane, rad.
+
+    Parameters
+    ----------
+    nb : ndarray of shape (K, 3), mm
+        The neighbours (K >= 3).
+    p : ndarray of shape (3,), mm
+
+    Returns
+    -------
+    float
+        In [0, 2 pi]: below pi the neighbours surround p, above it they lie on one side.
+    """
+    c = nb.mean(axis=0)
+    _, _, vt = np.linalg.svd(nb - c, full_matrices=False)
+    rel = nb - p
+    angles = np.sort(np.arctan2(rel @ vt[1], rel @ vt[0]))
+    return float(np.max(np.diff(np.append(angles, angles[0] + 2 * np.pi))))
 
 
 def _local_fit(
@@ -157,20 +197,34 @@ def deviations_from_cloud(
     normal = np.full((n, 3), np.nan)
     count = np.zeros(n, dtype=np.int64)
     rms = np.full(n, np.nan)
+    fit_radius = np.full(n, np.nan)
     status = []
     for i, idx in enumerate(tree.query_ball_point(p, radius_mm)):
         count[i] = len(idx)
         if len(idx) < min_neighbours:
             status.append(f"no scan: {len(idx)} points within {radius_mm:g} mm")
             continue
+        radius, state = radius_mm, "ok"
+        if _largest_angular_gap(cloud[idx], p[i]) > np.pi:
+            state = "one-sided scan: extrapolated"
+        if state != "ok" and model == "quadric":
+            widened = [
+                (tree.query_ball_point(p[i], f * radius_mm), f * radius_mm)
+                for f in WIDENING_FACTORS
+            ]
+            around = [w for w in widened if _largest_angular_gap(cloud[w[0]], p[i]) <= np.pi]
+            # never surrounded: the first widening still halves the relative extrapolation
+            (idx, radius), state = (around[0], "ok") if around else (widened[0], state)
+        count[i] = len(idx)
         d, nrm, r = _local_fit(cloud[idx], p[i], towards, model)
-        dist[i], normal[i], rms[i] = d, nrm, r
-        status.append("ok")
+        dist[i], normal[i], rms[i], fit_radius[i] = d, nrm, r, radius
+        status.append(state)
     return CloudDeviation(
         distance_mm=_frozen(dist),
         normal_world=_frozen(normal),
         n_neighbours=_frozen(count),
         fit_rms_mm=_frozen(rms),
+        fit_radius_mm=_frozen(fit_radius),
         status=tuple(status),
         model=model,
         radius_mm=float(radius_mm),
