@@ -10,7 +10,13 @@ from rich.table import Table
 from probescan.app.case_study import PAPER
 from probescan.app.case_study import TARGETS as CASE_TARGETS
 from probescan.app.demo import QUICK, TARGETS, DemoConfig, DemoResult, run_demo
-from probescan.cli.common import add_debug_option, print_json, progress_on_stderr, stdout_console
+from probescan.cli.common import (
+    add_debug_option,
+    add_world_options,
+    print_json,
+    progress_on_stderr,
+    stdout_console,
+)
 
 DEFAULT_OUT = "probescan-demo"
 
@@ -31,14 +37,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("-o", "--output", default=DEFAULT_OUT, metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="seeds the poses and the noise")
-    p.add_argument(
-        "--noise-scale",
-        type=float,
-        default=1.0,
-        metavar="K",
-        help="scale every noise source (1 realistic, 0 noiseless)",
-    )
+    add_world_options(p, seed_help="seeds the poses and the noise")
     p.add_argument(
         "--views", type=int, default=None, metavar="N", help="calibration views (default 18)"
     )
