@@ -316,8 +316,8 @@ def match_two_direction(
     accept = np.isfinite(x)
     idx = idx[accept]
     q_left = np.empty((idx.size, 2))
-    q_left[:, 0] = _column_of(left.u.shape).take(idx)
-    q_left[:, 1] = _row_of(left.u.shape).take(idx)
+    cols, rows = _pixel_coordinates(left.u.shape)
+    q_left[:, 0], q_left[:, 1] = cols.take(idx), rows.take(idx)
     q_right = np.empty((idx.size, 2))
     q_right[:, 0], q_right[:, 1] = x[accept], y[accept]
     return _matches(
@@ -326,21 +326,20 @@ def match_two_direction(
 
 
 @functools.lru_cache(maxsize=4)
-def _column_of(shape: tuple[int, int]) -> np.ndarray:
-    """Column (float64) of every flat pixel index of an image of ``shape``."""
-    h, w = shape
-    out = np.tile(np.arange(w, dtype=np.float64), h)
-    out.setflags(write=False)
-    return out
+def _pixel_coordinates(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row (float64) of every flat pixel index of an image of ``shape``.
 
-
-@functools.lru_cache(maxsize=4)
-def _row_of(shape: tuple[int, int]) -> np.ndarray:
-    """Row (float64) of every flat pixel index of an image of ``shape``."""
+    Returns
+    -------
+    (ndarray, ndarray)
+        Both of shape (H * W,), read-only (cached).
+    """
     h, w = shape
-    out = np.repeat(np.arange(h, dtype=np.float64), w)
-    out.setflags(write=False)
-    return out
+    cols = np.tile(np.arange(w, dtype=np.float64), h)
+    rows = np.repeat(np.arange(h, dtype=np.float64), w)
+    cols.setflags(write=False)
+    rows.setflags(write=False)
+    return cols, rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -404,8 +403,9 @@ def _start_table(
     sp = max(1.0, _QUADS_PER_NODE_SQRT * n * scale) if np.isfinite(scale) else 1.0
     node_u, node_v = np.rint(u_m / sp), np.rint(v_m / sp)
     du, dv = node_u * sp - u_m, node_v * sp - v_m
-    x_c = n * _column_of((hq, wq)).take(take) + 0.5 * n  # the quad's centre, in pixels
-    y_c = n * _row_of((hq, wq)).take(take) + 0.5 * n
+    cols, rows = _pixel_coordinates((hq, wq))
+    x_c = n * cols.take(take) + 0.5 * n  # the quad's centre, in pixels
+    y_c = n * rows.take(take) + 0.5 * n
     i0, j0 = float(node_u.min()), float(node_v.min())
     nu, nv = int(node_u.max() - i0) + 1, int(node_v.max() - j0) + 1
     cell = (node_v - j0).astype(np.intp) * nu + (node_u - i0).astype(np.intp)
