@@ -231,3 +231,22 @@ def test_stereo_pair_in_threads_gives_the_single_image_results():
             np.testing.assert_array_equal(a.q_px, b.q_px)
             np.testing.assert_array_equal(a.grid_ij, b.grid_ij)
     assert detect_stereo(left.image, right.image, FLAG)[1][1].face_id == 3
+
+
+def test_share_of_corners_found():
+    """A face with its lower corners under a finger: accepted with half of its corners
+    (QualityLimits.min_corner_fraction 0.5), rejected with a stricter share, and each
+    corner at its true index either way."""
+    H = face_homography((500, 400), rot_deg=-10, tilt_deg=25)
+    sc = scene([(3, H)], size=(1000, 800), seed=9)
+    image = sc.image.copy()
+    # Rows j = 3-5 (y 24.4-32.0 mm) hidden, rows 0-2 seen: 15 of 30 corners; the bar
+    # (x < 4.4 mm) and the three markers stay visible.
+    hidden = apply_h(H, np.array([[7.0, 22.5], [40.0, 22.5], [40.0, 35.9], [7.0, 35.9]]))
+    cv2.fillConvexPoly(image, np.round(hidden * 16).astype(np.int32), 0.62, shift=4)
+    dets = detect_faces(image, FLAG)
+    _check_no_wrong_answer(dets, sc.truth)
+    assert [d.face_id for d in dets] == [3]
+    assert len(dets[0].q_px) == 15 and dets[0].accepted, dets[0].reason
+    strict = detect_faces(image, FLAG, limits=QualityLimits(min_corner_fraction=0.6))
+    assert not strict[0].accepted and "15 of 30 corners found" in strict[0].reason

@@ -78,13 +78,18 @@ class QualityLimits:
     spacing_rel : float
         Worst relative error of a rectified grid step (equidistance).
     min_corner_fraction : float
-        Share of the face's corners that must be found.
+        Share of the face's corners that must be found. 0.5 (0.6 before session 4):
+        on the virtual rig's tracking campaign the faces rejected by 0.6 were partly
+        under the thumb with all their found corners right; 0.5 made 4 of its 10
+        unusable acquisitions (seed 0, 400 poses) usable and, on a fresh campaign
+        (seed 7, 40 poses), 40 of 40 instead of 39, with no wrong id or index and the
+        same corner RMS.
     """
 
     homography_rms_px: float = 0.25
     line_rms_px: float = 0.3
     spacing_rel: float = 0.03
-    min_corner_fraction: float = 0.6
+    min_corner_fraction: float = 0.5
 
 
 def detect_faces(
