@@ -233,6 +233,85 @@ def test_stereo_pair_in_threads_gives_the_single_image_results():
     assert detect_stereo(left.image, right.image, FLAG)[1][1].face_id == 3
 
 
+def _thumb_over_y(image, H, *, level=0.62):
+    """A skin-coloured blob (shaded like a fingertip) over the face's Y marker, clear of
+    the bar and the chessboard's corners."""
+    out = image.copy()
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    y_mm = LAYOUT.finder_centres_mm()[2]
+    blob = apply_h(H, y_mm + [0.5, 1.6] + np.stack([5.2 * np.cos(t), 4.4 * np.sin(t)], 1))
+    mask = np.zeros(image.shape, np.float32)
+    cv2.fillConvexPoly(mask, np.round(blob * 16).astype(np.int32), 1.0, shift=4)
+    mask = cv2.GaussianBlur(mask, (0, 0), 0.8)
+    yy = np.mgrid[0 : image.shape[0], 0 : image.shape[1]][0].astype(np.float32)
+    skin = level + 0.06 * np.sin(yy / 9.0)
+    return (1 - mask) * out + mask * skin
+
+
+@pytest.mark.parametrize(
+    "face_id,rot_deg,tilt_deg,axis_deg,px_per_mm",
+    [(6, 10, 20, 0, 4.5), (2, 130, 45, 60, 5.0), (4, -70, 35, 90, 4.0)],
+)
+def test_a_face_with_its_y_marker_hidden_is_found_from_o_and_x(
+    face_id, rot_deg, tilt_deg, axis_deg, px_per_mm
+):
+    """The thumb over the Y marker: the face is found from O and X alone, with its id,
+    every corner at its index and the hidden marker where the grid puts it."""
+    H = face_homography(
+        (600, 450), px_per_mm=px_per_mm, rot_deg=rot_deg, tilt_deg=tilt_deg,
+        tilt_axis_deg=axis_deg,
+    )  # fmt: skip
+    sc = scene([(face_id, H)], size=(1200, 900), seed=20 + face_id, n_clutter=6)
+    image = _thumb_over_y(sc.image, H)
+    dets = detect_faces(image, FLAG)
+    _check_no_wrong_answer(dets, sc.truth)
+    assert [d.face_id for d in dets] == [face_id]
+    det = dets[0]
+    assert det.accepted and len(det.q_px) == N, det.reason
+    assert _rms_vs_truth(det, sc.truth) <= 0.05
+    np.testing.assert_allclose(det.finder_px, sc.finders[face_id], atol=1.5)
+
+
+def test_y_marker_hidden_and_a_misread_bar_gives_no_face():
+    """O and X alone never name a face whose bar is no code word."""
+    H = face_homography((600, 450), rot_deg=15, tilt_deg=30)
+    for face_id in (1, 5):
+        sc = scene([(face_id, H)], size=(1200, 900), seed=face_id)
+        image = _thumb_over_y(sc.image, H)
+        assert [d.face_id for d in detect_faces(image, FLAG)] == [face_id]
+        cell = LAYOUT.bar_cells_mm()[2]
+        corners = apply_h(H, cell[[0, 1, 2, 1, 2, 3, 0, 3]].reshape(4, 2))
+        value = float(np.percentile(image, 99 if face_code(face_id)[2] else 1))
+        cv2.fillConvexPoly(image, np.round(corners * 16).astype(np.int32), value, shift=4)
+        assert detect_faces(image, FLAG) == [], face_id
+
+
+def test_o_and_x_without_enough_of_their_face_give_nothing():
+    """O and X seen but the rest doubtful: a face seen mirrored, a face whose lower
+    chessboard is hidden too (15 of 30 corners: below the share asked of a face from two
+    markers, though enough with all three) and a print of O, X and the chessboard
+    without its bar give no face."""
+    H = face_homography((600, 450), rot_deg=10, tilt_deg=20)
+    mirror = np.array([[-1.0, 0, 1200 - 1], [0, 1, 0], [0, 0, 1]])
+    sc = scene([(4, mirror @ H)], size=(1200, 900), seed=31, n_clutter=6)
+    assert detect_faces(_thumb_over_y(sc.image, mirror @ H), FLAG) == []
+    sc = scene([(4, H)], size=(1200, 900), seed=32, n_clutter=6)
+    image = _thumb_over_y(sc.image, H)
+    lower = apply_h(H, np.array([[5.0, 22.5], [31.0, 22.5], [31.0, 46.0], [5.0, 46.0]]))
+    half_hidden = image.copy()
+    cv2.fillConvexPoly(half_hidden, np.round(lower * 16).astype(np.int32), 0.62, shift=4)
+    assert detect_faces(half_hidden, FLAG) == []
+    lenient = detect_faces(half_hidden, FLAG, limits=QualityLimits(min_corner_fraction_pair=0.3))
+    assert [(d.face_id, len(d.q_px)) for d in lenient] == [(4, 15)]
+    bar = LAYOUT.bar_cells_mm()
+    x0, y0, x1, y1 = bar[:, 0].min(), bar[:, 1].min(), bar[:, 2].max(), bar[:, 3].max()
+    strip = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    no_bar = image.copy()
+    white = float(np.percentile(image, 99))
+    cv2.fillConvexPoly(no_bar, np.round(apply_h(H, strip) * 16).astype(np.int32), white, shift=4)
+    assert detect_faces(no_bar, FLAG) == []
+
+
 def test_share_of_corners_found():
     """A face with its lower corners under a finger: accepted with half of its corners
     (QualityLimits.min_corner_fraction 0.5), rejected with a stricter share, and each
