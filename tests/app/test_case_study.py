@@ -133,9 +133,14 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
     pose = cs.place_probe(rig, flag, part, p[0], n[0], rng)
     target = cs.ProbingTarget(0, p[0], n[0], True, pose)
     room = sf.flag_room(rig, flag, 0, clutter=False, decoys=False, realism=sf.QUICK)
-    # a calibration of a face this pose does not show
-    seen = {flag.faces[k].face_id for k in cs._well_seen_faces(rig, flag, pose.T_world_flag)}
-    other = next(f.face_id for f in flag.faces if f.face_id not in seen)
+    # a calibration of a face this pose turns away from both cameras
+    T = pose.T_world_flag
+
+    def turned_away(face) -> bool:
+        c = T.apply(face.p_flag.mean(axis=0))
+        return all(T.rotate(face.normal_flag) @ (cam.T_world_cam.t - c) < 0 for cam in rig.cameras)
+
+    other = next(f.face_id for f in flag.faces if turned_away(f))
     face = FaceTipCalibration(
         other, "three_planes", P_TIP_FLAG.copy(), np.eye(3) * 1e-4, P_TIP_FLAG.copy(),
         np.eye(3) * 1e-4, 0.01, (), 60.0, 100,

@@ -77,7 +77,8 @@ def test_noise_variance_follows_poisson_gaussian(noise_scale):
     sensor = SensorConfig(bit_depth=12, full_well_e=10000.0, read_noise_e=12.0)
     rng = np.random.default_rng(1)
     g = sensor.gain
-    for level_e in (150.0, 1000.0, 4000.0, 8000.0):
+    # 30 e- is drawn from the Poisson law itself, the others from its normal approximation
+    for level_e in (30.0, 150.0, 1000.0, 4000.0, 8000.0):
         img = sensor_readout(
             sensor, np.full((300, 300), level_e), rng=rng, noise_scale=noise_scale
         ).astype(np.float64)

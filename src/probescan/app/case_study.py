@@ -137,9 +137,20 @@ class CaseStudyConfig:
     workers: int = max(1, min(2, os.cpu_count() or 1))
 
 
-QUICK_CASE = CaseStudyConfig(scan_binning=2.0, realism=sim_flag.QUICK, clutter=False)
-"""The quick pass: the blade scanned at 800x600, cheaper sub-pixel sampling and no tremor
-blur in the flag views, a room without clutter; every point and face kept."""
+QUICK_CASE = CaseStudyConfig(
+    scan_binning=2.0,
+    realism=sim_flag.QUICK,
+    clutter=False,
+    static_realism=dataclasses.replace(
+        STATIC,
+        samples_per_side=sim_flag.QUICK.samples_per_side,
+        refine_samples_per_side=sim_flag.QUICK.refine_samples_per_side,
+    ),
+    plate_binning=2.0,
+)
+"""The quick pass: the blade and the tip calibration's plates scanned at 800x600, cheaper
+sub-pixel sampling in every flag view and no tremor blur, a room without clutter; every
+point and face kept."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -740,6 +740,21 @@ def _shade(
 
 
 # --------------------------------------------------------------------------- sensor
+_GAUSSIAN_SHOT_E = 100.0
+"""Expected counts from which shot noise is drawn from the normal approximation of
+its Poisson law (see :func:`sensor_readout`)."""
+
+
+def _shot_noise(lam: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Counts of expected value ``lam`` (float32, any shape): Poisson below
+    :data:`_GAUSSIAN_SHOT_E`, ``lam + sqrt(lam) z`` above."""
+    out = lam + np.sqrt(lam) * rng.standard_normal(lam.shape, dtype=np.float32)
+    low = np.flatnonzero(lam.ravel() < _GAUSSIAN_SHOT_E)
+    if len(low):
+        out.ravel()[low] = rng.poisson(lam.ravel()[low])
+    return out
+
+
 def sensor_readout(
     sensor: SensorConfig,
     signal_e: np.ndarray,
@@ -749,10 +764,13 @@ def sensor_readout(
 ) -> np.ndarray:
     """Turn expected electrons into the camera's digital image.
 
-    Shot noise is Poisson (exactly at ``noise_scale`` = 1; otherwise
-    ``Poisson(s / k^2) * k^2``, variance ``k^2 s``), then the full-well clip, then
-    Gaussian read noise of ``k * read_noise_e``, the black-level offset, the gain, rounding
-    to integer DN and clipping to the ADC range.
+    Shot noise is Poisson (``Poisson(s / k^2) * k^2``, variance ``k^2 s``; exactly
+    Poisson at ``noise_scale`` = 1), drawn as such below :data:`_GAUSSIAN_SHOT_E`
+    expected counts and as its normal approximation (the same mean and variance; skewness
+    ``1 / sqrt(s / k^2)`` <= 0.1, far below one DN of an 8-bit sensor) above, where it is
+    three to four times cheaper to draw; then the full-well clip, then Gaussian read noise
+    of ``k * read_noise_e``, the black-level offset, the gain, rounding to integer DN and
+    clipping to the ADC range.
 
     Parameters
     ----------
@@ -769,14 +787,15 @@ def sensor_readout(
     """
     if noise_scale < 0:
         raise ValueError(f"noise_scale must be >= 0, got {noise_scale}")
-    e = np.maximum(np.asarray(signal_e, dtype=np.float64), 0.0)
+    e = np.maximum(np.asarray(signal_e, dtype=np.float32), np.float32(0.0))
     k2 = noise_scale * noise_scale
     if noise_scale > 0:
-        e = rng.poisson(e / k2) * k2
-    e = np.minimum(e, sensor.full_well_e)
+        e = _shot_noise(e / np.float32(k2), rng) * np.float32(k2)
+    e = np.minimum(e, np.float32(sensor.full_well_e))
     if noise_scale > 0 and sensor.read_noise_e > 0:
-        e = e + rng.normal(0.0, noise_scale * sensor.read_noise_e, e.shape)
-    dn = np.rint((e + sensor.black_level_e) * sensor.gain)
+        z = rng.standard_normal(e.shape, dtype=np.float32)
+        e += z * np.float32(noise_scale * sensor.read_noise_e)
+    dn = np.rint((e.astype(np.float64) + sensor.black_level_e) * sensor.gain)
     dn = np.clip(dn, 0, sensor.max_dn)
     return dn.astype(np.uint8 if sensor.bit_depth == 8 else np.uint16)
 
