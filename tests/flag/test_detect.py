@@ -204,18 +204,18 @@ def test_random_poses_never_give_a_wrong_answer():
 def test_a_corner_off_its_grid_is_dropped_not_reported():
     """A saddle made by an occluding edge beside a hidden corner lands ~2 px off: the
     homography of the others catches it; a grid bad all over is left to the quality check."""
-    from probescan.flag.detect import _drop_outliers
+    from probescan.flag.grid import drop_outliers
 
     p = LAYOUT.corners_mm()
     H = face_homography((400, 300), rot_deg=20, tilt_deg=40)
     q = apply_h(H, p) + np.random.default_rng(0).normal(0, 0.03, p.shape)
-    assert _drop_outliers(p, q, LAYOUT.square_mm).all()
+    assert drop_outliers(p, q, LAYOUT.square_mm).all()
     bad = q.copy()
     bad[12] += [1.5, -0.8]
-    keep = _drop_outliers(p, bad, LAYOUT.square_mm)
+    keep = drop_outliers(p, bad, LAYOUT.square_mm)
     assert not keep[12] and keep.sum() == N - 1
     wavy = q + np.stack([np.sin(q[:, 1] / 7.0), np.cos(q[:, 0] / 5.0)], 1)
-    assert _drop_outliers(p, wavy, LAYOUT.square_mm).sum() >= N - N // 5
+    assert drop_outliers(p, wavy, LAYOUT.square_mm).sum() >= N - N // 5
 
 
 def test_stereo_pair_in_threads_gives_the_single_image_results():
