@@ -58,6 +58,8 @@ from probescan.probe.tip_calibration import (
 from probescan.sim import flag as sim_flag
 from probescan.sim.case_study import (
     CalibrationSetup,
+    CaseStudyPart,
+    ProbingTarget,
     calibration_probe,
     calibration_setups,
     case_study_part,
@@ -67,7 +69,7 @@ from probescan.sim.case_study import (
     probing_plan,
     windowed_rig,
 )
-from probescan.sim.flag import FlagRealism, ProbePose, render_probe_images
+from probescan.sim.flag import FlagRealism, FlagRoom, ProbePose, render_probe_images
 from probescan.sim.probe_geometry import P_TIP_FLAG, Grip
 from probescan.sim.rig import SimRig, paper_rig
 from probescan.sim.scan import render_scan
@@ -393,6 +395,25 @@ def _part_mesh(part) -> trimesh.Trimesh:
     return trimesh.util.concatenate(meshes)
 
 
+def _plan_and_room(
+    sim_rig: SimRig, flag: FlagModel, part: CaseStudyPart, config: CaseStudyConfig
+) -> tuple[list[ProbingTarget], FlagRoom]:
+    """The probing plan (:func:`~probescan.sim.case_study.probing_plan`) and the room
+    the acquisitions are rendered in."""
+    plan = probing_plan(
+        sim_rig, flag, part, n_visible=config.n_visible, n_hidden=config.n_hidden, seed=config.seed
+    )
+    room = case_study_room(
+        sim_rig,
+        flag,
+        part.scene_objects,
+        config.seed + 29,
+        realism=config.realism,
+        clutter=config.clutter,
+    )
+    return plan, room
+
+
 def run_case_study(
     out_dir: str | os.PathLike,
     rig: StereoRig,
@@ -435,6 +456,11 @@ def run_case_study(
     part = case_study_part(sim_rig)
     timings: dict[str, float] = {}
     metrics: dict[str, Any] = {}
+    # The probing plan and its room depend on the true scene alone: made in the
+    # background while the scan and the tip calibration render (the same plan either way).
+    planner = ThreadPoolExecutor(max_workers=1)
+    planned = planner.submit(_plan_and_room, sim_rig, flag, part, config)
+    planner.shutdown(wait=False)
 
     # 1. the blade scan
     t0 = time.perf_counter()
@@ -484,19 +510,9 @@ def run_case_study(
     # 3. probing
     t0 = time.perf_counter()
     _tick(progress, "planning the probing", 0, 1)
-    plan = probing_plan(
-        sim_rig, flag, part, n_visible=config.n_visible, n_hidden=config.n_hidden, seed=config.seed
-    )
+    plan, room = planned.result()
     _tick(progress, "planning the probing", 1, 1)
-    room = case_study_room(
-        sim_rig,
-        flag,
-        part.scene_objects,
-        config.seed + 29,
-        realism=config.realism,
-        clutter=config.clutter,
-    )
-    timings["plan_and_room"] = time.perf_counter() - t0
+    timings["plan_and_room"] = time.perf_counter() - t0  # the wait for it, if any
     t0 = time.perf_counter()
     done = [0]
 
