@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from probescan.sim.boards import PAPER_BOARD, board_object, board_poses_handheld
+from probescan.sim.rays import camera_ray_maps
 from probescan.sim.realism import (
     REAL_640X512_BOARD,
     REAL_640X512_INK,
@@ -23,7 +24,7 @@ from probescan.sim.realism import (
     flat_stats,
     real_640x512_rig,
 )
-from probescan.sim.render import camera_ray_maps, render_stereo
+from probescan.sim.render import render_stereo
 from probescan.sim.rig import paper_rig
 
 ROOT = Path(__file__).resolve().parents[2]

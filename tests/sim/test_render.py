@@ -11,6 +11,7 @@ import trimesh
 
 from probescan.camera.model import Camera
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.rays import sample_rays
 from probescan.sim.realism import edge_stats
 from probescan.sim.render import (
     Lighting,
@@ -18,7 +19,6 @@ from probescan.sim.render import (
     SceneObject,
     render_stereo,
     render_view,
-    sample_rays,
     sensor_readout,
 )
 from probescan.sim.rig import PAPER_LEFT, PAPER_RIGHT, ProjectorConfig, SensorConfig, paper_rig

@@ -27,12 +27,12 @@ from scipy.spatial.transform import Rotation
 from probescan.camera.boards import BoardSpec, CharucoSpec, ChessboardSpec
 from probescan.errors import ProbescanError
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.rays import camera_ray_maps
 from probescan.sim.render import (
     Lighting,
     Material,
     SceneObject,
     SignalWindow,
-    camera_ray_maps,
     render_over_backplate,
     render_signal,
     render_stereo,

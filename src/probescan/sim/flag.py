@@ -45,13 +45,13 @@ from probescan.sim.probe_geometry import (
     prism_mesh,
     probe_body_mesh,
 )
+from probescan.sim.rays import camera_ray_maps
 from probescan.sim.render import (
     Lamp,
     Lighting,
     Material,
     SceneObject,
     SignalWindow,
-    camera_ray_maps,
     render_signal,
     sensor_readout,
     visible_points,

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from probescan.sim.objects import SimObject
+from probescan.sim.rays import camera_ray_maps, world_rays
 from probescan.sim.render import (
     _CHUNK_RAYS,
     _PATTERN_UPSAMPLE,
@@ -51,8 +52,6 @@ from probescan.sim.render import (
     _rowdot,
     _Samples,
     _Scene,
-    _world_rays,
-    camera_ray_maps,
     sensor_readout,
 )
 from probescan.sim.rig import SimCamera, SimProjector, SimRig
@@ -325,7 +324,7 @@ def _trace_factors(cam, scene, lighting, light: _Light, pixels, offsets) -> _Fac
     """Trace the samples ``offsets`` (P, S, 2) of ``pixels``: :func:`render._trace` and
     :func:`render._shade` with the pattern's value left out."""
     n_pix, n_s = offsets.shape[:2]
-    d = _world_rays(cam, pixels, offsets)
+    d = world_rays(cam, pixels, offsets)
     valid = np.isfinite(d[:, 0])
     d[~valid] = (0.0, 0.0, 1.0)
     o_rel = cam.T_world_cam.t - scene.origin
@@ -570,7 +569,7 @@ def _pixel_truth(cam, scene, light: _Light, lighting, mixed) -> PixelTruth:
     o_rel = cam.T_world_cam.t - scene.origin
     for p0 in range(0, n_pix, _CHUNK_RAYS):
         pixels = np.arange(p0, min(n_pix, p0 + _CHUNK_RAYS))
-        d = _world_rays(cam, pixels, np.zeros((len(pixels), 1, 2)))
+        d = world_rays(cam, pixels, np.zeros((len(pixels), 1, 2)))
         valid = np.isfinite(d[:, 0])
         d[~valid] = (0.0, 0.0, 1.0)
         tri, t = scene.first_hit(o_rel, d)
