@@ -19,9 +19,9 @@ from probescan.sim.render import (
     SceneObject,
     render_stereo,
     render_view,
-    sensor_readout,
 )
 from probescan.sim.rig import PAPER_LEFT, PAPER_RIGHT, ProjectorConfig, SensorConfig, paper_rig
+from probescan.sim.sensor import sensor_readout
 
 
 def _plane(T_world_obj, size=(600.0, 500.0), material=None):

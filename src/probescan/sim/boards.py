@@ -36,11 +36,11 @@ from probescan.sim.render import (
     render_over_backplate,
     render_signal,
     render_stereo,
-    sensor_readout,
     visible_points,
 )
 from probescan.sim.rig import SimRig
 from probescan.sim.scene import clutter_objects, room_lighting
+from probescan.sim.sensor import sensor_readout
 
 INK_ALBEDO = 0.05
 """Matte black laser toner / inkjet ink: 4-6 % diffuse reflectance."""

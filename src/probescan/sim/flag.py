@@ -53,11 +53,11 @@ from probescan.sim.render import (
     SceneObject,
     SignalWindow,
     render_signal,
-    sensor_readout,
     visible_points,
 )
 from probescan.sim.rig import SimRig
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, _quad, clutter_objects, rig_axes
+from probescan.sim.sensor import sensor_readout
 
 TEXTURE_PX_PER_MM = 20.0
 """Raster of the face artwork used as texture: 0.05 mm, a quarter of a camera pixel's

@@ -35,7 +35,8 @@ from embreex.mesh_construction import TriangleMesh
 
 from probescan.geometry.transform import RigidTransform
 from probescan.sim.rays import camera_ray_maps, world_rays
-from probescan.sim.rig import SensorConfig, SimCamera, SimProjector, SimRig
+from probescan.sim.rig import SimCamera, SimProjector, SimRig
+from probescan.sim.sensor import sensor_readout
 
 _CHUNK_RAYS = 1 << 19
 _SHADOW_OFFSET_MM = 0.01
@@ -584,67 +585,6 @@ def _shade(
     return albedo * irradiance + radiance_spec, albedo, irradiance, n
 
 
-# --------------------------------------------------------------------------- sensor
-_GAUSSIAN_SHOT_E = 100.0
-"""Expected counts from which shot noise is drawn from the normal approximation of
-its Poisson law (see :func:`sensor_readout`)."""
-
-
-def _shot_noise(lam: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Counts of expected value ``lam`` (float32, any shape): Poisson below
-    :data:`_GAUSSIAN_SHOT_E`, ``lam + sqrt(lam) z`` above."""
-    out = lam + np.sqrt(lam) * rng.standard_normal(lam.shape, dtype=np.float32)
-    low = np.flatnonzero(lam.ravel() < _GAUSSIAN_SHOT_E)
-    if len(low):
-        out.ravel()[low] = rng.poisson(lam.ravel()[low])
-    return out
-
-
-def sensor_readout(
-    sensor: SensorConfig,
-    signal_e: np.ndarray,
-    *,
-    rng: np.random.Generator,
-    noise_scale: float = 1.0,
-) -> np.ndarray:
-    """Turn expected electrons into the camera's digital image.
-
-    Shot noise is Poisson (``Poisson(s / k^2) * k^2``, variance ``k^2 s``; exactly
-    Poisson at ``noise_scale`` = 1), drawn as such below :data:`_GAUSSIAN_SHOT_E`
-    expected counts and as its normal approximation (the same mean and variance; skewness
-    ``1 / sqrt(s / k^2)`` <= 0.1, far below one DN of an 8-bit sensor) above, where it is
-    three to four times cheaper to draw; then the full-well clip, then Gaussian read noise
-    of ``k * read_noise_e``, the black-level offset, the gain, rounding to integer DN and
-    clipping to the ADC range.
-
-    Parameters
-    ----------
-    sensor : SensorConfig
-    signal_e : ndarray of shape (H, W), electrons
-        Expected collected electrons per pixel.
-    rng : numpy.random.Generator
-    noise_scale : float
-        k, scales every noise source (0: noiseless; quantisation remains).
-
-    Returns
-    -------
-    ndarray of shape (H, W), uint8 (8-bit) or uint16 (12-bit), DN
-    """
-    if noise_scale < 0:
-        raise ValueError(f"noise_scale must be >= 0, got {noise_scale}")
-    e = np.maximum(np.asarray(signal_e, dtype=np.float32), np.float32(0.0))
-    k2 = noise_scale * noise_scale
-    if noise_scale > 0:
-        e = _shot_noise(e / np.float32(k2), rng) * np.float32(k2)
-    e = np.minimum(e, np.float32(sensor.full_well_e))
-    if noise_scale > 0 and sensor.read_noise_e > 0:
-        z = rng.standard_normal(e.shape, dtype=np.float32)
-        e += z * np.float32(noise_scale * sensor.read_noise_e)
-    dn = np.rint((e.astype(np.float64) + sensor.black_level_e) * sensor.gain)
-    dn = np.clip(dn, 0, sensor.max_dn)
-    return dn.astype(np.uint8 if sensor.bit_depth == 8 else np.uint16)
-
-
 # --------------------------------------------------------------------------- render
 @dataclass
 class _Samples:
@@ -965,11 +905,12 @@ def render_signal(
 ) -> SignalWindow:
     """The noise-free signal of one camera, of the whole image or of a window of it.
 
-    What :func:`render_view` reads out through :func:`sensor_readout`. A window lets a
-    small moving object (a hand-held probe) be rendered again and again over a
-    background rendered once: paste the window's signal into the background's and read
-    the sensor out. The window is traced with a margin of 12 px on each side (inside the
-    image), so the optics' blur at its border sees real neighbours, then cropped.
+    What :func:`render_view` reads out through
+    :func:`~probescan.sim.sensor.sensor_readout`. A window lets a small moving object (a
+    hand-held probe) be rendered again and again over a background rendered once: paste
+    the window's signal into the background's and read the sensor out. The window is
+    traced with a margin of 12 px on each side (inside the image), so the optics' blur at
+    its border sees real neighbours, then cropped.
 
     Parameters
     ----------

@@ -52,9 +52,9 @@ from probescan.sim.render import (
     _rowdot,
     _Samples,
     _Scene,
-    sensor_readout,
 )
 from probescan.sim.rig import SimCamera, SimProjector, SimRig
+from probescan.sim.sensor import sensor_readout
 from probescan.structured_light.frames import GrayFrame, PhaseFrame
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.sequence import PatternSequence
