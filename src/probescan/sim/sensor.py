@@ -16,9 +16,10 @@ def _shot_noise(lam: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Counts of expected value ``lam`` (float32, any shape): Poisson below
     :data:`_GAUSSIAN_SHOT_E`, ``lam + sqrt(lam) z`` above."""
     out = lam + np.sqrt(lam) * rng.standard_normal(lam.shape, dtype=np.float32)
-    low = np.flatnonzero(lam.ravel() < _GAUSSIAN_SHOT_E)
+    flat_lam, flat_out = lam.ravel(), out.reshape(-1)  # out is new, so reshape is a view
+    low = np.flatnonzero(flat_lam < _GAUSSIAN_SHOT_E)
     if len(low):
-        out.ravel()[low] = rng.poisson(lam.ravel()[low])
+        flat_out[low] = rng.poisson(flat_lam[low])
     return out
 
 
