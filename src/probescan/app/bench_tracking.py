@@ -23,6 +23,7 @@ positives are counted on as many further frames of the rooms with no probe in th
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -35,6 +36,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from probescan.app.campaign_renders import CampaignRenders, CampaignView
 from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
 from probescan.flag.detect import detect_faces, detect_stereo
@@ -129,7 +131,7 @@ def _sb_on_crop(image: np.ndarray, q_true: np.ndarray, square_px: float, shape: 
 def _score_pose(
     sim_rig: SimRig,
     flag: FlagModel,
-    view: simflag.FlagView,
+    view: CampaignView,
     index: int,
     *,
     time_sb: bool,
@@ -205,18 +207,49 @@ def _score_pose(
 
 
 def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
-    (binning, realism, room_seed, jobs, n_clutter, flag_dict, time_sb, failure_dir, threads) = args
+    (
+        binning,
+        realism,
+        room_seed,
+        jobs,
+        n_clutter,
+        flag_dict,
+        time_sb,
+        failure_dir,
+        threads,
+        renders,
+    ) = args
     flag = flag_from_dict(flag_dict)
     sim_rig = paper_rig(binning=binning)
-    t_room = time.perf_counter()
-    room = simflag.flag_room(sim_rig, flag, room_seed, realism=realism)
-    room_s = time.perf_counter() - t_room
+    room_s = 0.0
+    room = None
+
+    def the_room() -> simflag.FlagRoom:
+        nonlocal room, room_s
+        if room is None:
+            t_room = time.perf_counter()
+            room = simflag.flag_room(sim_rig, flag, room_seed, realism=realism)
+            room_s = time.perf_counter() - t_room
+        return room
+
     scores, sb_times = [], []
     for n, (index, pose, noise_seed) in enumerate(jobs):
         t = time.perf_counter()
-        view = simflag.render_flag_view(
-            sim_rig, flag, pose, room, seed=noise_seed, realism=realism, threads=threads
-        )
+        view = None if renders is None else renders.load_view(index)
+        if view is None:
+            view = CampaignView.of(
+                simflag.render_flag_view(
+                    sim_rig,
+                    flag,
+                    pose,
+                    the_room(),
+                    seed=noise_seed,
+                    realism=realism,
+                    threads=threads,
+                )
+            )
+            if renders is not None:
+                renders.save_view(index, view)
         render_s = time.perf_counter() - t
         score = _score_pose(
             sim_rig, flag, view, index, time_sb=time_sb and n == 0, sb_times=sb_times
@@ -232,9 +265,13 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
         scores.append(score)
     false_pos = []
     for m in range(n_clutter):
-        left, right = simflag.render_room_view(sim_rig, room, seed=10_000 + 97 * room_seed + m)
+        frames = None if renders is None else renders.load_clutter(room_seed, m)
+        if frames is None:
+            frames = simflag.render_room_view(sim_rig, the_room(), seed=10_000 + 97 * room_seed + m)
+            if renders is not None:
+                renders.save_clutter(room_seed, m, *frames)
         count = 0
-        for image in (left, right):
+        for image in frames:
             count += sum(d.accepted for d in detect_faces(image, flag))
         false_pos.append(count)
     return scores, false_pos, sb_times, room_s
@@ -275,6 +312,7 @@ def run_tracking_bench(
     failure_dir: str | os.PathLike | None = None,
     progress: Callable[[int, int], None] | None = None,
     checkpoint: str | os.PathLike | None = None,
+    renders: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Render ``n_poses`` random acquisitions of the probe and score detection and tracking.
 
@@ -304,6 +342,10 @@ def run_tracking_bench(
         After each room, write the figures of the rooms done so far there (JSON, with
         ``"partial": true`` until the end): a long campaign cut short still has its
         figures, over the poses it rendered.
+    renders : path, optional
+        Keep every render there (:class:`~probescan.app.campaign_renders.CampaignRenders`)
+        and take the ones already there instead of rendering them again: the same
+        campaign scored again after a change to the detector costs no rendering.
 
     Returns
     -------
@@ -320,6 +362,19 @@ def run_tracking_bench(
     room_seeds = [1000 * seed + r for r in range(n_rooms)]
     if failure_dir is not None:
         Path(failure_dir).mkdir(parents=True, exist_ok=True)
+    kept = None
+    if renders is not None:
+        flag_json = json.dumps(flag_to_dict(flag), sort_keys=True).encode()
+        kept = CampaignRenders(
+            renders,
+            {
+                "poses": n_poses,
+                "seed": seed,
+                "binning": binning,
+                "realism": "quick" if quick else "realistic",
+                "flag": hashlib.sha256(flag_json).hexdigest()[:16],
+            },
+        )
     tasks = []
     for r in range(n_rooms):
         idx = list(range(r, n_poses, n_rooms))
@@ -336,6 +391,7 @@ def run_tracking_bench(
                 True,
                 None if failure_dir is None else str(failure_dir),
                 workers == 1,  # the two cameras in threads when one process renders
+                kept,
             )
         )
     meta = {

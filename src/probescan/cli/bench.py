@@ -61,6 +61,12 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="write the figures so far (JSON) there after each room (for long campaigns)",
     )
+    t.add_argument(
+        "--renders",
+        metavar="DIR",
+        help="keep the renders there and reuse those already there (score a changed "
+        "detector on the same images without rendering)",
+    )
     t.add_argument("--json", action="store_true", help="print the figures as JSON")
     add_debug_option(t)
     t.set_defaults(run=run_tracking)
@@ -76,6 +82,7 @@ def run_tracking(args: argparse.Namespace) -> int:
             workers=args.workers,
             failure_dir=args.failures,
             checkpoint=args.checkpoint,
+            renders=args.renders,
             progress=None if progress is None else (lambda d, n: progress("poses", d, n)),
         )
     result = finite(result)
