@@ -21,8 +21,10 @@ benchmark times it), least of ``--sb-repeat`` runs. OpenCV finds one board per c
 reads no face id: the comparison is of what each costs per image, not of equal work.
 
 Stereo pairs (the renders' left and right images): detection of both images and the
-tracking, one image after the other and in two threads (``detect_stereo``), least CPU
-and wall time of ``--repeat`` runs; the tracking alone.
+tracking, one image after the other and in two processes (``StereoDetector``: the
+right image in a worker while this process detects the left one, as the live probing
+loop runs), least wall time of ``--repeat`` runs (and CPU time one after the other: the
+worker's is not counted here); the tracking alone.
 
 Accuracy on the same images, against the renders' truth: faces accepted, wrong answers
 (a face given an id it does not have in the image, or a corner more than 0.5 px from its
@@ -46,8 +48,9 @@ import cv2
 import numpy as np
 
 from probescan.errors import EstimationError
-from probescan.flag.detect import detect_faces, detect_stereo
+from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
+from probescan.flag.stereo import StereoDetector
 from probescan.flag.tracking import track_flag_details
 
 TESTS_FLAG = Path(__file__).resolve().parents[1] / "tests" / "flag"
@@ -147,32 +150,34 @@ def score(detections, q_true: np.ndarray, flag: FlagModel) -> tuple[int, int, li
 
 
 def stereo_pairs(images, flag: FlagModel, repeat: int) -> list[dict]:
-    """The renders' left/right pairs detected and tracked as the campaign does: both
-    images one after the other and in two threads (:func:`detect_stereo`), least CPU and
-    wall time of ``repeat`` runs each, with the tracking (paper rig)."""
+    """The renders' left/right pairs detected and tracked: both images one after the
+    other and in two processes (:class:`StereoDetector`), least CPU and wall time of
+    ``repeat`` runs each, with the tracking (paper rig)."""
     from probescan.sim.rig import paper_rig
 
     stereo = paper_rig().stereo
     by_name = {name: image for name, image, _ in images}
-    out = []
-    for name in sorted(by_name):
-        if not name.endswith("_L") or name[:-2] + "_R" not in by_name:
-            continue
-        left, right = by_name[name], by_name[name[:-2] + "_R"]
-        row = {"pair": name[:-2]}
-        for mode, threads in (("sequential", False), ("threads", True)):
-            cpu, wall, _ = _least_time(
-                lambda t=threads, a=left, b=right: pair_track(
-                    detect_stereo(a, b, flag, threads=t), stereo, flag
-                ),
-                repeat,
+    names = [n for n in sorted(by_name) if n.endswith("_L") and n[:-2] + "_R" in by_name]
+    out = [{"pair": name[:-2]} for name in names]
+    for mode, parallel in (("sequential", False), ("processes", True)):
+        with StereoDetector(flag, parallel=parallel) as detector:
+            if parallel and not detector.parallel:
+                raise SystemExit("the stereo detector's worker process did not start")
+            for row, name in zip(out, names, strict=True):
+                left, right = by_name[name], by_name[name[:-2] + "_R"]
+                cpu, wall, _ = _least_time(
+                    lambda a=left, b=right: pair_track(detector.detect(a, b), stereo, flag),
+                    repeat,
+                )
+                row[f"pair_ms_wall_{mode}"] = wall
+                if not parallel:  # the worker's CPU time is not this process's
+                    row["pair_ms_cpu_sequential"] = cpu
+    with StereoDetector(flag, parallel=False) as detector:
+        for row, name in zip(out, names, strict=True):
+            dets = detector.detect(by_name[name], by_name[name[:-2] + "_R"])
+            row["tracking_ms_cpu"], _, _ = _least_time(
+                lambda d=dets: pair_track(d, stereo, flag), repeat
             )
-            row[f"pair_ms_cpu_{mode}"], row[f"pair_ms_wall_{mode}"] = cpu, wall
-        dets = detect_stereo(left, right, flag, threads=False)
-        row["tracking_ms_cpu"], _, _ = _least_time(
-            lambda d=dets: pair_track(d, stereo, flag), repeat
-        )
-        out.append(row)
     return out
 
 
@@ -239,8 +244,7 @@ def main(argv: list[str] | None = None) -> dict:
             for key in (
                 "pair_ms_cpu_sequential",
                 "pair_ms_wall_sequential",
-                "pair_ms_cpu_threads",
-                "pair_ms_wall_threads",
+                "pair_ms_wall_processes",
                 "tracking_ms_cpu",
             )
         },
@@ -272,9 +276,8 @@ def main(argv: list[str] | None = None) -> dict:
         print(
             f"stereo pair ({len(pairs)} pairs; detection of both images + tracking):"
             f" one after the other {summary['pair_ms_cpu_sequential']:.1f} ms CPU"
-            f" ({summary['pair_ms_wall_sequential']:.1f} ms wall); in two threads"
-            f" {summary['pair_ms_cpu_threads']:.1f} ms CPU"
-            f" ({summary['pair_ms_wall_threads']:.1f} ms wall); tracking alone"
+            f" ({summary['pair_ms_wall_sequential']:.1f} ms wall); in two processes"
+            f" {summary['pair_ms_wall_processes']:.1f} ms wall; tracking alone"
             f" {summary['tracking_ms_cpu']:.1f} ms CPU"
         )
     rms = summary["corner_rms_px"]

@@ -15,7 +15,8 @@ from probescan.sim import flag as simflag
 _TIMED = {
     "ms_per_stereo_pair",
     "ms_per_stereo_pair_p95",
-    "cpu_ms_per_stereo_pair",
+    "ms_per_stereo_pair_in_worker",
+    "cpu_ms_per_stereo_pair_in_worker",
     "opencv_sb_ms_per_image",
     "render_s_per_pair",
     "room_render_s",

@@ -140,5 +140,6 @@ def test_a_small_tracking_campaign(capsys):
     assert doc["wrong_id"] == 0 and doc["false_positive_faces"] == 0
     assert 0 < doc["corner_rms_px"] < 0.3
     assert doc["ms_per_stereo_pair"] > 0 and doc["render_s_per_pair"] > 0
+    assert doc["timed_pairs"] == 1 and doc["stereo_detector"] == "two processes"
     if doc["usable_rate"] > 0:
         assert doc["pose_rms_mm"] < 1.0 and doc["pose_rms_deg"] < 0.5

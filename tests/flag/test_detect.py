@@ -9,7 +9,7 @@ from flag_scenes import apply_h, face_homography, paste_face, scene
 
 from probescan.errors import InputError
 from probescan.flag.codes import FACE_IDS, face_code
-from probescan.flag.detect import QualityLimits, detect_faces, detect_stereo
+from probescan.flag.detect import QualityLimits, detect_faces
 from probescan.flag.model import nominal_flag
 
 FLAG = nominal_flag()
@@ -148,20 +148,23 @@ def test_bent_grid_is_rejected_with_its_reason():
     assert dets[0].quality < 0.6
 
 
-def test_partly_hidden_face_keeps_only_true_corners():
-    """A finger over half the board: the visible corners keep their indices; too few for
-    the quality check."""
+@pytest.mark.parametrize("hidden_from_mm,accepted", [(20.0, True), (16.0, False)])
+def test_partly_hidden_face_keeps_only_true_corners(hidden_from_mm, accepted):
+    """A finger over half the board: the visible corners keep their indices; 14 of 30
+    pass the 40 % share, 9 do not."""
     H = face_homography((500, 400), rot_deg=-20, tilt_deg=25)
     sc = scene([(1, H)], size=(1000, 800), seed=6)
     image = sc.image.copy()
-    hidden = apply_h(H, np.array([[12.0, 20.0], [40.0, 20.0], [40.0, 60.0], [12.0, 60.0]]))
+    y0 = hidden_from_mm
+    hidden = apply_h(H, np.array([[12.0, y0], [40.0, y0], [40.0, 60.0], [12.0, 60.0]]))
     cv2.fillConvexPoly(image, np.round(hidden).astype(np.int32), 0.35)
     image = cv2.GaussianBlur(image, (0, 0), 0.5)
     dets = detect_faces(image, FLAG)
     _check_no_wrong_answer(dets, sc.truth)
-    if dets:
-        assert len(dets[0].q_px) < N
-        assert not dets[0].accepted and "corners found" in dets[0].reason
+    assert len(dets) == 1 and len(dets[0].q_px) < N
+    assert dets[0].accepted == accepted
+    if not accepted:
+        assert "corners found" in dets[0].reason
 
 
 def test_strict_limits_reject_and_say_why():
@@ -216,21 +219,6 @@ def test_a_corner_off_its_grid_is_dropped_not_reported():
     assert not keep[12] and keep.sum() == N - 1
     wavy = q + np.stack([np.sin(q[:, 1] / 7.0), np.cos(q[:, 0] / 5.0)], 1)
     assert drop_outliers(p, wavy, LAYOUT.square_mm).sum() >= N - N // 5
-
-
-def test_stereo_pair_in_threads_gives_the_single_image_results():
-    left = scene([(1, face_homography((300, 260), rot_deg=10, tilt_deg=20))], size=(640, 480))
-    right = scene([(1, face_homography((340, 250), rot_deg=-15, tilt_deg=40)),
-                   (3, face_homography((150, 200), rot_deg=80, tilt_deg=10, px_per_mm=3.5))],
-                  size=(640, 480), seed=2)  # fmt: skip
-    threaded = detect_stereo(left.image, right.image, FLAG, threads=True)
-    for dets, sc in zip(threaded, (left, right), strict=True):
-        alone = detect_faces(sc.image, FLAG)
-        assert [d.face_id for d in dets] == [d.face_id for d in alone] == sorted(sc.truth)
-        for a, b in zip(dets, alone, strict=True):
-            np.testing.assert_array_equal(a.q_px, b.q_px)
-            np.testing.assert_array_equal(a.grid_ij, b.grid_ij)
-    assert detect_stereo(left.image, right.image, FLAG)[1][1].face_id == 3
 
 
 def _thumb_over_y(image, H, *, level=0.62):

@@ -14,11 +14,13 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
-``ms_per_stereo_pair`` times our detection of both images
-(:func:`~probescan.flag.detect.detect_stereo`, one after the other) and the tracking
-(wall clock), not the rendering; ``cpu_ms_per_stereo_pair`` is the CPU time of the
-same (all threads), which a machine shared with other jobs inflates less. False
-positives are counted on as many further frames of the rooms with no probe in them.
+``ms_per_stereo_pair`` times our detection of both images and the tracking as the live
+probing loop runs them (:class:`~probescan.flag.stereo.StereoDetector`: the right image
+in a worker process), wall clock, on :data:`TIMED_PAIRS` acquisitions once the
+rendering is over (both cores free), not the rendering; ``ms_per_stereo_pair_in_worker``
+and ``cpu_ms_per_stereo_pair_in_worker`` are the same one image after the other inside
+the rendering workers (beside the other workers' rendering). False positives are
+counted on as many further frames of the rooms with no probe in them.
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ import numpy as np
 from probescan.app.campaign_renders import CampaignRenders, CampaignView
 from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
-from probescan.flag.detect import detect_faces, detect_stereo
+from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
+from probescan.flag.stereo import StereoDetector
 from probescan.flag.tracking import track_flag_details
 from probescan.sim import flag as simflag
 from probescan.sim.probe_geometry import P_TIP_FLAG
@@ -48,6 +51,13 @@ from probescan.sim.rig import SimRig, paper_rig
 
 POSES_PER_ROOM = 15
 """Poses rendered in one room (a room is rendered once; its clutter and light then stay)."""
+
+TIMED_PAIRS = 20
+"""Acquisitions (the first of each of the first rooms) on which the live detector is timed
+once the campaign's rendering is over, with both cores free."""
+
+TIMED_REPEATS = 3
+"""Runs per timed pair; the least is kept (the machine's other jobs only add)."""
 
 WRONG_INDEX_SQUARES = 0.5
 """A corner farther than this many local squares from the truth of the face and index it
@@ -79,6 +89,19 @@ class _PoseScore:
     visible_faces: tuple[int, int] = (0, 0)
     usable_by_truth: bool = False
     note: str = ""
+
+
+@dataclass
+class _RoomResult:
+    """What one room's task gives: its poses' scores, the accepted faces in each
+    clutter-only pair, OpenCV SB's times on whole images, the room's render time, and
+    its first acquisition's images when the parent times the live detector on it."""
+
+    scores: list[_PoseScore]
+    false_positives: list[int]
+    sb_ms: list[float]
+    room_s: float
+    timed_pair: tuple[np.ndarray, np.ndarray] | None
 
 
 def _square_px(q: np.ndarray, grid_ij: np.ndarray) -> np.ndarray:
@@ -140,7 +163,7 @@ def _score_pose(
     score = _PoseScore(index)
     grid = view.grid_ij
     t0, c0 = time.perf_counter(), time.process_time()
-    detections = detect_stereo(view.image(0), view.image(1), flag)
+    detections = (detect_faces(view.left, flag), detect_faces(view.right, flag))
     try:
         tracking = track_flag_details(detections[0], detections[1], sim_rig.stereo, flag)
     except EstimationError as exc:
@@ -206,7 +229,7 @@ def _score_pose(
     return score
 
 
-def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
+def _room_task(args) -> _RoomResult:
     (
         binning,
         realism,
@@ -218,6 +241,7 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
         failure_dir,
         threads,
         renders,
+        keep_pair,
     ) = args
     flag = flag_from_dict(flag_dict)
     sim_rig = paper_rig(binning=binning)
@@ -232,7 +256,7 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
             room_s = time.perf_counter() - t_room
         return room
 
-    scores, sb_times = [], []
+    scores, sb_times, timed_pair = [], [], None
     for n, (index, pose, noise_seed) in enumerate(jobs):
         t = time.perf_counter()
         view = None if renders is None else renders.load_view(index)
@@ -255,6 +279,8 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
             sim_rig, flag, view, index, time_sb=time_sb and n == 0, sb_times=sb_times
         )
         score.render_s = render_s
+        if keep_pair and n == 0:
+            timed_pair = (view.left, view.right)
         if failure_dir is not None and (
             score.wrong or (score.usable_by_truth and not score.usable)
         ):
@@ -274,7 +300,7 @@ def _room_task(args) -> tuple[list[_PoseScore], list[int], list[float], float]:
         for image in frames:
             count += sum(d.accepted for d in detect_faces(image, flag))
         false_pos.append(count)
-    return scores, false_pos, sb_times, room_s
+    return _RoomResult(scores, false_pos, sb_times, room_s, timed_pair)
 
 
 def finite(value: Any) -> Any:
@@ -392,6 +418,7 @@ def run_tracking_bench(
                 None if failure_dir is None else str(failure_dir),
                 workers == 1,  # the two cameras in threads when one process renders
                 kept,
+                r < TIMED_PAIRS,
             )
         )
     meta = {
@@ -404,7 +431,7 @@ def run_tracking_bench(
 
     def room_done(res) -> None:
         results.append(res)
-        done = sum(len(r[0]) for r in results)
+        done = sum(len(r.scores) for r in results)
         if progress:
             progress(done, n_poses)
         if checkpoint is not None:
@@ -419,14 +446,43 @@ def run_tracking_bench(
     else:
         for task in tasks:
             room_done(_room_task(task))
-    return _summarise(results, meta)
+    summary = _summarise(results, meta)
+    pairs = [r.timed_pair for r in results if r.timed_pair is not None]
+    return {**summary, **_time_live_detector(pairs, sim_rig, flag)}
+
+
+def _time_live_detector(
+    pairs: list[tuple[np.ndarray, np.ndarray]], sim_rig: SimRig, flag: FlagModel
+) -> dict[str, Any]:
+    """Detection of both images and the tracking as the live probing loop runs them
+    (:class:`~probescan.flag.stereo.StereoDetector`), timed here once the rendering is
+    over: wall clock, the least of :data:`TIMED_REPEATS` runs per pair."""
+    times = []
+    with StereoDetector(flag) as detector:
+        for left, right in pairs:
+            best = np.inf
+            for _ in range(TIMED_REPEATS):
+                t = time.perf_counter()
+                try:
+                    track_flag_details(*detector.detect(left, right), sim_rig.stereo, flag)
+                except EstimationError:
+                    pass  # no common face: the pair still cost its detection
+                best = min(best, time.perf_counter() - t)
+            times.append(1000.0 * best)
+        parallel = detector.parallel
+    return {
+        "ms_per_stereo_pair": float(np.mean(times)) if times else float("nan"),
+        "ms_per_stereo_pair_p95": float(np.percentile(times, 95)) if times else float("nan"),
+        "timed_pairs": len(times),
+        "stereo_detector": "two processes" if parallel else "one process",
+    }
 
 
 def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
     """The campaign's figures over the rooms in ``results``."""
-    scores = sorted((s for res in results for s in res[0]), key=lambda s: s.index)
-    false_pos = [c for res in results for c in res[1]]
-    sb_times = [t for res in results for t in res[2]]
+    scores = sorted((s for res in results for s in res.scores), key=lambda s: s.index)
+    false_pos = [c for res in results for c in res.false_positives]
+    sb_times = [t for res in results for t in res.sb_ms]
     detected = sum(s.detected for s in scores)
     accepted = sum(s.accepted for s in scores)
     usable = [s for s in scores if s.usable]
@@ -489,11 +545,10 @@ def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
         "tip_rms_mm": float(np.sqrt(np.mean([s.tip_err_mm**2 for s in usable])))
         if usable
         else float("nan"),
-        "ms_per_stereo_pair": float(np.mean([s.ms for s in scores])),
-        "ms_per_stereo_pair_p95": float(np.percentile([s.ms for s in scores], 95)),
-        "cpu_ms_per_stereo_pair": float(np.mean([s.cpu_ms for s in scores])),
+        "ms_per_stereo_pair_in_worker": float(np.mean([s.ms for s in scores])),
+        "cpu_ms_per_stereo_pair_in_worker": float(np.mean([s.cpu_ms for s in scores])),
         "opencv_sb_ms_per_image": float(np.mean(sb_times)) if sb_times else float("nan"),
         "render_s_per_pair": float(np.mean([s.render_s for s in scores])),
-        "room_render_s": float(np.mean([res[3] for res in results])),
+        "room_render_s": float(np.mean([res.room_s for res in results])),
         "failures": failures,
     }

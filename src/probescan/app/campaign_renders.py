@@ -4,9 +4,9 @@ the very same images in minutes instead of rendering them again for an hour.
 A folder holds the renders of one campaign: the acquisitions (``pose0000.npz``: both
 images and their truth) and the clutter-only frames (``room0003_clutter07.npz``), with
 ``campaign.json`` saying which campaign (poses, seed, binning, realism, the flag model)
-and which simulator made them (a hash of the source of :mod:`probescan.sim` and the
-flag's artwork and model modules). A folder made by another campaign or another
-simulator is refused with a message, never mixed in.
+and which simulator made them (a hash of the source of :mod:`probescan.sim`, of the
+flag's artwork, layout and model modules, and of the code words printed). A folder
+made by another campaign or another simulator is refused with a message, never mixed in.
 """
 
 from __future__ import annotations
@@ -25,12 +25,15 @@ import numpy as np
 import probescan
 from probescan.app.files import read_text, write_atomic, write_text_atomic
 from probescan.errors import InputError
+from probescan.flag.codes import FACE_IDS, face_code
 from probescan.geometry.transform import RigidTransform
 
 MANIFEST = "campaign.json"
 
-_SIMULATOR_SOURCES = ("sim", "flag/artwork.py", "flag/layout.py", "flag/codes.py", "flag/model.py")
-"""What makes the renders (relative to the package): a change here makes old renders stale."""
+_SIMULATOR_SOURCES = ("sim", "flag/artwork.py", "flag/layout.py", "flag/model.py")
+"""What makes the renders (relative to the package): a change here makes old renders stale.
+Of the bar's code (flag/codes.py, which also holds the detector's decoding) only the
+code words printed count (:func:`simulator_hash`)."""
 
 
 @dataclass(frozen=True)
@@ -76,9 +79,11 @@ class CampaignView:
 
 
 def simulator_hash() -> str:
-    """SHA-256 (first 16 hex digits) of the simulator's source files."""
+    """SHA-256 (first 16 hex digits) of the simulator's source files and the code words
+    printed on the faces."""
     root = Path(probescan.__file__).parent
     digest = hashlib.sha256()
+    digest.update(np.stack([face_code(k) for k in FACE_IDS]).tobytes())
     for rel in _SIMULATOR_SOURCES:
         path = root / rel
         for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:

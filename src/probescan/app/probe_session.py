@@ -42,6 +42,7 @@ from probescan.camera.model import StereoRig
 from probescan.errors import InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
+from probescan.flag.stereo import StereoDetector
 from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
@@ -276,8 +277,13 @@ class TipMeasurer:
     def __post_init__(self) -> None:
         check_calibration(self.calibration, self.flag)
 
-    def measure(self, left: np.ndarray, right: np.ndarray) -> TipOutcome:
-        """The tip from one stereo pair (never raises for what the images show)."""
+    def measure(
+        self, left: np.ndarray, right: np.ndarray, detector: StereoDetector | None = None
+    ) -> TipOutcome:
+        """The tip from one stereo pair (never raises for what the images show).
+
+        ``detector`` (made for this flag) detects both images at once; default one after
+        the other here."""
         for side, image, cam in (("left", left, self.rig.left), ("right", right, self.rig.right)):
             h, w = image.shape[:2]
             if (w, h) != tuple(cam.image_size):
@@ -286,7 +292,10 @@ class TipMeasurer:
                     f"the {side} frame is {w}x{h}, the rig's {side} camera "
                     f"{cam.image_size[0]}x{cam.image_size[1]}: not this rig's cameras",
                 )
-        dl, dr = detect_faces(left, self.flag), detect_faces(right, self.flag)
+        if detector is None:
+            dl, dr = detect_faces(left, self.flag), detect_faces(right, self.flag)
+        else:
+            dl, dr = detector.detect(left, right)
         try:
             m = measure_tip_from_detections(
                 dl, dr, self.rig, self.flag, self.calibration, limits=self.limits
@@ -416,6 +425,7 @@ def probe_session(
     t0 = time.monotonic()
     done: list[ProbeAcquisition] = []
     session = None
+    detector = None
     try:
         stereo.open()  # first: a camera that is not there leaves no empty session behind
         session = open_session(session_dir, create=True)
@@ -425,6 +435,8 @@ def probe_session(
         if measurer is not None:
             for kind, path in measurer.files:
                 cal_ids[kind] = session.add_calibration(kind, path).id
+            # both images of a press at once (the right one in a worker process)
+            detector = StereoDetector(measurer.flag)
         free_running = stereo.pair_by == "timestamp"
         if free_running:
             stereo.start()
@@ -450,7 +462,7 @@ def probe_session(
                 meta["measurement"] = NOT_MEASURED
             else:
                 try:
-                    outcome = measurer.measure(pair.left.image, pair.right.image)
+                    outcome = measurer.measure(pair.left.image, pair.right.image, detector)
                 except BaseException:
                     # whatever stopped the measurement, the press's frames are kept
                     meta.update(measurement_status="error", measurement_reason="interrupted")
@@ -483,6 +495,8 @@ def probe_session(
             stereo.close()
         finally:
             trigger.close()
+            if detector is not None:
+                detector.close()
             if session is not None:
                 session.close()
     recovery = session.recovery if session is not None else RecoveryReport()

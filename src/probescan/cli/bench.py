@@ -20,7 +20,7 @@ _ROWS = (
     ("pose_rms_mm", "flag position RMS, mm", 4),
     ("pose_rms_deg", "flag rotation RMS, deg", 4),
     ("tip_rms_mm", "tip position RMS, mm", 4),
-    ("ms_per_stereo_pair", "detection + tracking per stereo pair, ms", 1),
+    ("ms_per_stereo_pair", "detection (two processes) + tracking per stereo pair, ms", 1),
     ("opencv_sb_ms_per_image", "OpenCV SB per whole image, ms", 1),
     ("render_s_per_pair", "rendering per stereo pair, s", 2),
 )

@@ -37,7 +37,7 @@ The paper's steps (§3.1), each made safe against a wrong answer:
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+import warnings
 
 import numpy as np
 
@@ -60,6 +60,10 @@ _MODULE_SLACK = 2.5
 # 200 (session 2) cut real faces in cluttered rooms once the ratio slack was 3.5 (300-450
 # triplets pass the geometric checks there).
 _MAX_TRIPLETS = 2000
+# Of the 3 x 3 squares nearest O, how many must show the chessboard's colour for a
+# triplet to be grown: 8, so that a thumb or the probe's shaft over one of them does not
+# cost the face (the grid, the bar and the finders' check decide after).
+_SCREEN_MIN_RIGHT = 8
 
 
 def detect_faces(
@@ -127,45 +131,6 @@ def detect_faces(
     return _merge(found)
 
 
-def detect_stereo(
-    left: np.ndarray,
-    right: np.ndarray,
-    flag: FlagModel,
-    *,
-    threads: bool = False,
-    limits: QualityLimits | None = None,
-) -> tuple[list[FaceDetection], list[FaceDetection]]:
-    """:func:`detect_faces` on both images of a stereo pair, optionally in two threads.
-
-    Measured on this 2-core machine (benchmarks/bench_flag_detect.py, 4 pairs of
-    1600 x 1200 renders): at a load of 2 the two threads take as long as one image after
-    the other (49 vs 48 ms wall, same CPU): the detector holds the GIL nearly all the
-    time (its OpenCV and whole-image numpy steps are a small share), so the default is
-    one after the other. Under a heavy load (17) the threads took 14 % less wall time.
-    The results are identical either way.
-
-    Parameters
-    ----------
-    left, right : ndarray of shape (H, W) or (H, W, 3)
-        The two images (as :func:`detect_faces` takes them).
-    flag : FlagModel
-    threads : bool
-        True: the right image in a second thread.
-    limits : QualityLimits, optional
-
-    Returns
-    -------
-    (list of FaceDetection, list of FaceDetection)
-        The left and the right image's faces.
-    """
-    if not threads:
-        return detect_faces(left, flag, limits=limits), detect_faces(right, flag, limits=limits)
-    with ThreadPoolExecutor(max_workers=1) as pool:  # ~0.1 ms to start and join
-        future = pool.submit(detect_faces, right, flag, limits=limits)
-        found_left = detect_faces(left, flag, limits=limits)
-        return found_left, future.result()
-
-
 def _triplets(finders: Finders, layout: FaceLayout) -> list[tuple[int, int, int]]:
     """Ordered (O, X, Y) marker triples that could be one face, most plausible first."""
     n = len(finders)
@@ -214,7 +179,8 @@ def _screen(
 ) -> list[tuple[int, int, int]]:
     """The triplets whose affine frame finds the chessboard's colours where the layout has
     them: the 3 x 3 squares nearest O sampled at their centres (far from any edge, so the
-    affine guess is good enough), black and white each side of their mean. Cheap, and
+    affine guess is good enough), black and white each side of their mean (at least
+    :data:`_SCREEN_MIN_RIGHT` of the 9, with contrast between those). Cheap, and
     most clutter triplets fail it. ``sigma`` is the image's noise (:func:`noise_sigma`)."""
     if not triplets:
         return []
@@ -237,8 +203,13 @@ def _screen(
     v = bilinear(grey, pts)  # (T, 9)
     mid = 0.5 * (np.nanmean(np.where(black, v, np.nan), axis=1)
                  + np.nanmean(np.where(black, np.nan, v), axis=1))  # fmt: skip
-    ok = np.all(np.where(black, v < mid[:, None], v > mid[:, None]), axis=1)
-    contrast = np.nanmin(np.where(black, np.nan, v), 1) - np.nanmax(np.where(black, v, np.nan), 1)
+    right = np.where(black, v < mid[:, None], v > mid[:, None])  # (T, 9); NaN: False
+    ok = right.sum(axis=1) >= _SCREEN_MIN_RIGHT
+    light = np.where(~black & right, v, np.nan)
+    dark = np.where(black & right, v, np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: not ok anyway
+        contrast = np.nanmin(light, 1) - np.nanmax(dark, 1)
     ok &= contrast > 4.0 * sigma
     return [triplets[k] for k in np.flatnonzero(ok)]
 

@@ -36,14 +36,19 @@ class QualityLimits:
     line_rms_px : float
         Worst RMS distance of a row's or column's corners to their straight line.
     spacing_rel : float
-        Worst relative error of a rectified grid step (equidistance).
+        Worst relative error of a rectified grid step (equidistance) ...
+    spacing_px : float
+        ... unless that step's error in the image is within this many pixels (the
+        looser of the two holds): on a far or steep face's short steps (5 px) 3 % is
+        0.15 px, corner noise rather than a misplaced corner. 0.3 px as
+        ``line_rms_px`` (session 5). A step that fails both first costs the corner at
+        its end that is worst (:func:`drop_uneven`), not the face.
     min_corner_fraction : float
-        Share of the face's corners that must be found. 0.5 (0.6 before session 4):
-        on the virtual rig's tracking campaign the faces rejected by 0.6 were partly
-        under the thumb with all their found corners right; 0.5 made 3 more of its 10
-        unusable acquisitions (seed 0, 400 poses) usable and, on a fresh campaign
-        (seed 7, 40 poses), 40 of 40 instead of 39, with no wrong id or index and the
-        same corner RMS.
+        Share of the face's corners that must be found: 0.4 (0.6 before session 4, 0.5
+        in session 4). On the virtual rig's 1000-pose tracking campaign the faces the
+        higher shares rejected were partly under the thumb with all their found corners
+        right; at 0.4 (12 of 30 corners) two more acquisitions were usable whose only
+        shared face was half hidden, with no wrong id or index (docs/flag.md).
     min_corner_fraction_pair : float
         The same for a face found from two finders (the third hidden): its frame is a
         guess until the grid confirms it, so more of the grid must confirm it.
@@ -52,7 +57,8 @@ class QualityLimits:
     homography_rms_px: float = 0.25
     line_rms_px: float = 0.3
     spacing_rel: float = 0.03
-    min_corner_fraction: float = 0.5
+    spacing_px: float = 0.3
+    min_corner_fraction: float = 0.4
     min_corner_fraction_pair: float = 0.8
 
 
@@ -119,6 +125,11 @@ def face_from_frame(
     face = flag.face(face_id)
     known = face.corner_index(grid_ij[idx]) >= 0
     idx, q_out = idx[known], q_out[known]
+    even = drop_uneven(
+        p_mm[idx], q_out, grid_ij[idx], layout.square_mm, limits,
+        max(0, idx.size // 5 - int(np.count_nonzero(~keep))),
+    )  # fmt: skip
+    idx, q_out = idx[even], q_out[even]
     quality, accepted, reason, h_rms = _grid_quality(
         q_out, grid_ij[idx], p_mm[idx], len(face.grid_ij), layout.square_mm, limits
     )
@@ -239,6 +250,62 @@ def _line_rms(q: np.ndarray, key: np.ndarray) -> float:
     return float(np.sqrt(smallest.max())) if smallest.size else 0.0
 
 
+def _step_errors(
+    q: np.ndarray, grid_ij: np.ndarray, H: np.ndarray, square_mm: float, limits: QualityLimits
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Equidistance: the grid rectified by its homography ``H`` (face mm -> px), each
+    step between neighbouring corners against the square. Returns, per step (S,), its
+    error over its limit (1: at the limit), its two corners (S, 2) (rows of ``q``), its
+    relative error and its limit (the looser of ``spacing_rel`` and ``spacing_px`` over
+    the step's length in the image)."""
+    rect = apply_homography(np.linalg.inv(H), q)
+    lookup = {(int(i), int(j)): n for n, (i, j) in enumerate(grid_ij)}
+    ends = np.array(
+        [
+            (n, m)
+            for (i, j), n in lookup.items()
+            for m in (lookup.get((i + 1, j)), lookup.get((i, j + 1)))
+            if m is not None
+        ],
+        dtype=np.int64,
+    ).reshape(-1, 2)
+    rel = np.abs(np.linalg.norm(rect[ends[:, 1]] - rect[ends[:, 0]], axis=1) / square_mm - 1.0)
+    step_px = np.linalg.norm(q[ends[:, 1]] - q[ends[:, 0]], axis=1)
+    allowed = np.maximum(limits.spacing_rel, limits.spacing_px / np.maximum(step_px, 1e-9))
+    return rel / allowed, ends, rel, allowed
+
+
+def drop_uneven(
+    p_mm: np.ndarray,
+    q: np.ndarray,
+    grid_ij: np.ndarray,
+    square_mm: float,
+    limits: QualityLimits,
+    max_drop: int,
+) -> np.ndarray:
+    """Corners (N,) bool to keep: while a step fails the equidistance limit, the corner
+    whose steps are worst (summed over its steps, error over limit) among the failing
+    steps' ends is dropped, at most ``max_drop``. One corner a few tenths of a pixel off
+    (a specular glint, the edge of the thumb) costs that corner, not the face; a grid
+    uneven all over still fails the quality check."""
+    keep = np.ones(q.shape[0], bool)
+    for _ in range(max_drop):
+        rows = np.flatnonzero(keep)
+        if rows.size < 8:
+            break
+        H = fit_homography(p_mm[rows], q[rows])
+        if H is None:
+            break
+        ratio, ends, _, _ = _step_errors(q[rows], grid_ij[rows], H, square_mm, limits)
+        failing = ratio > 1.0
+        if not failing.any():
+            break
+        load = np.bincount(ends.ravel(), np.repeat(ratio, 2), minlength=rows.size)
+        suspects = np.unique(ends[failing])
+        keep[rows[suspects[np.argmax(load[suspects])]]] = False
+    return keep
+
+
 def _grid_quality(
     q: np.ndarray,
     grid_ij: np.ndarray,
@@ -255,23 +322,15 @@ def _grid_quality(
         return 0.0, False, f"only {n} corners", float("nan")
     h_rms = float(np.sqrt(np.mean(np.sum((apply_homography(H, p_mm) - q) ** 2, axis=1))))
     line = max(_line_rms(q, grid_ij[:, 0]), _line_rms(q, grid_ij[:, 1]))
-    # Equidistance: the grid rectified by its homography, steps against the square.
-    Hinv = np.linalg.inv(H)
-    r = apply_homography(Hinv, q)
-    grid = np.full((int(grid_ij[:, 1].max()) + 2, int(grid_ij[:, 0].max()) + 2, 2), np.nan)
-    grid[grid_ij[:, 1], grid_ij[:, 0]] = r
-    steps = np.concatenate(
-        [
-            np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel(),
-            np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
-        ]
-    )
-    steps = steps[np.isfinite(steps)]
-    spacing = float(np.max(np.abs(steps / square_mm - 1.0))) if steps.size else 0.0
+    ratio, _, rel, allowed = _step_errors(q, grid_ij, H, square_mm, limits)
+    spacing, spacing_limit = 0.0, limits.spacing_rel
+    if ratio.size:
+        worst = int(np.argmax(ratio))
+        spacing, spacing_limit = float(rel[worst]), float(allowed[worst])
     terms = {
         "homography RMS": (h_rms, limits.homography_rms_px, "px"),
         "row/column straightness RMS": (line, limits.line_rms_px, "px"),
-        "spacing error": (spacing, limits.spacing_rel, ""),
+        "spacing error": (spacing, spacing_limit, ""),
     }
     score = fraction
     reasons = []
