@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 from flag_scenes import face_homography, scene
@@ -73,7 +77,7 @@ def test_a_dead_worker_loses_no_pair(pair):
     with StereoDetector(FLAG, parallel=True) as detector:
         assert detector.parallel
         detector._process.kill()
-        detector._process.join()
+        detector._process.wait()
         left, right = detector.detect(pair[0].image, pair[1].image)
         assert not detector.parallel  # the rest in this process
         _same(right, detect_faces(pair[1].image, FLAG))
@@ -86,3 +90,32 @@ def test_one_process_when_asked(pair):
         assert not detector.parallel
         left, right = detector.detect(pair[0].image, pair[1].image)
     assert [d.face_id for d in left] == [1] and [d.face_id for d in right] == [1, 3]
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path):
+    """The worker is a fresh interpreter running probescan.flag.stereo: the user's
+    script that makes the detector is not imported again in it (multiprocessing's spawn
+    would run it twice: its cameras, its files)."""
+    log = tmp_path / "runs.txt"
+    script = tmp_path / "measure.py"
+    script.write_text(
+        textwrap.dedent(f"""
+        import numpy as np
+        from probescan.flag.model import nominal_flag
+        from probescan.flag.stereo import StereoDetector
+        with open({str(log)!r}, "a") as f:
+            f.write("run\\n")
+        d = StereoDetector(nominal_flag(), parallel=True)
+        image = np.zeros((120, 160), np.uint8)
+        assert d.detect(image, image) == ([], [])
+        print("parallel" if d.parallel else "one process")
+        d.close()
+    """)
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+        env={"PYTHONPATH": ":".join(p for p in sys.path if p), "PATH": "/usr/bin:/bin"},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "parallel"
+    assert log.read_text() == "run\n"

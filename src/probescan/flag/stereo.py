@@ -6,7 +6,11 @@ bench_flag_detect.py). :class:`StereoDetector` instead keeps a worker process th
 detects the right image while this process detects the left one: on two cores a pair
 costs about one image plus the copy of the right image to the worker (a pipe, about
 a millisecond for 1600 x 1200 x 8 bit). The worker is started once (about a second) and
-serves every pair after that: the live tracker's set-up.
+serves every pair after that: the live tracker's set-up. It is a fresh interpreter
+running this module (``python -m probescan.flag.stereo``), not a multiprocessing child:
+a user's script that makes a detector is never imported again in the worker (as
+multiprocessing's spawn would do without an ``if __name__ == "__main__"`` guard, running
+the script's cameras twice).
 
 Results are the same as :func:`~probescan.flag.detect.detect_faces` on each image (the
 same code, the same inputs). A worker that dies is not a lost measurement: the pair is
@@ -16,8 +20,11 @@ detected here, one image after the other, and so are the pairs after it.
 from __future__ import annotations
 
 import logging
-import multiprocessing
+import os
+import subprocess
+import sys
 import traceback
+from multiprocessing.connection import Connection
 
 import numpy as np
 
@@ -34,20 +41,22 @@ _START_TIMEOUT_S = 60.0
 """Longest wait for a new worker to say it is ready (imports numpy, OpenCV, probescan)."""
 
 
-def _worker(conn, flag_dict: dict, limits: QualityLimits) -> None:
-    """Detect the faces of each image received until the pipe closes."""
+def _serve(reader: Connection, writer: Connection) -> None:
+    """The worker's loop: the flag and the limits first, then the faces of each image
+    received until the parent closes its end."""
+    flag_dict, limits = reader.recv()
     flag = flag_from_dict(flag_dict)
-    conn.send("ready")
+    writer.send("ready")
     while True:
         try:
-            shape, dtype = conn.recv()
-            grey = np.frombuffer(conn.recv_bytes(), dtype=dtype).reshape(shape)
+            shape, dtype = reader.recv()
+            grey = np.frombuffer(reader.recv_bytes(), dtype=dtype).reshape(shape)
         except (EOFError, OSError):
             return
         try:
-            conn.send(("ok", detect_faces(grey, flag, limits=limits)))
+            writer.send(("ok", detect_faces(grey, flag, limits=limits)))
         except Exception:  # a bug: reported to the parent, which detects the image itself
-            conn.send(("error", traceback.format_exc()))
+            writer.send(("error", traceback.format_exc()))
 
 
 def _grey(image: np.ndarray, side: str) -> np.ndarray:
@@ -85,7 +94,7 @@ class StereoDetector:
         self.flag = flag
         self.limits = limits or QualityLimits()
         if parallel is None:
-            parallel = (multiprocessing.cpu_count() or 1) >= 2
+            parallel = (os.cpu_count() or 1) >= 2
         self._conn = None
         self._process = None
         if parallel:
@@ -97,24 +106,36 @@ class StereoDetector:
         return self._conn is not None
 
     def _start(self) -> None:
-        # spawn, not fork: the parent may run threads (progress bars, renderers) whose
-        # locks a forked child would inherit held
-        ctx = multiprocessing.get_context("spawn")
-        here, there = ctx.Pipe()
-        process = ctx.Process(
-            target=_worker, args=(there, flag_to_dict(self.flag), self.limits), daemon=True
-        )
+        from_parent, to_worker = os.pipe()  # (read end, write end)
+        from_worker, to_parent = os.pipe()
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        command = [sys.executable, "-m", __name__, str(from_parent), str(to_parent)]
+        conn = Connection(from_worker, writable=False), Connection(to_worker, readable=False)
         try:
-            process.start()
-            there.close()
-            if not here.poll(_START_TIMEOUT_S) or here.recv() != "ready":
+            process = subprocess.Popen(
+                command, pass_fds=(from_parent, to_parent), env=env, stdin=subprocess.DEVNULL
+            )
+        except OSError as exc:
+            _log.warning("flag detection in one process (no worker: %s)", exc)
+            for c in conn:
+                c.close()
+            return
+        finally:
+            os.close(from_parent)
+            os.close(to_parent)
+        reader, writer = conn
+        try:
+            writer.send((flag_to_dict(self.flag), self.limits))
+            if not reader.poll(_START_TIMEOUT_S) or reader.recv() != "ready":
                 raise OSError("the worker did not start")
         except (OSError, EOFError) as exc:
             _log.warning("flag detection in one process (no worker: %s)", exc)
             process.kill()
-            here.close()
+            process.wait()
+            reader.close()
+            writer.close()
             return
-        self._conn, self._process = here, process
+        self._conn, self._process = (reader, writer), process
 
     def _stop_worker(self, why: str) -> None:
         _log.warning("flag detection in one process from now on (%s)", why)
@@ -144,14 +165,15 @@ class StereoDetector:
         if self._conn is None:
             return self._here(grey_left), self._here(grey_right)
         try:
-            self._conn.send((grey_right.shape, grey_right.dtype.str))
-            self._conn.send_bytes(grey_right.reshape(-1))  # flat: a 2-D view sends rows
+            writer = self._conn[1]
+            writer.send((grey_right.shape, grey_right.dtype.str))
+            writer.send_bytes(grey_right.reshape(-1))  # flat: a 2-D view sends rows
         except OSError as exc:
             self._stop_worker(f"the worker is gone: {exc}")
             return self._here(grey_left), self._here(grey_right)
         found_left = self._here(grey_left)
         try:
-            status, payload = self._conn.recv()
+            status, payload = self._conn[0].recv()
         except (EOFError, OSError) as exc:
             self._stop_worker(f"the worker is gone: {exc or 'closed'}")
             return found_left, self._here(grey_right)
@@ -167,14 +189,23 @@ class StereoDetector:
         """Stop the worker (the detector goes on in one process if used again)."""
         conn, process, self._conn, self._process = self._conn, self._process, None, None
         if conn is not None:
-            conn.close()
+            for c in conn:
+                c.close()  # the worker sees the pipe closed and ends
         if process is not None:
-            process.join(timeout=5.0)
-            if process.is_alive():
+            try:
+                process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
                 process.kill()
+                process.wait()
 
     def __enter__(self) -> StereoDetector:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+if __name__ == "__main__":  # the worker: python -m probescan.flag.stereo READ_FD WRITE_FD
+    _serve(
+        Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False)
+    )
