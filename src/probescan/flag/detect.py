@@ -37,8 +37,6 @@ The paper's steps (§3.1), each made safe against a wrong answer:
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from probescan.errors import InputError
@@ -64,6 +62,19 @@ _MAX_TRIPLETS = 2000
 # triplet to be grown: 8, so that a thumb or the probe's shaft over one of them does not
 # cost the face (the grid, the bar and the finders' check decide after).
 _SCREEN_MIN_RIGHT = 8
+
+
+def detector_grey(image: np.ndarray, source: str = "image") -> np.ndarray:
+    """The image as :func:`detect_faces` works on it (:func:`~probescan.flag.finder.
+    as_grey`), checked: ``InputError(source, ...)`` when it is not a 2-D grey or
+    3-channel array of numbers, or too small to hold a face."""
+    try:
+        grey = as_grey(image)
+    except ValueError as exc:
+        raise InputError(source, str(exc)) from None
+    if min(grey.shape) < 16:
+        raise InputError(source, f"too small to hold a flag face: {grey.shape}")
+    return grey
 
 
 def detect_faces(
@@ -105,12 +116,7 @@ def detect_faces(
         When ``image`` is not a 2-D grey or 3-channel array of numbers.
     """
     limits = limits or QualityLimits()
-    try:
-        grey = as_grey(image)
-    except ValueError as exc:
-        raise InputError("image", str(exc)) from None
-    if min(grey.shape) < 16:
-        raise InputError("image", f"too small to hold a flag face: {grey.shape}")
+    grey = detector_grey(image)
     layout = flag.layout
     sigma = noise_sigma(grey)
     masks = binarise(grey, windows_px=windows_px, sigma=sigma)
@@ -205,11 +211,10 @@ def _screen(
                  + np.nanmean(np.where(black, np.nan, v), axis=1))  # fmt: skip
     right = np.where(black, v < mid[:, None], v > mid[:, None])  # (T, 9); NaN: False
     ok = right.sum(axis=1) >= _SCREEN_MIN_RIGHT
-    light = np.where(~black & right, v, np.nan)
-    dark = np.where(black & right, v, np.nan)
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: not ok anyway
-        contrast = np.nanmin(light, 1) - np.nanmax(dark, 1)
+    # over the squares of the right colour (8 right leave both colours some)
+    contrast = np.min(np.where(~black & right, v, np.inf), 1) - np.max(
+        np.where(black & right, v, -np.inf), 1
+    )
     ok &= contrast > 4.0 * sigma
     return [triplets[k] for k in np.flatnonzero(ok)]
 

@@ -4,8 +4,8 @@ The detector is Python for most of its time and holds the interpreter's lock, so
 threads take as long as one image after the other (measured: benchmarks/
 bench_flag_detect.py). :class:`StereoDetector` instead keeps a worker process that
 detects the right image while this process detects the left one: on two cores a pair
-costs about one image plus the copy of the right image to the worker (a pipe, about
-a millisecond for 1600 x 1200 x 8 bit). The worker is started once (about a second) and
+costs about one image plus the copy of the right image to the worker through a pipe
+(docs/flag.md has the figures). The worker is started once (about a second) and
 serves every pair after that: the live tracker's set-up. It is a fresh interpreter
 running this module (``python -m probescan.flag.stereo``), not a multiprocessing child:
 a user's script that makes a detector is never imported again in the worker (as
@@ -28,9 +28,7 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from probescan.errors import InputError
-from probescan.flag.detect import detect_faces
-from probescan.flag.finder import as_grey
+from probescan.flag.detect import detect_faces, detector_grey
 from probescan.flag.grid import QualityLimits
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict
 from probescan.flag.records import FaceDetection
@@ -59,16 +57,6 @@ def _serve(reader: Connection, writer: Connection) -> None:
             writer.send(("error", traceback.format_exc()))
 
 
-def _grey(image: np.ndarray, side: str) -> np.ndarray:
-    try:
-        grey = as_grey(image)
-    except ValueError as exc:
-        raise InputError(f"{side} image", str(exc)) from None
-    if min(grey.shape) < 16:
-        raise InputError(f"{side} image", f"too small to hold a flag face: {grey.shape}")
-    return np.ascontiguousarray(grey)
-
-
 class StereoDetector:
     """Detects the flag's faces in both images of each stereo pair.
 
@@ -95,15 +83,16 @@ class StereoDetector:
         self.limits = limits or QualityLimits()
         if parallel is None:
             parallel = (os.cpu_count() or 1) >= 2
-        self._conn = None
-        self._process = None
+        self._reader: Connection | None = None
+        self._writer: Connection | None = None
+        self._process: subprocess.Popen | None = None
         if parallel:
             self._start()
 
     @property
     def parallel(self) -> bool:
         """Whether a worker detects the right images."""
-        return self._conn is not None
+        return self._reader is not None
 
     def _start(self) -> None:
         from_parent, to_worker = os.pipe()  # (read end, write end)
@@ -135,7 +124,7 @@ class StereoDetector:
             reader.close()
             writer.close()
             return
-        self._conn, self._process = (reader, writer), process
+        self._reader, self._writer, self._process = reader, writer, process
 
     def _stop_worker(self, why: str) -> None:
         _log.warning("flag detection in one process from now on (%s)", why)
@@ -161,19 +150,19 @@ class StereoDetector:
         InputError
             An image that is not a 2-D grey or 3-channel array of numbers, naming it.
         """
-        grey_left, grey_right = _grey(left, "left"), _grey(right, "right")
-        if self._conn is None:
+        grey_left = detector_grey(left, "left image")
+        grey_right = np.ascontiguousarray(detector_grey(right, "right image"))
+        if self._reader is None:
             return self._here(grey_left), self._here(grey_right)
         try:
-            writer = self._conn[1]
-            writer.send((grey_right.shape, grey_right.dtype.str))
-            writer.send_bytes(grey_right.reshape(-1))  # flat: a 2-D view sends rows
+            self._writer.send((grey_right.shape, grey_right.dtype.str))
+            self._writer.send_bytes(grey_right.reshape(-1))  # flat: a 2-D view sends rows
         except OSError as exc:
             self._stop_worker(f"the worker is gone: {exc}")
             return self._here(grey_left), self._here(grey_right)
         found_left = self._here(grey_left)
         try:
-            status, payload = self._conn[0].recv()
+            status, payload = self._reader.recv()
         except (EOFError, OSError) as exc:
             self._stop_worker(f"the worker is gone: {exc or 'closed'}")
             return found_left, self._here(grey_right)
@@ -187,10 +176,11 @@ class StereoDetector:
 
     def close(self) -> None:
         """Stop the worker (the detector goes on in one process if used again)."""
-        conn, process, self._conn, self._process = self._conn, self._process, None, None
-        if conn is not None:
-            for c in conn:
-                c.close()  # the worker sees the pipe closed and ends
+        ends = (self._reader, self._writer)
+        process, self._reader, self._writer, self._process = self._process, None, None, None
+        for end in ends:
+            if end is not None:
+                end.close()  # the worker sees the pipe closed and ends
         if process is not None:
             try:
                 process.wait(timeout=5.0)
