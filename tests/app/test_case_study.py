@@ -90,6 +90,35 @@ def test_probe_poses_put_the_tip_on_the_target_with_the_flag_clear_of_the_part(r
         assert cs._well_seen_faces(rig, flag, pose.T_world_flag)
 
 
+def test_the_clearance_test_agrees_with_the_exact_distance(part):
+    # the bounded tree query must give the same answer as the full distance to the part
+    clearance = cs._Clearance(part)
+    rng = np.random.default_rng(2)
+    centre = part.T_world_rig.t
+    points = centre + rng.normal(scale=40.0, size=(4000, 3))
+    d_blade, _ = clearance.tree.query(points)
+    exact = np.minimum(d_blade, part.fixture_distance_mm(points))
+    for margin in (0.5, 3.0, 20.0):
+        for chunk in np.array_split(np.arange(len(points)), 400):
+            assert clearance.clear(points[chunk], margin) == bool(np.all(exact[chunk] >= margin))
+    per_point = rng.uniform(0.5, 20.0, size=10)
+    for chunk in np.array_split(np.arange(len(points)), 400):
+        assert clearance.clear(points[chunk], per_point) == bool(np.all(exact[chunk] >= per_point))
+
+
+def test_corners_hidden_by_a_fixed_part_are_found_as_with_one_scene(rig, flag, part):
+    # flag_truth with the part as fixed occluders equals one ray cast against everything
+    p, n = cs.hidden_jaw_points(part, 1, seed=5)
+    pose = cs.place_probe(rig, flag, part, p[0], n[0], np.random.default_rng(0))
+    probe = sf.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
+    _, q_one, vis_one = sf.flag_truth(rig, flag, pose.T_world_flag, [*probe, *part.scene_objects])
+    _, q_two, vis_two = sf.flag_truth(rig, flag, pose.T_world_flag, probe, part.scene_objects)
+    np.testing.assert_array_equal(q_one, q_two)
+    np.testing.assert_array_equal(vis_one, vis_two)
+    assert 0 < vis_two.sum() < vis_two.size
+    assert part.scene_objects is part.scene_objects
+
+
 def test_a_windowed_rig_renders_the_window_of_the_full_images():
     small = paper_rig(binning=8.0)
     seq = phase_shift_graycode(1024, 768, steps=4, period_px=32.0)

@@ -483,3 +483,14 @@ def test_import_opencv_json_output(capsys, tmp_path):
     shown = json.loads(out)
     assert shown["baseline_mm"] == 100.0 and shown["right"]["image_size"] == [640, 480]
     assert shown["imported_from"]["key_set"].startswith("OpenCV stereo_calib")
+
+
+def test_the_command_leaves_large_arrays_on_ordinary_pages():
+    # huge-page advice made the simulator's temporaries fault in slowly (cli.main)
+    multiarray = np._core.multiarray
+    before = multiarray._get_madvise_hugepage()
+    try:
+        main(["--version"])
+        assert multiarray._get_madvise_hugepage() is False
+    finally:
+        multiarray._set_madvise_hugepage(before)

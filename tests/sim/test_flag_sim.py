@@ -13,7 +13,13 @@ from probescan.flag.codes import decode_face_code
 from probescan.flag.model import nominal_flag
 from probescan.sim import flag as sf
 from probescan.sim.objects import measuring_volume
-from probescan.sim.probe_geometry import P_TIP_FLAG, Grip, hand_mesh, prism_mesh
+from probescan.sim.probe_geometry import (
+    P_TIP_FLAG,
+    Grip,
+    hand_mesh,
+    prism_mesh,
+    probe_body_mesh,
+)
 from probescan.sim.rig import paper_rig
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, rig_axes
 
@@ -222,3 +228,11 @@ def test_grip_thumb_reaches_the_flag_only_when_asked():
     high = Grip(thumb_top_mm=-28.0)
     assert hand_mesh(low).vertices[:, 2].max() < -45.0
     assert hand_mesh(high).vertices[:, 2].max() > -30.0
+
+
+def test_hand_and_probe_meshes_are_closed_and_wind_outward():
+    # their faces are built outward (no normal fixing): a closed mesh of positive volume
+    for mesh in (hand_mesh(Grip(35.0, -40.0, 50.0)), probe_body_mesh()):
+        for part in mesh.split(only_watertight=False):
+            assert part.is_watertight and part.is_winding_consistent
+            assert part.volume > 0

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from probescan.geometry.transform import RigidTransform
+from probescan.sim import render
 from probescan.sim.render import (
     Lamp,
     Lighting,
@@ -198,3 +199,37 @@ def test_render_over_backplate_without_change_is_the_backplate(rig4):
     with pytest.raises(ValueError, match="whole image"):
         part = render_signal(rig4, "left", [wall], lighting, window=(0, 0, 50, 50))
         render_over_backplate(rig4, "left", [card], [wall], lighting, part)
+
+
+def test_frames_over_one_backplate_follow_the_moving_object_and_every_lamp(rig4):
+    # the backplate's shadow rays are made once per lamp and kept: a second frame with the
+    # card moved, and frames under two lamps, must still be the full render of their scene
+    card, wall, lighting = _shadow_scene()
+    moved = _card(RigidTransform(np.eye(3), [30.0, -10.0, 720.0], "world", "card"), _checker)
+    lamp = lighting.lamps[0]
+    other = Lamp(np.array([250.0, 200.0, 450.0]), lamp.aim_world, 1.0, 0.0)
+    two_lamps = Lighting(ambient=lighting.ambient, lamps=(lamp, other))
+    for light in (lighting, two_lamps):
+        plate = render_signal(rig4, "left", [wall], light)
+        for obj in (card, moved):
+            full = render_signal(rig4, "left", [obj, wall], light)
+            comp, _ = render_over_backplate(rig4, "left", [obj], [wall], light, plate)
+            diff = np.abs(comp.signal_e - full.signal_e) / full.signal_e.max()
+            assert np.percentile(diff, 99.5) < 0.05
+            assert comp.signal_e.mean() == pytest.approx(full.signal_e.mean(), rel=2e-3)
+            # every shadow is there (each lamp's shadow rays its own)
+            shadow = (full.depth_mm > 850.0) & (
+                (plate.signal_e - full.signal_e) > 0.1 * plate.signal_e
+            )
+            assert shadow.sum() > 100
+            assert np.abs(comp.signal_e - full.signal_e)[shadow].max() < 0.05 * full.signal_e.max()
+
+
+def test_a_render_does_not_depend_on_how_many_rays_a_pass_traces(rig4, monkeypatch):
+    # the sub-pixel samples are drawn from one stream pass after pass
+    card = _card(_pose(), _checker)
+    lighting = Lighting(ambient=0.5)
+    one = render_signal(rig4, "left", [card], lighting)
+    monkeypatch.setattr(render, "_CHUNK_RAYS", 1 << 11)
+    many = render_signal(rig4, "left", [card], lighting)
+    assert np.array_equal(one.signal_e, many.signal_e)

@@ -140,6 +140,7 @@ class CaseStudyConfig:
 
 
 QUICK_CASE = CaseStudyConfig(
+    n_hidden=16,
     scan_binning=2.0,
     realism=sim_flag.QUICK,
     clutter=False,
@@ -150,9 +151,11 @@ QUICK_CASE = CaseStudyConfig(
     ),
     plate_binning=2.0,
 )
-"""The quick pass: the blade and the tip calibration's plates scanned at 800x600, cheaper
-sub-pixel sampling in every flag view and no tremor blur, a room without clutter; every
-point and face kept."""
+"""The quick pass: all 27 points on the seen blade (spread over it by farthest-point
+sampling, whose first picks lie on the rim: fewer would be mostly rim points, where the
+scan comparison extrapolates) and half the undercut's (16), the blade and the tip
+calibration's plates scanned at 800x600, cheaper sub-pixel sampling in every flag view
+and no tremor blur, a room without clutter; every face calibrated."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -44,15 +44,17 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="a lighter pass: 15 views (3 held out), the blade scanned at 800x600, cheaper "
-        "sub-pixel sampling and no tremor blur in the acquisitions, no room clutter",
+        help="a lighter pass in about 2 minutes: 15 views (3 held out), the blade scanned at "
+        "800x600, 27 + 16 points, cheaper sub-pixel sampling and no tremor blur in the "
+        "acquisitions, no room clutter",
     )
     p.add_argument(
         "--points",
         type=_points,
         default=None,
         metavar="V,H",
-        help="points probed on the scanned blade and on the undercut (default 27,32)",
+        help="points probed on the scanned blade and on the undercut (default 27,32; "
+        "--quick 27,16)",
     )
     p.add_argument(
         "--calibration-only",

@@ -62,8 +62,26 @@ def build_parser() -> Parser:
     return parser
 
 
+def _small_pages() -> None:
+    """Ask numpy to leave large arrays on ordinary pages (the process's choice, made once).
+
+    numpy advises the kernel to back every array of 4 MB or more with transparent huge
+    pages. Where the kernel answers such advice with a synchronous compaction (the common
+    ``madvise`` setting of ``transparent_hugepage/defrag``), the simulator's per-frame
+    temporaries fault in slowly: the quick demo spent 33 s of its CPU time in the kernel
+    (15 s without the advice) and its calibration stage 16-19 s (4-6 s). A numpy without
+    the switch is left as it is."""
+    import numpy
+
+    switch = getattr(getattr(numpy, "_core", None), "multiarray", None)
+    switch = getattr(switch, "_set_madvise_hugepage", None)
+    if switch is not None:
+        switch(False)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``probescan`` with ``argv`` (default: the process's arguments); the exit status."""
+    _small_pages()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

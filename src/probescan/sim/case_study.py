@@ -112,13 +112,15 @@ class CaseStudyPart:
     boxes: dict[str, tuple[RigidTransform, np.ndarray]]
     T_world_rig: RigidTransform
 
-    @property
-    def scene_objects(self) -> list[SceneObject]:
+    @functools.cached_property
+    def scene_objects(self) -> tuple[SceneObject, ...]:
+        """The blade, hub and fixture boxes, the same instances every time (renders and
+        ray casts keep their scene of them)."""
         out = list(self.blade.scene_objects)
         for name, (T, half) in self.boxes.items():
             mesh = trimesh.creation.box(extents=2 * half)
             out.append(SceneObject(mesh, T.relabel("world", "obj"), MATTE, name))
-        return out
+        return tuple(out)
 
     def fixture_distance_mm(self, p_world: np.ndarray) -> np.ndarray:
         """Signed distance to the fixture's boxes (positive outside), exact, (N,) mm."""
@@ -218,7 +220,7 @@ _AXIS_PTS, _AXIS_R = _probe_axis_samples()
 
 
 class _Clearance:
-    """Distance from points to the part: the fixture's exact boxes and a k-d tree of points
+    """Clearance of points from the part: the fixture's exact boxes and a k-d tree of points
     sampled over the blade's and hub's surfaces (0.7 mm apart)."""
 
     def __init__(self, part: CaseStudyPart):
@@ -230,10 +232,14 @@ class _Clearance:
             samples.append(s.T_world_obj.apply(np.asarray(p)))
         self.tree = cKDTree(np.concatenate(samples))
 
-    def __call__(self, p_world: np.ndarray) -> np.ndarray:
-        # only near points matter (the probe's largest radius is 30 mm): a bounded query
-        d_blade, _ = self.tree.query(p_world, distance_upper_bound=40.0)
-        return np.minimum(d_blade, self.part.fixture_distance_mm(p_world))
+    def clear(self, p_world: np.ndarray, margin_mm: float | np.ndarray) -> bool:
+        """Whether every point (N, 3) lies farther than its margin (scalar or (N,), mm) from
+        the part. The tree is searched no farther than the largest margin: a bounded
+        nearest-neighbour query is a hundred times quicker than an unbounded one."""
+        margin = np.broadcast_to(np.asarray(margin_mm, dtype=np.float64), (len(p_world),))
+        d_blade, _ = self.tree.query(p_world, distance_upper_bound=float(margin.max()))
+        d = np.minimum(d_blade, self.part.fixture_distance_mm(p_world))
+        return bool(np.all(d >= margin))
 
 
 # ------------------------------------------------------------------------ the plan
@@ -382,7 +388,7 @@ def place_probe(
         faces = _well_seen_faces(sim_rig, flag, T)
         if not faces:
             continue
-        if np.any(clearance(T.apply(_AXIS_PTS)) < _AXIS_R + 1.0):
+        if not clearance.clear(T.apply(_AXIS_PTS), _AXIS_R + 1.0):
             continue
         grip = None
         for _ in range(20):
@@ -391,14 +397,13 @@ def place_probe(
             if R @ np.array([np.cos(a), np.sin(a), 0.0]) @ forward < 0.0:
                 continue  # the arm comes from the operator, beyond the probe
             g = Grip(float(azimuth), float(rng.uniform(-72.0, -52.0)), float(rng.uniform(20, 60)))
-            if np.all(clearance(T.apply(hand_mesh(g).vertices)) > 1.0):
+            if clearance.clear(T.apply(hand_mesh(g).vertices), 1.0):
                 grip = g
                 break
         if grip is None:
             continue
         probe = probe_objects(flag, T, grip=grip)
-        occluders = [*probe, *scene]
-        _, _, vis = flag_truth(sim_rig, flag, T, occluders)
+        _, _, vis = flag_truth(sim_rig, flag, T, probe, scene)
         if not any(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces):
             continue
         u = rng.normal(size=(2, 3))

@@ -616,17 +616,26 @@ def _window(sim_rig: SimRig, which: int, p_world: np.ndarray, pad_px: int = 8):
 
 
 def flag_truth(
-    sim_rig: SimRig, flag: FlagModel, T_world_flag: RigidTransform, occluders: Sequence[SceneObject]
+    sim_rig: SimRig,
+    flag: FlagModel,
+    T_world_flag: RigidTransform,
+    occluders: Sequence[SceneObject],
+    fixed_occluders: Sequence[SceneObject] = (),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """True corners of every face: world points (7, M, 3), pixels (2, 7, M, 2) and
     visibility (2, 7, M) by ray casting against ``occluders`` (which should hold the flag
-    itself)."""
+    itself) and ``fixed_occluders``, objects that stand still from call to call (a part
+    probed again and again): a corner is seen when neither hides it, and the fixed ones'
+    ray-casting scene is built once (:func:`~probescan.sim.render.visible_points` keeps it)."""
     p_world = np.stack([T_world_flag.apply(f.p_flag) for f in flag.faces])
     flat = p_world.reshape(-1, 3)
     q, vis = [], []
     for cam in sim_rig.cameras:
         q.append(cam.camera.project(cam.T_world_cam.inverse().apply(flat)).reshape(7, -1, 2))
-        vis.append(visible_points(sim_rig, cam.name, occluders, flat).reshape(7, -1))
+        seen = visible_points(sim_rig, cam.name, occluders, flat)
+        if fixed_occluders:
+            seen &= visible_points(sim_rig, cam.name, fixed_occluders, flat)
+        vis.append(seen.reshape(7, -1))
     return p_world, np.stack(q), np.stack(vis)
 
 

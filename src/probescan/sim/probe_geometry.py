@@ -25,6 +25,7 @@ part of the flag's faces: the occlusion a real hand gives.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,16 +98,26 @@ def _segment(p0, p1, r0: float, r1: float, sections: int = 24) -> trimesh.Trimes
         j = (k + 1) % sections
         faces += [[k, j, sections + j], [k, sections + j, sections + k]]
         faces += [[c0, j, k], [c1, sections + k, sections + j]]
-    mesh = trimesh.Trimesh(vertices, np.array(faces), process=False)
-    mesh.fix_normals()
-    return mesh
+    # (x, y, z) is right-handed and the rings run from x to y: every face winds outward
+    return trimesh.Trimesh(vertices, np.array(faces), process=False)
+
+
+@functools.lru_cache(maxsize=1)
+def _unit_sphere() -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and faces (F, 3) of the unit icosphere the ellipsoids are made of,
+    read-only (a hand has six ellipsoids and a probing plan tries hundreds of hands)."""
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.array(sphere.vertices), np.array(sphere.faces)
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return v, f
 
 
 def _ellipsoid(centre, axes: np.ndarray, radii) -> trimesh.Trimesh:
     """An ellipsoid with semi-axes ``radii`` along the columns of ``axes``."""
-    sphere = trimesh.creation.icosphere(subdivisions=2)
-    v = (sphere.vertices * np.asarray(radii, float)) @ np.asarray(axes, float).T + centre
-    return trimesh.Trimesh(v, sphere.faces, process=False)
+    unit, faces = _unit_sphere()
+    v = (unit * np.asarray(radii, float)) @ np.asarray(axes, float).T + centre
+    return trimesh.Trimesh(v, faces.copy(), process=False)
 
 
 def probe_body_mesh() -> trimesh.Trimesh:

@@ -168,3 +168,33 @@ def world_rays(cam: SimCamera, pixels: np.ndarray, offsets_px: np.ndarray) -> np
         b1 = R[i, 0] * Jp[:, 0, 1] + R[i, 1] * Jp[:, 1, 1]  # and in y
         d[..., i] = a[:, None] + b0[:, None] * dx + b1[:, None] * dy
     return d.reshape(-1, 3)
+
+
+_CENTRE_RAYS_KEPT = 4
+_CENTRE_RAYS: collections.OrderedDict = collections.OrderedDict()
+_CENTRE_RAYS_LOCK = threading.Lock()
+
+
+def world_centre_rays(cam: SimCamera) -> np.ndarray:
+    """Every pixel centre's ray in the world frame, (H * W, 3) float32, read-only (NaN where
+    the distortion is not invertible): the rays of a camera that stands still, computed once
+    for the masks of what a moving object changes in its view, frame after frame. The
+    last :data:`_CENTRE_RAYS_KEPT` cameras' rays are kept (23 MB a 1600x1200 camera)."""
+    camera = cam.camera
+    key = (camera.K.tobytes(), camera.dist.tobytes(), tuple(camera.image_size),
+           cam.T_world_cam.R.tobytes())  # fmt: skip
+    with _CENTRE_RAYS_LOCK:
+        if key in _CENTRE_RAYS:
+            _CENTRE_RAYS.move_to_end(key)
+            return _CENTRE_RAYS[key]
+    centre, _, _ = camera_ray_maps(camera)
+    R = cam.T_world_cam.R
+    d = np.empty((len(centre), 3), np.float32)
+    for i in range(3):
+        d[:, i] = centre[:, 0] * R[i, 0] + centre[:, 1] * R[i, 1] + R[i, 2]
+    d.setflags(write=False)
+    with _CENTRE_RAYS_LOCK:
+        _CENTRE_RAYS[key] = d
+        while len(_CENTRE_RAYS) > _CENTRE_RAYS_KEPT:
+            _CENTRE_RAYS.popitem(last=False)
+    return d

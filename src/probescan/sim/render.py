@@ -23,6 +23,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import threading
+import weakref
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -34,11 +35,14 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.rays import camera_ray_maps, world_rays
+from probescan.sim.rays import camera_ray_maps, world_centre_rays, world_rays
 from probescan.sim.rig import SimCamera, SimProjector, SimRig
 from probescan.sim.sensor import sensor_readout
 
-_CHUNK_RAYS = 1 << 19
+# Rays traced and shaded per pass: a pass's temporaries (a few MB) stay in the core's
+# cache; a board view renders a quarter quicker than with 512 K rays a pass, and the
+# sub-pixel samples do not depend on it (drawn from one stream, pass after pass).
+_CHUNK_RAYS = 1 << 16
 _SHADOW_OFFSET_MM = 0.01
 _BLUR_LEVEL_STEP_PX = 0.2
 _BLUR_MAX_LEVELS = 10
@@ -345,12 +349,14 @@ class _Scene:
         tri[hit[~ok]] = -1
         return tri, t
 
-    def blocked(self, o_rel: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """Whether anything lies on each segment ``o + t d``, 0 < t < 1 (shadow rays:
-        Embree's any-hit query, which stops at the first blocker found)."""
+    def blocked(self, o_rel: np.ndarray, d: np.ndarray, t_max: float = 1.0 - 1e-6) -> np.ndarray:
+        """Whether anything lies on each segment ``o + t d``, 0 < t < ``t_max`` (shadow
+        rays: Embree's any-hit query, which stops at the first blocker found; ``t_max``
+        infinite: whether the ray hits anything at all)."""
         o32 = np.ascontiguousarray(o_rel, dtype=np.float32)
-        tfar = np.full(len(d), 1.0 - 1e-6, dtype=np.float32)
-        return self.embree.run(o32, d.astype(np.float32), dists=tfar, query="OCCLUDED") >= 0
+        d32 = np.ascontiguousarray(d, dtype=np.float32)
+        tfar = np.full(len(d), t_max, dtype=np.float32)
+        return self.embree.run(o32, d32, dists=tfar, query="OCCLUDED") >= 0
 
     def object_of(self, tri: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.face_offsets, tri, side="right") - 1
@@ -1013,6 +1019,40 @@ def _footprint_window(
 
 _SHADOW_DILATE_PX = 3
 
+_SHADOW_RAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_SHADOW_RAYS_LOCK = threading.Lock()
+
+
+def _backplate_shadow_rays(
+    cam: SimCamera, backplate: SignalWindow, light_world: np.ndarray, origin: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The shadow rays of :func:`_shadow_mask` from the backplate's surface points to one
+    light: pixel indices (N,), origins and directions (N, 3) float32 relative to
+    ``origin``. They depend on the backplate, the camera and the light alone, so they are
+    made once and kept with the backplate (dropped with it) for every later frame."""
+    key = (cam.T_world_cam.as_matrix().tobytes(), cam.camera.K.tobytes(),
+           cam.camera.dist.tobytes(), np.asarray(light_world, np.float64).tobytes(),
+           np.asarray(origin, np.float64).tobytes())  # fmt: skip
+    with _SHADOW_RAYS_LOCK:
+        kept = _SHADOW_RAYS.setdefault(backplate, {})
+        if key in kept:
+            return kept[key]
+    centre, _, _ = camera_ray_maps(cam.camera)
+    z = backplate.depth_mm.ravel().astype(np.float64)
+    rows = np.flatnonzero(np.isfinite(z) & np.isfinite(centre[:, 0]))
+    p_cam = np.stack([centre[rows, 0] * z[rows], centre[rows, 1] * z[rows], z[rows]], axis=1)
+    p_rel = _apply(cam.T_world_cam, p_cam) - origin
+    rays = (
+        rows,
+        p_rel.astype(np.float32),
+        (np.asarray(light_world, np.float64) - origin - p_rel).astype(np.float32),
+    )
+    for a in rays:
+        a.setflags(write=False)
+    with _SHADOW_RAYS_LOCK:
+        kept[key] = rays
+    return rays
+
 
 def _shadow_mask(
     cam: SimCamera,
@@ -1027,24 +1067,18 @@ def _shadow_mask(
     their motion), the shadowed pixels dilated by 3 px (a pixel whose mean depth misses a
     shadow its samples catch lies next to pixels that catch it); None when nothing is
     shadowed."""
-    if not lights_world:
-        return None
-    centre, _, _ = camera_ray_maps(cam.camera)
-    z = backplate.depth_mm.ravel().astype(np.float64)
-    rows = np.flatnonzero(np.isfinite(z) & np.isfinite(centre[:, 0]))
-    if len(rows) == 0:
-        return None
-    p_cam = np.stack([centre[rows, 0] * z[rows], centre[rows, 1] * z[rows], z[rows]], axis=1)
-    p_rel = _apply(cam.T_world_cam, p_cam) - origin
-    shadowed = np.zeros(len(rows), bool)
-    for scene in _motion_scenes(objects, origin):
-        for light in lights_world:
-            shadowed |= scene.blocked(p_rel, np.asarray(light) - origin - p_rel)
-    if not np.any(shadowed):
-        return None
     w, h = cam.camera.image_size
     mask = np.zeros(h * w, np.uint8)
-    mask[rows[shadowed]] = 1
+    for light in lights_world:
+        rows, o32, d32 = _backplate_shadow_rays(cam, backplate, light, origin)
+        if len(rows) == 0:
+            continue
+        shadowed = np.zeros(len(rows), bool)
+        for scene in _motion_scenes(objects, origin):
+            shadowed |= scene.blocked(o32, d32)
+        mask[rows[shadowed]] = 1
+    if not mask.any():
+        return None
     return _dilate(mask.reshape(h, w), _SHADOW_DILATE_PX)
 
 
@@ -1075,13 +1109,13 @@ def _seen_mask(
     W, H = cam.camera.image_size
     x0, y0, x1, y1 = window
     pixels = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).ravel()
-    d = world_rays(cam, pixels, np.zeros((len(pixels), 1, 2)))
+    d = world_centre_rays(cam)[pixels]
     ok = np.isfinite(d[:, 0])
     d[~ok] = (0.0, 0.0, 1.0)
     hit = np.zeros(len(pixels), bool)
     for scene in _motion_scenes(objects, origin):
-        tri, t = scene.first_hit(cam.T_world_cam.t - scene.origin, d)
-        hit |= (tri >= 0) & (t > 0) & ok
+        o = np.broadcast_to((cam.T_world_cam.t - scene.origin).astype(np.float32), d.shape)
+        hit |= scene.blocked(o, d, t_max=np.inf) & ok
     mask = np.zeros(H * W, np.uint8)
     mask[pixels[hit]] = 1
     return _dilate(mask.reshape(H, W), _COVER_DILATE_PX)
