@@ -231,3 +231,34 @@ def test_a_plane_fit_is_not_widened_but_marked_at_a_gap(sphere_cloud):
     cloud, p = _gap_case(sphere_cloud, np.random.default_rng(6))
     dev = deviations_from_cloud(p, cloud, model="plane")
     assert dev.status == ("one-sided scan: extrapolated",) and dev.fit_radius_mm[0] == 3.0
+
+
+def _rounded_edge_cloud(rng):
+    """A plate's rounded edge, seen from the scanner at the origin: the front face z = 700
+    for x < 0, joined to a 3 mm radius round for x >= 0, scanned up to 45 deg around it
+    (0.2 mm spacing, 0.005 mm noise)."""
+    r = 3.0
+    x = rng.uniform(-12.0, 0.0, 6000)
+    flat = np.column_stack([x, rng.uniform(-12, 12, 6000), np.full(6000, 700.0)])
+    a = rng.uniform(0.0, np.radians(45.0), 2000)
+    round_ = np.column_stack([r * np.sin(a), rng.uniform(-12, 12, 2000), 700.0 + r - r * np.cos(a)])
+    cloud = np.concatenate([flat, round_])
+    return cloud + rng.normal(0, 0.005, cloud.shape), r
+
+
+def test_an_extrapolation_that_depends_on_the_neighbourhood_is_not_measured():
+    # a point on the round 25 deg beyond the scanned part of it: the quadrics of the 6 and
+    # 9 mm neighbourhoods, extrapolated, part by more than the limit: no distance
+    cloud, r = _rounded_edge_cloud(np.random.default_rng(8))
+    a = np.radians(70.0)
+    p = np.array([r * np.sin(a), 0.0, 700.0 + r - r * np.cos(a)])
+    dev = deviations_from_cloud(p, cloud, model="quadric")
+    assert np.isnan(dev.distance_mm[0])
+    assert dev.status[0].startswith("one-sided scan: the 6 and 9 mm fits disagree by")
+    assert dev.status[0].endswith("(not measured)")
+    spread = float(dev.status[0].split("disagree by ")[1].split(" mm")[0])
+    assert spread > 0.05
+    # with the limit raised the same extrapolation is given, and it is indeed wrong
+    loose = deviations_from_cloud(p, cloud, model="quadric", max_spread_mm=10.0)
+    assert loose.status == ("one-sided scan: extrapolated",)
+    assert abs(loose.distance_mm[0]) > 0.05

@@ -14,6 +14,14 @@ the distance is measured from the first widened neighbourhood (twice the support
 relative extrapolation: on the demo's seed-0 quick scan the nine seen points at the scan's
 edge were off the true surface's distance by 0.033 mm RMS, 0.093 at worst, with the 3 mm
 quadric, by 0.006 and 0.009 with the 6 mm one) and its status says it was extrapolated.
+Where the surface turns too fast for that (a point about 1 mm beyond the scan's edge near
+the blade's rim), the extrapolation fails without a sign in the fit's residual: the
+quick demo's scans at seeds 1 and 2 put three such points 0.12-0.23 mm off a scan that was
+itself within 0.005 mm of the truth there. The quadrics of the two widened neighbourhoods
+then disagree (by 0.057-0.071 mm at those three points, against at most 0.038 mm at the 20
+other extrapolated points at noise 1, whose distances were right to 0.040 mm): beyond
+:data:`MAX_EXTRAPOLATION_SPREAD_MM` the point is not measured and its status gives the
+spread.
 A plane is not widened (its curvature bias grows with the radius squared); its status
 says the same.
 
@@ -44,6 +52,10 @@ RADIUS_MM = 3.0
 MIN_NEIGHBOURS = 15
 WIDENING_FACTORS = (2.0, 3.0)
 """The neighbourhoods (times ``radius_mm``) tried in turn to surround a point at a gap."""
+MAX_EXTRAPOLATION_SPREAD_MM = 0.05
+"""A point the widened neighbourhoods never surround is measured by extrapolating the
+first one's quadric; when the two widened quadrics put it further apart than this, the
+surface does not follow a quadric out to the point and it is not measured (module doc)."""
 _MIN_QUADRIC = 10
 _CANDIDATES = 16
 
@@ -89,7 +101,8 @@ class CloudDeviation:
         ``"ok"``, or why there is no distance (``"no scan: 3 points within 3 mm"``), or
         ``"one-sided scan: extrapolated"`` where no neighbourhood up to
         ``max(WIDENING_FACTORS) * radius_mm`` surrounds the point (distance measured from the
-        first widened one, less sure).
+        first widened one, less sure), or ``"one-sided scan: the 6 and 9 mm fits disagree
+        by 0.071 mm (not measured)"`` where those extrapolations part (no distance).
     model : str
         ``"plane"`` or ``"quadric"``.
     radius_mm : float
@@ -161,6 +174,7 @@ def deviations_from_cloud(
     model: str = "plane",
     min_neighbours: int = MIN_NEIGHBOURS,
     viewpoint_world: np.ndarray | None = None,
+    max_spread_mm: float = MAX_EXTRAPOLATION_SPREAD_MM,
 ) -> CloudDeviation:
     """Signed distances of probed points to local fits of the scanned surface.
 
@@ -179,6 +193,10 @@ def deviations_from_cloud(
         Fewer scan points within the radius: no distance (``status`` says so).
     viewpoint_world : ndarray of shape (3,), optional
         Where the scanner looks from; default the world origin (the left camera).
+    max_spread_mm : float
+        A quadric extrapolated to a point beyond the scan's edge is kept only when the
+        smallest and largest widened neighbourhoods' fits put the point within this of
+        each other (:data:`MAX_EXTRAPOLATION_SPREAD_MM`).
 
     Returns
     -------
@@ -217,6 +235,15 @@ def deviations_from_cloud(
             (idx, radius), state = (around[0], "ok") if around else (widened[0], state)
         count[i] = len(idx)
         d, nrm, r = _local_fit(cloud[idx], p[i], towards, model)
+        if state != "ok" and model == "quadric":
+            # the widest neighbourhood's extrapolation must agree with the one kept
+            spread = abs(d - _local_fit(cloud[widened[-1][0]], p[i], towards, model)[0])
+            if spread > max_spread_mm:
+                status.append(
+                    f"one-sided scan: the {radius:g} and {widened[-1][1]:g} mm fits disagree "
+                    f"by {spread:.3f} mm (not measured)"
+                )
+                continue
         dist[i], normal[i], rms[i], fit_radius[i] = d, nrm, r, radius
         status.append(state)
     return CloudDeviation(
