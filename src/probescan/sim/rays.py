@@ -64,46 +64,53 @@ _RAY_MAP_CACHE_BYTES = 1 << 30
 few MB): the full cameras of a session and every window camera of a tip calibration."""
 
 
-class _RayMapCache:
-    """Least recently used ray maps, bounded by their size in bytes, shared by threads
-    (a camera's maps are computed once even when two threads ask for them at once)."""
+class _KeptArrays:
+    """Least recently used arrays (tuples of them) computed by ``compute(item)`` under
+    ``key(item)``, bounded by their size in bytes, shared by threads (an item's arrays are
+    computed once even when two threads ask for them at once)."""
 
-    def __init__(self, max_bytes: int):
+    def __init__(self, max_bytes: int, compute, key):
         self.max_bytes = max_bytes
-        self.maps: collections.OrderedDict = collections.OrderedDict()
+        self.compute = compute
+        self.key = key
+        self.kept: collections.OrderedDict = collections.OrderedDict()
         self.lock = threading.Lock()
         self.pending: dict = {}
 
-    def get(self, camera: Camera):
-        key = (camera.K.tobytes(), camera.dist.tobytes(), tuple(camera.image_size))
+    def get(self, item):
+        key = self.key(item)
         with self.lock:
-            if key in self.maps:
-                self.maps.move_to_end(key)
-                return self.maps[key]
+            if key in self.kept:
+                self.kept.move_to_end(key)
+                return self.kept[key]
             event = self.pending.get(key)
             owner = event is None
             if owner:
                 event = self.pending[key] = threading.Event()
         if not owner:
             event.wait()
-            return self.get(camera)
+            return self.get(item)
         try:
-            maps = _compute_ray_maps(camera)
+            arrays = self.compute(item)
             with self.lock:
-                self.maps[key] = maps
+                self.kept[key] = arrays
                 while (
-                    len(self.maps) > 1
-                    and sum(a.nbytes for m in self.maps.values() for a in m) > self.max_bytes
+                    len(self.kept) > 1
+                    and sum(a.nbytes for m in self.kept.values() for a in m) > self.max_bytes
                 ):
-                    self.maps.popitem(last=False)
-            return maps
+                    self.kept.popitem(last=False)
+            return arrays
         finally:
             with self.lock:
                 del self.pending[key]
             event.set()
 
 
-_RAY_MAPS = _RayMapCache(_RAY_MAP_CACHE_BYTES)
+def _camera_key(camera: Camera) -> tuple:
+    return (camera.K.tobytes(), camera.dist.tobytes(), tuple(camera.image_size))
+
+
+_RAY_MAPS = _KeptArrays(_RAY_MAP_CACHE_BYTES, _compute_ray_maps, _camera_key)
 
 
 def camera_ray_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -170,31 +177,29 @@ def world_rays(cam: SimCamera, pixels: np.ndarray, offsets_px: np.ndarray) -> np
     return d.reshape(-1, 3)
 
 
-_CENTRE_RAYS_KEPT = 4
-_CENTRE_RAYS: collections.OrderedDict = collections.OrderedDict()
-_CENTRE_RAYS_LOCK = threading.Lock()
-
-
-def world_centre_rays(cam: SimCamera) -> np.ndarray:
-    """Every pixel centre's ray in the world frame, (H * W, 3) float32, read-only (NaN where
-    the distortion is not invertible): the rays of a camera that stands still, computed once
-    for the masks of what a moving object changes in its view, frame after frame. The
-    last :data:`_CENTRE_RAYS_KEPT` cameras' rays are kept (23 MB a 1600x1200 camera)."""
-    camera = cam.camera
-    key = (camera.K.tobytes(), camera.dist.tobytes(), tuple(camera.image_size),
-           cam.T_world_cam.R.tobytes())  # fmt: skip
-    with _CENTRE_RAYS_LOCK:
-        if key in _CENTRE_RAYS:
-            _CENTRE_RAYS.move_to_end(key)
-            return _CENTRE_RAYS[key]
-    centre, _, _ = camera_ray_maps(camera)
+def _compute_centre_rays(cam: SimCamera) -> tuple[np.ndarray]:
+    centre, _, _ = camera_ray_maps(cam.camera)
     R = cam.T_world_cam.R
     d = np.empty((len(centre), 3), np.float32)
     for i in range(3):
         d[:, i] = centre[:, 0] * R[i, 0] + centre[:, 1] * R[i, 1] + R[i, 2]
     d.setflags(write=False)
-    with _CENTRE_RAYS_LOCK:
-        _CENTRE_RAYS[key] = d
-        while len(_CENTRE_RAYS) > _CENTRE_RAYS_KEPT:
-            _CENTRE_RAYS.popitem(last=False)
-    return d
+    return (d,)
+
+
+_CENTRE_RAYS_BYTES = 1 << 27
+"""The world rays kept, in bytes (23 MB a 1600x1200 camera): a stereo rig's several times."""
+
+_CENTRE_RAYS = _KeptArrays(
+    _CENTRE_RAYS_BYTES,
+    _compute_centre_rays,
+    lambda cam: (*_camera_key(cam.camera), cam.T_world_cam.R.tobytes()),
+)
+
+
+def world_centre_rays(cam: SimCamera) -> np.ndarray:
+    """Every pixel centre's ray in the world frame, (H * W, 3) float32, read-only (NaN where
+    the distortion is not invertible): the rays of a camera that stands still, computed once
+    for the masks of what a moving object changes in its view, frame after frame, and kept
+    (:data:`_CENTRE_RAYS_BYTES`)."""
+    return _CENTRE_RAYS.get(cam)[0]
