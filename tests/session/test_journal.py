@@ -226,3 +226,50 @@ def test_scans_are_copied_in_and_verified(tmp_path):
     assert stored.read_bytes() == cloud.read_bytes()
     stored.write_bytes(b"changed")
     assert verify_session(tmp_path / "s").mismatched == (f"scans/{stored.name}",)
+
+
+def test_a_folder_whose_journal_is_gone_keeps_its_frames(tmp_path):
+    folder = tmp_path / "s"
+    with Session.create(folder) as s:
+        first = s.add_acquisition("probe", _pair(1))
+        s.add_acquisition("probe", _pair(2))
+    measured = {f.path: (folder / f.path).read_bytes() for f in first.frames}
+    (folder / JOURNAL).unlink()
+    for leftover in ("-wal", "-shm"):
+        (folder / f"{JOURNAL}{leftover}").unlink(missing_ok=True)
+    with open_session(folder, create=True) as s:
+        assert s.recovery.journal_missing
+        assert len(s.recovery.orphan_frames) == 4
+        assert "moved to orphans/" in s.recovery.describe()
+        a = s.add_acquisition("probe", _pair(3))
+        assert a.id == 3  # numbered after the highest frame found
+    for rel, data in measured.items():  # the measured frames, byte for byte, set aside
+        assert (folder / "orphans" / rel.removeprefix("frames/")).read_bytes() == data
+    assert sorted(p.name for p in (folder / "frames").iterdir()) == [
+        "a000003_left_000.png", "a000003_right_000.png"]  # fmt: skip
+    assert verify_session(folder).ok
+    with open_session(folder) as s:  # the numbering survives reopening
+        assert s.add_acquisition("probe", _pair(4)).id == 4
+
+
+def test_a_journal_log_without_its_journal_is_refused(tmp_path):
+    folder = tmp_path / "s"
+    with Session.create(folder) as s:
+        s.add_acquisition("probe", _pair(1))
+    (folder / JOURNAL).unlink()
+    (folder / f"{JOURNAL}-wal").write_bytes(b"an old log")
+    with pytest.raises(InputError, match="is missing but journal.sqlite-wal is there"):
+        open_session(folder, create=True)
+    assert (folder / "frames" / "a000001_left_000.png").is_file()
+
+
+def test_an_orphan_never_replaces_an_earlier_orphan(tmp_path):
+    folder = tmp_path / "s"
+    Session.create(folder).close()
+    for text in (b"first crash", b"second crash"):
+        (folder / "frames" / "a000001_left_000.png").write_bytes(text)
+        with open_session(folder) as s:
+            moved = s.recovery.orphan_frames
+    assert moved == ("orphans/a000001_left_000.1.png",)
+    assert (folder / "orphans" / "a000001_left_000.png").read_bytes() == b"first crash"
+    assert (folder / "orphans" / "a000001_left_000.1.png").read_bytes() == b"second crash"

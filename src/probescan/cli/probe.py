@@ -68,9 +68,8 @@ def run(args: argparse.Namespace) -> int:
 
     def on_open(recovery) -> None:
         if not recovery.clean:
-            print(f"probescan: recovered {args.session}: {len(recovery.removed_temporaries)} "
-                  f"interrupted write(s) removed, {len(recovery.orphan_frames)} uncommitted "
-                  "frame(s) moved to orphans/", file=sys.stderr)  # fmt: skip
+            print(f"probescan: recovered {args.session}: {recovery.describe()}",
+                  file=sys.stderr)  # fmt: skip
         if not args.json and measurer is None:
             print(f"probescan: {NOT_MEASURED}", file=sys.stderr)
 

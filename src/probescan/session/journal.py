@@ -54,6 +54,9 @@ SESSION_FORMAT = "probescan.session"
 SESSION_VERSION = 1
 JOURNAL = "journal.sqlite"
 FRAMES, CALIBRATIONS, SCANS, ORPHANS, LOCK = "frames", "calibrations", "scans", "orphans", ".lock"
+FIRST_ID_KEY = "first_acquisition_id"
+"""Meta key: the first acquisition's id, when a journal was started beside an earlier
+session's frames (moved to orphans/); absent means 1."""
 KINDS = ("probe", "scan", "calibration", "other")
 """Acquisition kinds: a probed point's stereo pair, a scan's pattern sequence, a view for
 a calibration, anything else."""
@@ -219,15 +222,32 @@ class RecoveryReport:
         Half-written files of an interrupted write, deleted.
     orphan_frames : tuple of str
         Complete frames no committed row references (the acquisition in flight when the
-        process died), moved to ``orphans/`` under these names.
+        process died), moved to ``orphans/`` under these names (``<stem>.<n>.png`` where
+        the name was taken there already).
+    journal_missing : bool
+        The files were an earlier session's whose journal is gone (a new journal was
+        started: :meth:`Session.create`).
     """
 
     removed_temporaries: tuple[str, ...] = ()
     orphan_frames: tuple[str, ...] = ()
+    journal_missing: bool = False
 
     @property
     def clean(self) -> bool:
         return not self.removed_temporaries and not self.orphan_frames
+
+    def describe(self) -> str:
+        """One line for the operator: what was cleaned up, and why."""
+        if self.journal_missing:
+            return (
+                f"no {JOURNAL} beside the earlier session's files: its {len(self.orphan_frames)} "
+                f"file(s) moved to {ORPHANS}/ (never written over), a new journal started"
+            )
+        return (
+            f"{len(self.removed_temporaries)} interrupted write(s) removed, "
+            f"{len(self.orphan_frames)} uncommitted frame(s) moved to {ORPHANS}/"
+        )
 
 
 @dataclass(frozen=True)
@@ -305,22 +325,34 @@ class Session:
     """
 
     def __init__(
-        self, path: Path, conn: sqlite3.Connection, lock_fd: int, recovery: RecoveryReport
+        self,
+        path: Path,
+        conn: sqlite3.Connection,
+        lock_fd: int,
+        recovery: RecoveryReport,
+        first_id: int = 1,
     ):
         self.path = path
         self._conn = conn
         self._lock_fd = lock_fd
         self.recovery = recovery
+        self._first_id = first_id
 
     # ------------------------------------------------------------------ opening
     @classmethod
     def create(cls, path: str | os.PathLike) -> Session:
         """A new session in ``path`` (created; an existing folder must hold no journal).
 
+        Files an earlier session left in the folder without its journal (the journal
+        deleted or lost) are never written over: they are moved to ``orphans/`` first
+        (:attr:`recovery`, with ``new_journal`` set), and the new journal numbers its
+        acquisitions after the highest one found there.
+
         Raises
         ------
         InputError
-            ``path`` already holds a session, or is a file.
+            ``path`` already holds a session, is a file, or holds the journal's write-ahead
+            log without the journal (restore the journal: a new one would be mixed with it).
         HardwareError
             The folder cannot be created or written.
         """
@@ -329,6 +361,13 @@ class Session:
             raise InputError(str(path), "already holds a session (open it instead)")
         if path.exists() and not path.is_dir():
             raise InputError(str(path), "is a file, not a session folder")
+        for leftover in (f"{JOURNAL}-wal", f"{JOURNAL}-shm"):
+            if (path / leftover).exists():
+                raise InputError(
+                    str(path / JOURNAL),
+                    f"is missing but {leftover} is there: restore the journal, or give "
+                    "another folder (a new journal is never started beside an old one's log)",
+                )
         try:
             for sub in ("", FRAMES, CALIBRATIONS, SCANS):
                 (path / sub).mkdir(parents=True, exist_ok=True)
@@ -338,25 +377,24 @@ class Session:
             ) from None
         lock_fd = _lock(path)
         try:
+            recovery = _recover(path, set(), new_journal=True)
+            first_id = _highest_acquisition(path / ORPHANS) + 1
+            meta = [("format", SESSION_FORMAT), ("version", str(SESSION_VERSION)),
+                    ("created_utc", _utc_now())]  # fmt: skip
+            if first_id > 1:
+                meta.append((FIRST_ID_KEY, str(first_id)))
             conn = _connect(path / JOURNAL, path)
             with _sql_errors(path, "creating the journal"):
                 with conn:
                     conn.executescript("BEGIN;" + SCHEMA + "COMMIT;")
                 with conn:
-                    conn.executemany(
-                        "INSERT INTO meta (key, value) VALUES (?, ?)",
-                        [
-                            ("format", SESSION_FORMAT),
-                            ("version", str(SESSION_VERSION)),
-                            ("created_utc", _utc_now()),
-                        ],  # fmt: skip
-                    )
+                    conn.executemany("INSERT INTO meta (key, value) VALUES (?, ?)", meta)
                     conn.execute(f"PRAGMA user_version = {SESSION_VERSION}")
         except BaseException:
             os.close(lock_fd)
             raise
         fsync_dir(path)
-        return cls(path, conn, lock_fd, RecoveryReport())
+        return cls(path, conn, lock_fd, recovery, first_id)
 
     @classmethod
     def open(cls, path: str | os.PathLike) -> Session:
@@ -374,12 +412,12 @@ class Session:
         lock_fd = _lock(path)
         try:
             conn = _connect(path / JOURNAL, path)
-            _check_meta(conn, path)
-            recovery = _recover(path, conn)
+            meta = _check_meta(conn, path)
+            recovery = _recover(path, _referenced(conn))
         except BaseException:
             os.close(lock_fd)
             raise
-        return cls(path, conn, lock_fd, recovery)
+        return cls(path, conn, lock_fd, recovery, int(meta.get(FIRST_ID_KEY, 1)))
 
     def close(self) -> None:
         if self._conn is not None:
@@ -496,9 +534,9 @@ class Session:
             raise ValueError("two frames of one camera with the same index")
         meta_text = json.dumps(dict(meta or {}), allow_nan=False, sort_keys=True)
         calibration_ids = tuple(int(c) for c in calibration_ids)
-        acq_id = self._conn.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM acquisition").fetchone()[
-            0
-        ]
+        acq_id = self._conn.execute(
+            "SELECT COALESCE(MAX(id) + 1, ?) FROM acquisition", (self._first_id,)
+        ).fetchone()[0]
         encoded = [_encode(acq_id, f) for f in frames]
         files = [(self.path / rel, data) for rel, data, *_ in encoded]
         self._write_files(files)
@@ -882,11 +920,38 @@ def _encode(acq_id: int, f: RawFrame) -> tuple[str, bytes, str, int, int, str]:
     return rel, data, sha256(data), w, h, str(image.dtype)
 
 
-def _recover(path: Path, conn: sqlite3.Connection) -> RecoveryReport:
-    """Remove temporaries, move frames no row references to orphans/."""
+def _referenced(conn: sqlite3.Connection) -> set[str]:
+    """Every file path a committed row references (relative to the folder)."""
     referenced = {r[0] for r in conn.execute("SELECT path FROM frame")}
     referenced |= {r[0] for r in conn.execute("SELECT path FROM calibration")}
     referenced |= {r[0] for r in conn.execute("SELECT path FROM scan")}
+    return referenced
+
+
+_ACQUISITION_FILE = re.compile(r"^a(\d{6,})_")
+
+
+def _highest_acquisition(folder: Path) -> int:
+    """The highest acquisition number among the frame files in ``folder`` (0: none)."""
+    if not folder.is_dir():
+        return 0
+    numbers = [int(m.group(1)) for p in folder.iterdir() if (m := _ACQUISITION_FILE.match(p.name))]
+    return max(numbers, default=0)
+
+
+def _free_name(folder: Path, name: str) -> Path:
+    """``folder/name``, or ``folder/<stem>.<n><suffix>`` when that exists (never replaced)."""
+    target = folder / name
+    n = 1
+    while target.exists():
+        stem, dot, suffix = name.partition(".")
+        target = folder / f"{stem}.{n}{dot}{suffix}"
+        n += 1
+    return target
+
+
+def _recover(path: Path, referenced: set[str], *, new_journal: bool = False) -> RecoveryReport:
+    """Remove temporaries, move files no row references to orphans/ (never over one there)."""
     removed, orphans = [], []
     try:
         for sub in (FRAMES, CALIBRATIONS, SCANS):
@@ -899,9 +964,9 @@ def _recover(path: Path, conn: sqlite3.Connection) -> RecoveryReport:
                     removed.append(rel)
                 elif p.is_file() and rel not in referenced:
                     (path / ORPHANS).mkdir(exist_ok=True)
-                    target = path / ORPHANS / p.name
+                    target = _free_name(path / ORPHANS, p.name)
                     shutil.move(p, target)
-                    orphans.append(f"{ORPHANS}/{p.name}")
+                    orphans.append(f"{ORPHANS}/{target.name}")
         for p in path.iterdir():  # an interrupted CSV export or similar
             if is_temp(p):
                 p.unlink()
@@ -912,7 +977,8 @@ def _recover(path: Path, conn: sqlite3.Connection) -> RecoveryReport:
         ) from None
     if removed or orphans:
         fsync_dir(path / FRAMES)
-    return RecoveryReport(tuple(removed), tuple(orphans))
+        fsync_dir(path / ORPHANS)
+    return RecoveryReport(tuple(removed), tuple(orphans), new_journal and bool(orphans))
 
 
 def _frame(r: sqlite3.Row) -> FrameRecord:
