@@ -246,14 +246,29 @@ def test_saturation_is_reported_and_rejected_in_phase_frames():
     assert kept.valid[clipped].mean() > 0.9
 
 
+def _near_thresholds(maps, min_modulation):
+    """Pixels within rounding distance of a validity threshold of :func:`decode`."""
+    near = np.abs(maps.modulation - min_modulation) < 0.01 * min_modulation / 20.0
+    for coord, direction in ((maps.u, "columns"), (maps.v, "rows")):
+        edge = DEFAULT.code(direction).extent_px - 0.5
+        near |= (np.abs(coord + 0.5) < 1e-3) | (np.abs(coord - edge) < 1e-3)
+    return near
+
+
 def test_thresholds_scale_to_16_bit():
     images8, _, _ = _camera(DEFAULT, noise=3.0, gain=60.0, dark=np.s_[:, 380:])
     images16 = [i.astype(np.uint16) * 257 for i in images8]
     maps8 = decode(images8, DEFAULT, min_modulation=20.0)
     maps16 = decode(images16, DEFAULT, min_modulation=20.0)
     assert 0.05 < (~maps8.valid).mean() < 0.95
-    assert np.array_equal(maps8.valid, maps16.valid)
-    assert np.allclose(maps8.u, maps16.u, equal_nan=True, atol=1e-4)
+    # float32 rounding may flip a pixel that sits on a threshold (the modulation within
+    # 1e-4 grey levels of it, or a coordinate on the range's edge, -0.5 or extent - 0.5):
+    # compare the masks away from the thresholds; everywhere else they agree exactly
+    at_threshold = _near_thresholds(maps8, 20.0) | _near_thresholds(maps16, 20.0 * 257)
+    assert at_threshold.mean() < 1e-3
+    assert np.array_equal(maps8.valid[~at_threshold], maps16.valid[~at_threshold])
+    both = maps8.valid & maps16.valid
+    assert np.allclose(maps8.u[both], maps16.u[both], atol=1e-4)
     assert np.allclose(maps16.modulation, maps8.modulation * 257, rtol=1e-4, atol=0.05)
 
 
