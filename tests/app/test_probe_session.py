@@ -13,6 +13,7 @@ import pytest
 
 from probescan.app.probe_session import (
     SIM_PERIOD_S,
+    TipOutcome,
     parse_cameras,
     parse_trigger,
     probe_session,
@@ -24,6 +25,7 @@ from probescan.hardware.camera import StereoCapture
 from probescan.hardware.camera_opencv import OpenCVCamera
 from probescan.hardware.camera_virtual import VirtualCamera
 from probescan.hardware.trigger import VirtualTrigger
+from probescan.hardware.virtual_clock import VirtualClock
 from probescan.session import files as session_files
 from probescan.session.journal import read_acquisitions, verify_session
 
@@ -39,8 +41,10 @@ def test_probe_sim_end_to_end_then_show_and_export(tmp_path, capsys):
         2,
     ]
     assert all(not x["measured"] and "frames only" in x["note"] for x in lines)
-    for x in lines:  # the pair kept is near the press (nearest of those kept: test_camera)
-        assert abs(x["delay_s"]) <= 3 * SIM_PERIOD_S and abs(x["skew_s"]) <= 0.002
+    # the pair of the press's moment: checked on a virtual clock (test_a_slow_measurer...);
+    # here, on the wall clock, only what does not depend on the machine's load
+    for x in lines:
+        assert abs(x["skew_s"]) <= 0.002 and isinstance(x["delay_s"], float)
     acqs = read_acquisitions(session)
     assert [a.trigger_seq for a in acqs] == [1, 2] and verify_session(session).ok
     views = sim_board_views()
@@ -195,6 +199,82 @@ def test_triggered_cameras_pair_by_frame_number_in_the_loop(tmp_path):
     for a in result.acquisitions:
         left, right = a.record.frames
         assert left.camera_seq == right.camera_seq and a.pair.left.seq == a.pair.right.seq
+    assert verify_session(tmp_path / "s").ok
+
+
+# ------------------------------------------------------------------ capture and measurement
+class _SlowMeasurer:
+    """A measurer that returns only once the virtual clock is ``until_s``: every press
+    after the first arrives while it is busy, longer than the ring buffer holds."""
+
+    files = ()
+
+    def __init__(self, clock, until_s, interrupt=False):
+        self.clock, self.until_s, self.interrupt = clock, until_s, interrupt
+        self.returned_at = []
+
+    def detector(self):
+        return None
+
+    def measure(self, left, right, detector):
+        if self.interrupt:
+            raise KeyboardInterrupt
+        for _ in range(600_000):  # the pinning thread moves the clock; this only waits
+            if self.clock.now() >= self.until_s:
+                break
+            time.sleep(1e-4)
+        else:
+            raise AssertionError("the virtual clock stopped before the measurer was released")
+        self.returned_at.append(self.clock.now())
+        return TipOutcome("failed", "no face in both cameras")
+
+
+def _virtual_clock_rig(presses, period_s=SIM_PERIOD_S, buffer_size=8):
+    """Cameras whose frames show their number, and a trigger, on one virtual clock."""
+    clock = VirtualClock()
+
+    def cam(name):
+        return VirtualCamera(lambda seq, t: np.full((4, 4), seq % 256, np.uint8), name=name,
+                             period_s=period_s, clock=clock.now, sleep=clock.sleep)  # fmt: skip
+
+    stereo = StereoCapture(cam("left"), cam("right"), tolerance_s=1e-6, buffer_size=buffer_size)
+    trigger = VirtualTrigger(presses, clock=clock.now, sleep=clock.sleep)
+    return clock, stereo, trigger
+
+
+def test_a_slow_measurer_loses_no_press_and_each_keeps_the_pair_of_its_moment(tmp_path):
+    presses = [0.4 * (k + 1) for k in range(6)]
+    buffer_s = 8 * SIM_PERIOD_S  # what the ring buffer holds: 0.53 s
+    clock, stereo, trigger = _virtual_clock_rig(presses)
+    measurer = _SlowMeasurer(clock, until_s=presses[-1] + 2 * buffer_s)
+    result = probe_session(tmp_path / "s", stereo, trigger, measurer=measurer,
+                           idle_timeout_s=3.0, clock=clock.now, capture_thread=False)  # fmt: skip
+    # the first measurement ended long after the last press left the ring buffer
+    assert measurer.returned_at[0] >= presses[-1] + 2 * buffer_s
+    assert [a.event.seq for a in result.acquisitions] == [1, 2, 3, 4, 5, 6]
+    for a, press in zip(result.acquisitions, presses, strict=True):
+        nearest = round(press / SIM_PERIOD_S)  # the frame nearest the press
+        assert a.pair.left.seq == a.pair.right.seq == nearest
+        assert int(a.pair.left.image[0, 0]) == nearest % 256
+        assert abs(a.delay_s) <= SIM_PERIOD_S / 2 + 1e-9
+        assert a.record.meta["measurement_status"] == "failed"
+    assert [a.trigger_seq for a in read_acquisitions(tmp_path / "s")] == [1, 2, 3, 4, 5, 6]
+    assert verify_session(tmp_path / "s").ok
+
+
+def test_ctrl_c_while_measuring_keeps_every_pinned_press(tmp_path):
+    presses = [0.4 * (k + 1) for k in range(4)]
+    clock, stereo, trigger = _virtual_clock_rig(presses)
+    measurer = _SlowMeasurer(clock, until_s=0.0, interrupt=True)
+    result = probe_session(tmp_path / "s", stereo, trigger, measurer=measurer, count=4,
+                           clock=clock.now, capture_thread=False)  # fmt: skip
+    acqs = read_acquisitions(tmp_path / "s")
+    assert 1 <= len(acqs) <= 4 and [a.trigger_seq for a in acqs] == list(range(1, len(acqs) + 1))
+    assert acqs[0].meta["measurement_status"] == "error"  # committed before the interrupt
+    assert all(a.meta["measurement_reason"] == "interrupted" for a in acqs)
+    assert len(result.acquisitions) == len(acqs) - 1  # the interrupted one is not returned
+    for a in result.acquisitions:
+        assert abs(a.delay_s) <= SIM_PERIOD_S / 2 + 1e-9
     assert verify_session(tmp_path / "s").ok
 
 

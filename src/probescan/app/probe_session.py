@@ -28,10 +28,13 @@ Camera set-ups:
 from __future__ import annotations
 
 import functools
+import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -43,7 +46,7 @@ from probescan.errors import InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.flag.stereo import StereoDetector
-from probescan.hardware.camera import StereoCapture, StereoFrame
+from probescan.hardware.camera import Clock, StereoCapture, StereoFrame
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
 from probescan.hardware.camera_virtual import VirtualCamera
@@ -250,6 +253,20 @@ class TipOutcome:
     measurement: TipMeasurement | None = None
 
 
+class Measurer(Protocol):
+    """What the probing loop measures each pair with (:class:`TipMeasurer`).
+
+    ``files``: ``(kind, path)`` of the calibration files to copy into the session;
+    ``detector()``: a per-run helper handed back to ``measure`` (with ``close()``), or
+    None; ``measure(left, right, detector)``: the :class:`TipOutcome` of one pair."""
+
+    files: tuple[tuple[str, str], ...]
+
+    def detector(self) -> StereoDetector | None: ...
+
+    def measure(self, left: np.ndarray, right: np.ndarray, detector) -> TipOutcome: ...
+
+
 @dataclass(frozen=True, eq=False)
 class TipMeasurer:
     """What turns a press's stereo pair into a tip: the calibrated rig, the flag model and
@@ -276,6 +293,11 @@ class TipMeasurer:
 
     def __post_init__(self) -> None:
         check_calibration(self.calibration, self.flag)
+
+    def detector(self) -> StereoDetector:
+        """A detector of this flag for both images of a pair at once (the right one in a
+        worker process); close it after the run."""
+        return StereoDetector(self.flag)
 
     def measure(
         self, left: np.ndarray, right: np.ndarray, detector: StereoDetector | None = None
@@ -384,33 +406,50 @@ def probe_session(
     idle_timeout_s: float | None = None,
     on_open: Callable[[RecoveryReport], None] | None = None,
     on_acquisition: Callable[[ProbeAcquisition], None] | None = None,
-    measurer: TipMeasurer | None = None,
+    measurer: Measurer | None = None,
+    clock: Clock = time.monotonic,
+    capture_thread: bool = True,
 ) -> ProbeResult:
     """Run the probing loop until ``count`` presses, ``idle_timeout_s`` without one, or an
     interrupt (Ctrl-C ends the loop; what was stored stays).
+
+    Capture and measurement are decoupled: a pinning thread takes each press as it
+    arrives, pins its stereo pair at once (the pair nearest the press from the ring
+    buffer, or the next triggered pair) and queues it; this thread measures and stores
+    the queued pairs in order, when it is free. A measurement slower than the ring
+    buffer, or a busy CPU, delays the feedback but never loses a press or gives it the
+    frames of a later moment.
 
     Parameters
     ----------
     session_dir : path
         Created as a new session, or reopened (recovered) to add to it.
     stereo : StereoCapture
-        Not opened; opened and closed here. Paired by timestamp: free-running, grabbed
-        in a thread, the pair at the press taken from the ring buffer. By sequence:
-        hardware-triggered, the next pair after the press.
+        Not opened; opened and closed here. Paired by timestamp: free-running, the pair
+        at the press taken from the ring buffer. By sequence: hardware-triggered, the
+        next pair after the press.
     trigger : TriggerSource
         Closed here.
     count : int, optional
     idle_timeout_s : float, optional
+        Seconds on ``clock`` without a press.
     on_open : callable, optional
         Called with the recovery report once the session is open.
     on_acquisition : callable, optional
         Called with each :class:`ProbeAcquisition` once committed.
-    measurer : TipMeasurer, optional
-        Measure the tip of each pair; its files are copied into the session, each
-        acquisition references them, its outcome is in its meta
+    measurer : Measurer, optional
+        Measure the tip of each pair (a :class:`TipMeasurer`); its files are copied into
+        the session, each acquisition references them, its outcome is in its meta
         (``measurement_status``, ``measurement_reason``) and its tip (accepted or
         rejected) is journalled as a point with its covariance (meta: ``status``,
         ``reason``, ``std_mm``, ``faces``...). None: frames only.
+    clock : callable
+        The clock of the trigger and the cameras (a virtual rig's
+        :meth:`VirtualClock.now`); default ``time.monotonic``.
+    capture_thread : bool
+        Grab free-running cameras in a thread of their own, filling the ring buffer
+        (:meth:`StereoCapture.start`). False on a virtual clock, where nothing runs by
+        itself: the pinning thread grabs up to each press.
 
     Returns
     -------
@@ -420,12 +459,16 @@ def probe_session(
     ------
     HardwareError
         A camera failed (after its retries), or the session cannot be written (disk
-        full, not writable): the loop stops; every acquisition committed before is intact.
+        full, not writable): the loop stops; every acquisition committed before is
+        intact, and so is every press pinned before a camera failed.
     """
     t0 = time.monotonic()
     done: list[ProbeAcquisition] = []
     session = None
     detector = None
+    pinner = None
+    stop = threading.Event()
+    pins: queue.Queue = queue.Queue()
     try:
         stereo.open()  # first: a camera that is not there leaves no empty session behind
         session = open_session(session_dir, create=True)
@@ -435,63 +478,40 @@ def probe_session(
         if measurer is not None:
             for kind, path in measurer.files:
                 cal_ids[kind] = session.add_calibration(kind, path).id
-            # both images of a press at once (the right one in a worker process)
-            detector = StereoDetector(measurer.flag)
-        free_running = stereo.pair_by == "timestamp"
-        if free_running:
+            detector = measurer.detector()
+        if capture_thread and stereo.pair_by == "timestamp":
             stereo.start()
-        last = time.monotonic()
-        while count is None or len(done) < count:
-            event = trigger.wait(_POLL_S)
-            if event is None:
-                if idle_timeout_s is not None and time.monotonic() - last > idle_timeout_s:
+        pinner = threading.Thread(
+            target=_pin_presses,
+            args=(stereo, trigger, pins, stop, count, idle_timeout_s, clock),
+            name="probe-pinning",
+            daemon=True,
+        )
+        pinner.start()
+        try:
+            while True:
+                item = _next_pin(pins)
+                if item is _END:
                     break
-                continue
-            last = time.monotonic()
-            # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
-            pressed_s = event.time_s - event.latency_s
-            pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
-            meta = {
-                "skew_s": pair.skew_s,
-                "delay_s": pair.time_s - pressed_s,
-                "trigger_latency_s": event.latency_s,
-            }
-            frames = [_raw("left", pair.left), _raw("right", pair.right)]
-            outcome = None
-            if measurer is None:
-                meta["measurement"] = NOT_MEASURED
-            else:
-                try:
-                    outcome = measurer.measure(pair.left.image, pair.right.image, detector)
-                except BaseException:
-                    # whatever stopped the measurement, the press's frames are kept
-                    meta.update(measurement_status="error", measurement_reason="interrupted")
-                    session.add_acquisition(
-                        "probe", frames, time_s=pressed_s, trigger_seq=event.seq,
-                        trigger_source=event.source, calibration_ids=cal_ids.values(), meta=meta,
-                    )  # fmt: skip
-                    raise
-                meta.update(measurement_status=outcome.status, measurement_reason=outcome.reason)
-            record = session.add_acquisition(
-                "probe",
-                frames,
-                time_s=pressed_s,
-                trigger_seq=event.seq,
-                trigger_source=event.source,
-                calibration_ids=cal_ids.values(),
-                meta=meta,
-            )
-            point_id = None
-            if outcome is not None and outcome.measurement is not None:
-                point_id = _journal_tip(session, record.id, outcome, cal_ids.get("tip"))
-            acq = ProbeAcquisition(record, event, pair, outcome, point_id)
-            done.append(acq)
-            if on_acquisition is not None:
-                on_acquisition(acq)
+                if isinstance(item, BaseException):
+                    raise item
+                acq = _store(session, item, measurer, detector, cal_ids)
+                done.append(acq)
+                if on_acquisition is not None:
+                    on_acquisition(acq)
+        except KeyboardInterrupt:
+            # the presses pinned before Ctrl-C keep their frames, unmeasured
+            _stop_pinning(stop, trigger, pinner)
+            for item in _drain(pins):
+                acq = _store(session, item, None, None, cal_ids, interrupted=measurer is not None)
+                done.append(acq)
+                if on_acquisition is not None:
+                    on_acquisition(acq)
     except KeyboardInterrupt:
         pass
     finally:
         try:
+            _stop_pinning(stop, trigger, pinner)
             stereo.close()
         finally:
             trigger.close()
@@ -501,6 +521,123 @@ def probe_session(
                 session.close()
     recovery = session.recovery if session is not None else RecoveryReport()
     return ProbeResult(Path(session_dir), recovery, tuple(done), time.monotonic() - t0)
+
+
+@dataclass(frozen=True, eq=False)
+class _Pinned:
+    """A press and the stereo pair pinned for it, waiting to be measured and stored."""
+
+    event: TriggerEvent
+    pair: StereoFrame
+    pressed_s: float
+
+
+_END = object()
+"""Queued by the pinning thread when it stops (after an error, the error first)."""
+
+
+def _pin_presses(
+    stereo: StereoCapture,
+    trigger: TriggerSource,
+    pins: queue.Queue,
+    stop: threading.Event,
+    count: int | None,
+    idle_timeout_s: float | None,
+    clock: Clock,
+) -> None:
+    """The pinning thread: each press's pair into ``pins`` as soon as the press arrives."""
+    free_running = stereo.pair_by == "timestamp"
+    n = 0
+    last = clock()
+    try:
+        while not stop.is_set() and (count is None or n < count):
+            event = trigger.wait(_POLL_S)
+            if event is None:
+                if idle_timeout_s is not None and clock() - last > idle_timeout_s:
+                    break
+                continue
+            last = clock()
+            # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
+            pressed_s = event.time_s - event.latency_s
+            pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
+            pins.put(_Pinned(event, pair, pressed_s))
+            n += 1
+    except BaseException as exc:  # handed to the measuring thread, after the pinned presses
+        if not stop.is_set():
+            pins.put(exc)
+    finally:
+        pins.put(_END)
+
+
+def _next_pin(pins: queue.Queue):
+    while True:  # a timed get, so that Ctrl-C is seen while waiting
+        try:
+            return pins.get(timeout=_POLL_S)
+        except queue.Empty:
+            continue
+
+
+def _drain(pins: queue.Queue) -> list[_Pinned]:
+    items = []
+    while True:
+        try:
+            item = pins.get_nowait()
+        except queue.Empty:
+            return items
+        if isinstance(item, _Pinned):
+            items.append(item)
+
+
+def _stop_pinning(stop: threading.Event, trigger: TriggerSource, pinner) -> None:
+    stop.set()
+    if pinner is not None and pinner.is_alive():
+        trigger.close()  # wakes its wait
+        pinner.join()
+
+
+def _store(
+    session,
+    item: _Pinned,
+    measurer: Measurer | None,
+    detector,
+    cal_ids: dict[str, int],
+    *,
+    interrupted: bool = False,
+) -> ProbeAcquisition:
+    """Measure a pinned press (with a measurer), commit its frames and outcome."""
+    event, pair, pressed_s = item.event, item.pair, item.pressed_s
+    meta = {
+        "skew_s": pair.skew_s,
+        "delay_s": pair.time_s - pressed_s,
+        "trigger_latency_s": event.latency_s,
+    }
+    frames = [_raw("left", pair.left), _raw("right", pair.right)]
+
+    def commit():
+        return session.add_acquisition(
+            "probe", frames, time_s=pressed_s, trigger_seq=event.seq,
+            trigger_source=event.source, calibration_ids=cal_ids.values(), meta=meta,
+        )  # fmt: skip
+
+    outcome = None
+    if interrupted:
+        meta.update(measurement_status="error", measurement_reason="interrupted")
+    elif measurer is None:
+        meta["measurement"] = NOT_MEASURED
+    else:
+        try:
+            outcome = measurer.measure(pair.left.image, pair.right.image, detector)
+        except BaseException:
+            # whatever stopped the measurement, the press's frames are kept
+            meta.update(measurement_status="error", measurement_reason="interrupted")
+            commit()
+            raise
+        meta.update(measurement_status=outcome.status, measurement_reason=outcome.reason)
+    record = commit()
+    point_id = None
+    if outcome is not None and outcome.measurement is not None:
+        point_id = _journal_tip(session, record.id, outcome, cal_ids.get("tip"))
+    return ProbeAcquisition(record, event, pair, outcome, point_id)
 
 
 def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int | None) -> int:

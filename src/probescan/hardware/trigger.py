@@ -118,10 +118,26 @@ class VirtualTrigger:
         Seconds after construction at which the button is pressed (sorted here).
     source : str
         The ``source`` of the events.
+    clock : callable, optional
+        The clock events are stamped on; default ``time.monotonic``.
+    sleep : callable, optional
+        ``sleep(seconds)`` on ``clock``, for a virtual clock
+        (:class:`~probescan.hardware.virtual_clock.VirtualClock`): :meth:`wait` then
+        sleeps on it up to the next scripted press and never waits in wall time (presses
+        by :meth:`press` from another thread are seen at the next ``wait``). Default: wait
+        in wall time.
     """
 
-    def __init__(self, times_s: Iterable[float] = (), *, source: str = "virtual"):
-        self._t0 = time.monotonic()
+    def __init__(
+        self,
+        times_s: Iterable[float] = (),
+        *,
+        source: str = "virtual",
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] | None = None,
+    ):
+        self._clock, self._sleep = clock, sleep
+        self._t0 = clock()
         self._script = deque(sorted(float(t) for t in times_s))
         self._queue = _EventQueue()
         self._lock = threading.Lock()
@@ -135,9 +151,11 @@ class VirtualTrigger:
 
     def press(self) -> TriggerEvent:
         """Press the button now; the event is queued for :meth:`wait` and returned."""
-        return self._emit(time.monotonic())
+        return self._emit(self._clock())
 
     def wait(self, timeout_s: float) -> TriggerEvent | None:
+        if self._sleep is not None:
+            return self._wait_virtual(max(0.0, timeout_s))
         deadline = time.monotonic() + max(0.0, timeout_s)
         while True:
             self._release_due()
@@ -151,8 +169,22 @@ class VirtualTrigger:
     def close(self) -> None:
         self._queue.close()
 
+    def _wait_virtual(self, timeout_s: float) -> TriggerEvent | None:
+        self._release_due()
+        event = self._queue.get(0.0)
+        if event is not None or self._queue.closed:
+            return event
+        now = self._clock()
+        if self._script and self._t0 + self._script[0] - now <= timeout_s:
+            self._sleep(max(0.0, self._t0 + self._script[0] - now))
+            self._emit(self._t0 + self._script.popleft())  # the press slept up to
+        else:
+            self._sleep(timeout_s)
+        self._release_due()
+        return self._queue.get(0.0)
+
     def _release_due(self) -> None:
-        now = time.monotonic()
+        now = self._clock()
         while self._script and self._t0 + self._script[0] <= now:
             self._emit(self._t0 + self._script.popleft())
 
