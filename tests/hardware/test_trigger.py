@@ -183,19 +183,33 @@ def test_serial_trigger_drops_duplicates_and_reports_lost_presses(serial_rig):
     assert any("2 press(es) lost between seq 8 and 11" in m for m in messages)
 
 
-def test_a_repeated_seq_after_the_window_is_a_new_press(tmp_path):
-    link = tmp_path / "tty"
-    receiver = FakeReceiver(link)
-    trigger = SerialTrigger(str(link), on_status=lambda m: None, duplicate_window_s=0.1)
-    try:
-        assert wait_until(lambda: trigger.connected)
-        receiver.write(trg(1))
-        assert trigger.wait(2.0).seq == 1
-        time.sleep(0.2)  # the handle rebooted: it counts from 1 again
-        receiver.write(trg(1))
-        assert trigger.wait(2.0).seq == 1
-    finally:
-        trigger.close()
+def test_duplicates_are_per_handle(serial_rig):
+    trigger, receiver, messages, _ = serial_rig
+    # two handles on one receiver, both at seq 1 and 2, interleaved; then a line repeated
+    receiver.write(trg(1, handle=0, rx_ms=1000) + trg(1, handle=3, rx_ms=1100)
+                   + trg(2, handle=3, rx_ms=2000) + trg(2, handle=0, rx_ms=2100)
+                   + trg(2, handle=0, rx_ms=2100) + trg(5, handle=3, rx_ms=3000))  # fmt: skip
+    events = [trigger.wait(2.0) for _ in range(5)]
+    assert [(e.handle, e.seq) for e in events] == [(0, 1), (3, 1), (3, 2), (0, 2), (3, 5)]
+    assert trigger.wait(0.1) is None
+    assert trigger.stats.duplicates == 1 and trigger.stats.lost == 2
+    assert any("handle 3: 2 press(es) lost between seq 2 and 5" in m for m in messages)
+
+
+def test_a_handle_restarted_within_the_window_is_not_silenced(serial_rig):
+    trigger, receiver, messages, _ = serial_rig
+    # seq 1, then the handle is switched off and on and pressed 0.9 s later: seq 1 again
+    receiver.write(trg(1, rx_ms=5000) + trg(1, rx_ms=5900))
+    # a handle at seq 3 restarted: seq 1 again (backwards), after a lost first press: 2
+    receiver.write(trg(2, handle=1, rx_ms=6000) + trg(3, handle=1, rx_ms=7000)
+                   + trg(2, handle=1, rx_ms=8000))  # fmt: skip
+    events = [trigger.wait(2.0) for _ in range(5)]
+    assert [(e.handle, e.seq) for e in events] == [(0, 1), (0, 1), (1, 2), (1, 3), (1, 2)]
+    assert events[1].time_s - events[0].time_s < 2.0  # within the host's duplicate window
+    assert trigger.stats.restarts == 2 and trigger.stats.duplicates == 0
+    assert trigger.stats.lost == 0
+    assert any("handle 0 restarted (seq 1 after 1)" in m for m in messages)
+    assert any("handle 1 restarted (seq 2 after 3)" in m for m in messages)
 
 
 def test_serial_trigger_reconnects_after_unplug_and_replug(serial_rig):

@@ -611,6 +611,8 @@ def _store(
         "delay_s": pair.time_s - pressed_s,
         "trigger_latency_s": event.latency_s,
     }
+    if event.handle is not None:
+        meta["trigger_handle"] = event.handle
     frames = [_raw("left", pair.left), _raw("right", pair.right)]
 
     def commit():

@@ -30,6 +30,7 @@ def event_to_dict(event: TriggerEvent) -> dict[str, Any]:
     """An event as the JSON object ``trigger monitor --json`` prints (``seq``, ``time``...)."""
     return {
         "seq": event.seq,
+        "handle": event.handle,
         "time": event.time_s,
         "latency": event.latency_s,
         "wall_time": event.wall_time,

@@ -22,8 +22,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         description=(
             "Read the trigger receiver (firmware/receiver, an Arduino Uno) on a serial port and "
             "print one line per button press: the press counter and the time it arrived "
-            "(time.monotonic() seconds). Duplicates are dropped, lost presses and the "
-            "receiver's firmware are reported on stderr. A missing or unplugged port is "
+            "(time.monotonic() seconds) and the handle's id. Duplicates are dropped per "
+            "handle; lost presses, restarted handles and the receiver's firmware are "
+            "reported on stderr. A missing or unplugged port is "
             "reported once and retried until it comes back (or --timeout). The protocol is "
             "in docs/protocol.md."
         ),
@@ -44,8 +45,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     mon.add_argument(
         "--json",
         action="store_true",
-        help="one JSON object per line: seq, time, latency (s from the press to time), "
-        "wall_time, source",
+        help="one JSON object per line: seq, handle, time, latency (s from the press to "
+        "time), wall_time, source",
     )
     add_debug_option(mon)
     mon.set_defaults(run=run_monitor)
@@ -66,7 +67,10 @@ def run_monitor(args: argparse.Namespace) -> int:
             line = json.dumps(event_to_dict(event), allow_nan=False)
         else:
             since = f"  +{event.time_s - previous[0]:.3f} s" if previous else ""
-            line = f"seq {event.seq:5d}  time {event.time_s:.6f}{since}  {event.wall_time}"
+            line = (
+                f"seq {event.seq:5d}  handle {event.handle}  time {event.time_s:.6f}{since}  "
+                f"{event.wall_time}"
+            )
         previous[:] = [event.time_s]
         sys.stdout.write(line + "\n")
         sys.stdout.flush()
@@ -86,6 +90,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     print(
         f"probescan: trigger: {len(result.events)} press(es) in {result.seconds:.1f} s; "
         f"dropped {stats.duplicates} duplicate(s), {stats.lost} lost, "
+        f"{stats.restarts} handle restart(s), "
         f"{stats.bad_lines} bad line(s); {stats.late_copies} heard from a repeat copy only",
         file=sys.stderr,
     )

@@ -23,6 +23,7 @@ from probescan.errors import InputError
 from probescan.hardware.trigger_protocol import (
     MAX_LINE_LENGTH,
     PROTOCOL_VERSION,
+    RECEIVER_REPEAT_WINDOW_MS,
     SEQ_MODULUS,
     HelloLine,
     parse_line,
@@ -56,6 +57,8 @@ class TriggerEvent:
         Estimated seconds from the press itself to ``time_s`` (the button was pressed at
         ``time_s - latency_s``): for the radio button debounce, air time and serial line,
         62 ms or 110 ms and more when the first copies were lost; 0 for the other sources.
+    handle : int or None
+        The radio handle's id (0-255) for the serial receiver; None for the other sources.
     """
 
     seq: int
@@ -63,6 +66,7 @@ class TriggerEvent:
     source: str
     wall_time: str = field(default_factory=_wall_time_now)
     latency_s: float = 0.0
+    handle: int | None = None
 
 
 @runtime_checkable
@@ -234,6 +238,7 @@ class SerialStats:
     events: int = 0
     duplicates: int = 0
     lost: int = 0
+    restarts: int = 0
     bad_lines: int = 0
     late_copies: int = 0
     connects: int = 0
@@ -249,9 +254,14 @@ class SerialTrigger:
     - a missing or unplugged port: one message, then it retries with back-off (0.1 s doubling
       to ``max_backoff_s``) and reconnects when the port comes back;
     - garbage bytes and partial or overlong lines: skipped (counted in ``stats.bad_lines``);
-    - duplicates: a line with the ``seq`` of the last event within ``duplicate_window_s`` is
-      dropped (a receiver reset or replay), counted in ``stats.duplicates``;
-    - lost presses: a jump in ``seq`` is reported, counted in ``stats.lost``.
+    - duplicates, per handle (a receiver hears up to four): a line repeating the last
+      ``seq`` of its handle within ``duplicate_window_s`` and within the receiver's own
+      repeat window on its clock (``rx_ms``, :data:`RECEIVER_REPEAT_WINDOW_MS`) is the same
+      press reported again, dropped and counted in ``stats.duplicates``;
+    - restarts: a handle switched off and on counts from 1 again; a ``seq`` that goes
+      back, or repeats after the receiver's window, is a new press of a restarted handle
+      (reported, counted in ``stats.restarts``), never silenced;
+    - lost presses: a jump in a handle's ``seq`` is reported, counted in ``stats.lost``.
 
     Parameters
     ----------
@@ -287,7 +297,8 @@ class SerialTrigger:
         self._max_backoff_s = float(max_backoff_s)
         self._queue = _EventQueue()
         self._stop = threading.Event()
-        self._last: tuple[int, float] | None = None  # (seq, time_s) of the last event
+        # per handle: (seq, time_s, rx_ms) of its last event
+        self._last: dict[int, tuple[int, float, int]] = {}
         self._serial = None
         self._thread = threading.Thread(target=self._run, name="serial-trigger", daemon=True)
         self._thread.start()
@@ -376,25 +387,37 @@ class SerialTrigger:
                 f"{message.protocol}{note}"
             )
             return
-        if self._last is not None:
-            last_seq, last_time = self._last
+        handle = message.handle
+        last = self._last.get(handle)
+        if last is not None:
+            last_seq, last_time, last_rx = last
             step = seq_step(last_seq, message.seq)
-            if step == 0 and now - last_time <= self._duplicate_window_s:
+            rx_apart_ms = (message.receiver_ms - last_rx) % (1 << 32)
+            if step == 0 and now - last_time <= self._duplicate_window_s and (
+                rx_apart_ms < RECEIVER_REPEAT_WINDOW_MS
+            ):
                 self.stats.duplicates += 1
                 return
-            if 1 < step < SEQ_MODULUS // 2:
+            if step == 0 or step >= SEQ_MODULUS // 2:
+                self.stats.restarts += 1
+                self._on_status(
+                    f"{self.port}: handle {handle} restarted (seq {message.seq} after "
+                    f"{last_seq})"
+                )
+            elif step > 1:
                 self.stats.lost += step - 1
                 self._on_status(
-                    f"{self.port}: {step - 1} press(es) lost between seq {last_seq} and "
-                    f"{message.seq}"
+                    f"{self.port}: handle {handle}: {step - 1} press(es) lost between seq "
+                    f"{last_seq} and {message.seq}"
                 )
         if message.copy:
             self.stats.late_copies += 1
-        self._last = (message.seq, now)
+        self._last[handle] = (message.seq, now, message.receiver_ms)
         self.stats.events += 1
         latency_s = press_latency_s(message.copy, len(raw) - start + 1, self.baud)
         self._queue.put(
-            TriggerEvent(seq=message.seq, time_s=now, source=self.source, latency_s=latency_s)
+            TriggerEvent(seq=message.seq, time_s=now, source=self.source, latency_s=latency_s,
+                         handle=handle)  # fmt: skip
         )
 
 

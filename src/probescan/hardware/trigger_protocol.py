@@ -38,6 +38,11 @@ FRAME_S = 0.040
 COPY_GAP_S = 0.008
 """Carrier-off time between two copies of a press."""
 
+RECEIVER_REPEAT_WINDOW_MS = 500
+"""The receiver reports a (handle, seq) once within this many of its milliseconds
+(``kDuplicateWindowMs`` in the firmware): two reports of one handle's seq further apart on
+the receiver's clock are two presses (the handle was restarted and counts from 1 again)."""
+
 
 @dataclass(frozen=True)
 class TriggerLine:
