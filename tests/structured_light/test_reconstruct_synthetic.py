@@ -163,12 +163,12 @@ def test_wrong_matches_are_removed_as_outliers(sim, plane_views):
     assert np.abs(plane_distance_mm(result.cloud.p)).max() < 1e-3
     assert result.removed["isolated"] + result.removed["small_clusters"] > 1000
     # without the neighbour filters the wrong points stay
-    raw = reconstruct(bad, right, sim.stereo, neighbour_filter="none", smoothing_window_px=1)
+    raw = reconstruct(bad, right, sim.stereo, outlier_filter="off", smoothing_window_px=1)
     assert np.abs(plane_distance_mm(raw.cloud.p)).max() > 1.0
-    tree = reconstruct(bad, right, sim.stereo, neighbour_filter="kdtree", smoothing_window_px=1)
+    tree = reconstruct(bad, right, sim.stereo, outlier_filter="spacing", smoothing_window_px=1)
     assert np.abs(plane_distance_mm(tree.cloud.p)).max() < 1e-3
     # the smoothing drops every window holding a jump: the wrong pixels never match
-    smoothed = reconstruct(bad, right, sim.stereo, neighbour_filter="none")
+    smoothed = reconstruct(bad, right, sim.stereo, outlier_filter="off")
     assert np.abs(plane_distance_mm(smoothed.cloud.p)).max() < 1e-3
 
 

@@ -4,9 +4,13 @@ Two families of filters. A cloud made by the scanner is *organised*: every point
 from one cell of a grid (a left pixel, or a projector pixel for pure Gray codes), and
 neighbouring cells are neighbouring surface points unless a depth edge lies between
 them. :func:`grid_outliers` uses that grid (a few vectorised passes and one OpenCV
-connected-components call: fast enough for millions of points). For clouds without a
-grid (merged scans, resampled data), :func:`statistical_outliers` and
-:func:`small_clusters` find neighbours with a k-d tree (:class:`scipy.spatial.cKDTree`).
+connected-components call: fast enough for millions of points); it needs a grid whose
+cells are mostly filled, which a left pixel grid is and a projector grid seen at about
+one camera pixel per projector pixel is not (there most codes lack a decoded grid
+neighbour). :func:`spacing_outliers` finds neighbours in 3-D with a k-d tree
+(:class:`scipy.spatial.cKDTree`) and scales its links to the local point spacing, so it
+works at any sampling; :func:`statistical_outliers` and :func:`small_clusters` are the
+classic k-d tree filters.
 """
 
 from __future__ import annotations
@@ -162,6 +166,66 @@ def grid_outliers(
 
 
 # ----------------------------------------------------------------------------- unorganised
+def spacing_outliers(
+    p: np.ndarray,
+    *,
+    k: int = 8,
+    max_ratio: float = 4.0,
+    min_neighbours: int = 2,
+    min_cluster_points: int = 100,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Outliers of any cloud: points far from their 3-D neighbours, small islands.
+
+    The 3-D counterpart of :func:`grid_outliers`, for clouds whose grid is sparse (codes
+    of a projector finer than the cameras resolve) or absent. With ``d_i`` the distance
+    of point ``i`` to its nearest neighbour, the *local spacing* ``s_i`` is the median of
+    ``d`` over ``i`` and its ``k`` nearest neighbours: the sampling of the surface there,
+    which a lone point off the surface does not change (its neighbours' ``d`` are
+    small). Point ``i`` and one of its ``k`` nearest neighbours ``j`` are *linked* when
+    ``|p_i - p_j| <= max_ratio * max(s_i, s_j)``.
+
+    - **Neighbour test**: a point with fewer than ``min_neighbours`` links is isolated.
+    - **Small clusters**: the other points, connected through their links, form
+      clusters; those of fewer than ``min_cluster_points`` points are removed.
+
+    Parameters
+    ----------
+    p : ndarray of shape (N, 3), float64, mm
+    k : int
+        Neighbours searched per point (8: the 4 grid neighbours and the diagonal ones of
+        a regular sampling).
+    max_ratio, min_neighbours, min_cluster_points : see above
+
+    Returns
+    -------
+    isolated : ndarray of shape (N,), bool
+        Failed the neighbour test.
+    small : ndarray of shape (N,), bool
+        Passed it but lie in a small cluster.
+    """
+    p = _points(p)
+    n = p.shape[0]
+    if n <= k:
+        return np.ones(n, bool), np.zeros(n, bool)
+    d, nb = cKDTree(p).query(p, k=k + 1, workers=-1)
+    d, nb = d[:, 1:], nb[:, 1:]  # the first neighbour is the point itself
+    nearest = d[:, 0]
+    spacing = np.median(np.concatenate([nearest[:, None], nearest[nb]], axis=1), axis=1)
+    link = d <= max_ratio * np.maximum(spacing[:, None], spacing[nb])
+    # a link counts for both points: symmetric by taking either side's k-neighbourhood
+    rows = np.repeat(np.arange(n), k)[link.ravel()]
+    cols = nb.ravel()[link.ravel()]
+    graph = coo_matrix((np.ones(rows.size, np.int8), (rows, cols)), shape=(n, n)).tocsr()
+    graph = ((graph + graph.T) > 0).astype(np.int8)
+    degree = np.diff(graph.indptr)
+    alive = degree >= min_neighbours
+    kept = np.flatnonzero(alive)
+    _, label = connected_components(graph[kept][:, kept], directed=False)
+    small = np.zeros(n, bool)
+    small[kept] = np.bincount(label)[label] < min_cluster_points
+    return ~alive, small
+
+
 def _points(p: np.ndarray, name: str = "p") -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:

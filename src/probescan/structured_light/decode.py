@@ -5,7 +5,9 @@ projector pixels (pixel centres at integers, see docs/sequences.md), with a vali
 and per-pixel quality. Gray bits are thresholded per pixel (against the inverse frame
 where the sequence has one, else the white/black midpoint, else the mean of the phase
 frames); phase is the N-step least-squares estimate; the complementary Gray code removes
-the fringe-order jumps at period edges.
+the fringe-order jumps at period edges. A direction coded by Gray frames alone gives
+integer stripes, or with ``stripe_edges`` a sub-pixel coordinate interpolated between
+the stripe edges located on each camera line (:mod:`.stripes`).
 
 The arithmetic runs on whole images with OpenCV's vectorised kernels, in 8 or 16-bit
 integers where that is exact (bit decisions, contrasts) and float32 elsewhere.
@@ -30,6 +32,7 @@ from probescan.structured_light.fringes import (
     wrapped_phase,
 )
 from probescan.structured_light.sequence import PatternSequence
+from probescan.structured_light.stripes import edge_coordinates
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,8 @@ class DecodedMaps:
     u, v : ndarray (H, W), float32, projector pixels
         Projector column and row seen by each pixel; NaN where not decoded or where the
         sequence does not code that direction. Pure Gray codes give the integer stripe
-        centre; phase shift gives sub-pixel values.
+        centre (sub-pixel values with ``stripe_edges``); phase shift gives sub-pixel
+        values.
     valid : ndarray (H, W), bool
         Every direction of the sequence decoded and every quality test passed.
     modulation : ndarray (H, W), float32, grey levels
@@ -80,6 +84,7 @@ def decode(
     min_shadow_contrast: float = 10.0,
     min_modulation: float = 3.0,
     reject_saturated: bool = True,
+    stripe_edges: bool = False,
 ) -> DecodedMaps:
     """Decode one camera's captures of a sequence to projector coordinates.
 
@@ -101,6 +106,11 @@ def decode(
         Invalid where the phase fit's amplitude ``B`` is below this.
     reject_saturated : bool
         Invalid where any phase frame reaches full scale (clipped fringes bias the phase).
+    stripe_edges : bool
+        Directions coded by Gray frames alone: the coordinate interpolated between the
+        sub-pixel stripe edges around each pixel on its camera line (rows for columns,
+        columns for rows; :func:`~.stripes.edge_coordinates`) instead of the integer
+        stripe centre; pixels without two consistent edges around them are invalid.
 
     The three thresholds are in 8-bit grey levels; for 16-bit images they are scaled by
     257 (65535 / 255).
@@ -156,7 +166,9 @@ def decode(
             stripe, pair, thr, second = gray_stripes(images, code, threshold)
             pair_min = _smallest([a for a in (pair_min, pair) if a is not None])
             thr_min = _smallest([a for a in (thr_min, thr) if a is not None])
-            if code.complementary and second is not None:
+            if stripe_edges and not code.phase and second is not None:
+                valid &= second >= np.float32(min_bit_contrast * scale)  # one weak bit
+            elif code.complementary and second is not None:
                 valid &= _order_known(images, code, threshold, stripe, wrapped, pair, thr,
                                       second, min_bit_contrast * scale, full)  # fmt: skip
             else:
@@ -164,7 +176,11 @@ def decode(
             stripes = math.ceil(code.extent_px / code.stripe_px - 1e-9)
             if stripes < 2**code.bits:
                 valid &= stripe < stripes
-        coord = unwrap(code, stripe, wrapped)
+        if stripe_edges and wrapped is None:
+            coord = edge_coordinates(images, code, threshold, stripe, valid)
+            valid &= np.isfinite(coord)
+        else:
+            coord = unwrap(code, stripe, wrapped)
         if wrapped is not None:
             valid &= coord >= np.float32(-0.5)
             valid &= coord < np.float32(code.extent_px - 0.5)

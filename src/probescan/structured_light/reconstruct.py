@@ -19,8 +19,7 @@ from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.triangulation import Triangulation
 from probescan.structured_light import matching
-from probescan.structured_light.cloud import PointCloud, grid_outliers, small_clusters
-from probescan.structured_light.cloud import statistical_outliers as kdtree_outliers
+from probescan.structured_light.cloud import PointCloud, grid_outliers, spacing_outliers
 from probescan.structured_light.decode import DecodedMaps
 from probescan.structured_light.matching import (
     Matches,
@@ -41,6 +40,13 @@ SMOOTHING_WINDOW_PX = 7
 """Default window of the two-direction mode's map smoothing (docs/reconstruction.md,
 "Smoothing"): 7 x 7 pixels, noise divided by 3, a border of 3 pixels dropped around
 every surface."""
+OUTLIER_FILTERS = ("auto", "grid", "spacing", "off")
+"""Choices of :func:`reconstruct`'s ``outlier_filter``."""
+FILTER_STEPS = ("triangulation", "reprojection", "isolated", "small_clusters")
+"""The removal steps, in order (the keys of :attr:`Reconstruction.removed`)."""
+LARGE_REMOVAL_FRACTION = 0.2
+"""A step that removes more than this fraction of the matches is a ``filter_removed``
+warning."""
 _SECOND_ITERATION_PX = 0.05  # Lindstrom's second iteration only for corrections above this
 _PARALLEL_SIN2 = 1e-24  # rays closer to parallel than a sine of 1e-12 meet nowhere
 
@@ -56,8 +62,9 @@ class ReconstructionWarning:
     Attributes
     ----------
     code : str
-        ``"calibration_mismatch"`` (median epipolar error above the limit) or
-        ``"few_matches"`` (most decoded left pixels found no match).
+        ``"calibration_mismatch"`` (median epipolar error above the limit),
+        ``"few_matches"`` (most decoded left pixels found no match) or
+        ``"filter_removed"`` (one removal step took more than a fifth of the matches).
     message : str
         One line for the user, with the figures.
     """
@@ -84,8 +91,11 @@ class Reconstruction:
     n_matches : int
         Matches before filtering.
     removed : dict of str to int
-        Points removed by each filter: ``triangulation`` (behind a camera),
-        ``reprojection``, ``isolated``, ``small_clusters``.
+        Points removed by each step, in the order of :data:`FILTER_STEPS`:
+        ``triangulation`` (behind a camera), ``reprojection``, ``isolated``,
+        ``small_clusters``.
+    outlier_filter : str
+        The neighbour filter used: ``"grid"``, ``"spacing"`` or ``"off"``.
     warnings : tuple of ReconstructionWarning
     timings_s : dict of str to float
         Seconds spent ``smoothing`` (two-direction mode), ``matching``, ``epipolar``
@@ -98,6 +108,7 @@ class Reconstruction:
     n_matches: int
     removed: dict[str, int]
     warnings: tuple[ReconstructionWarning, ...]
+    outlier_filter: str = "grid"
     timings_s: dict[str, float] = field(default_factory=dict)
 
 
@@ -109,7 +120,7 @@ def reconstruct(
     mode: str = "auto",
     max_epipolar_px: float = 2.0,
     max_reprojection_px: float = 1.0,
-    neighbour_filter: str = "grid",
+    outlier_filter: str = "auto",
     min_cluster_points: int = 100,
     full_scale: float | None = None,
     smoothing_window_px: int = SMOOTHING_WINDOW_PX,
@@ -133,10 +144,12 @@ def reconstruct(
         Points whose larger reprojection residual exceeds ``max(max_reprojection_px,
         5 x the median residual)`` are removed: a fixed limit for gross mismatches, which
         a poor calibration's larger residuals raise rather than empty the cloud.
-    neighbour_filter : {"grid", "kdtree", "none"}
+    outlier_filter : {"auto", "grid", "spacing", "off"}
         Outlier removal by neighbours: on the matches' grid (:func:`~.cloud.grid_outliers`,
-        fast), with a k-d tree (:func:`~.cloud.statistical_outliers` then
-        :func:`~.cloud.small_clusters`, slower, for comparison), or none.
+        fast; for grids of camera pixels, whose cells are mostly filled), in 3-D scaled to
+        the local point spacing (:func:`~.cloud.spacing_outliers`; any sampling), or off.
+        ``"auto"``: ``"spacing"`` in codes mode (a projector grid is sparse where the
+        cameras barely resolve its pixels), ``"grid"`` otherwise.
     min_cluster_points : int
         Smallest cluster of points kept.
     full_scale : float, optional
@@ -157,8 +170,11 @@ def reconstruct(
     InputError
         The maps' sizes differ from the rig's cameras.
     EstimationError
-        Nothing is decoded, or ``mode`` does not fit the maps.
+        Nothing is decoded, ``mode`` does not fit the maps, no match is found, or the
+        filters leave no point (the message names the step that removed the last ones).
     """
+    if outlier_filter not in OUTLIER_FILTERS:
+        raise ValueError(f"outlier_filter must be one of {OUTLIER_FILTERS}, not {outlier_filter!r}")
     for name, maps, cam in (("left", decoded_left, rig.left), ("right", decoded_right, rig.right)):
         h, w = maps.u.shape
         if (w, h) != cam.image_size:
@@ -182,6 +198,12 @@ def reconstruct(
     else:
         raise ValueError(f"unknown mode {mode!r}")
     timings["matching"] = time.perf_counter() - start
+    if len(matches) == 0:
+        raise EstimationError(
+            f"no match: none of the {matches.n_candidates} decoded left "
+            f"{'codes' if chosen == 'codes' else 'pixels'} has its projector coordinates in "
+            "the right camera (do both cameras see the projection, are they the rig's?)"
+        )
 
     start = time.perf_counter()
     if chosen == "two-direction":  # whole left pixels: their rays without interpolation
@@ -201,9 +223,23 @@ def reconstruct(
 
     start = time.perf_counter()
     residual = np.maximum(tri.reprojection_px[:, 0], tri.reprojection_px[:, 1])
+    if outlier_filter == "auto":
+        outlier_filter = "spacing" if chosen == "codes" else "grid"
     keep, removed = _filter(
-        tri, residual, matches, max_reprojection_px, neighbour_filter, min_cluster_points
+        tri, residual, matches, max_reprojection_px, outlier_filter, min_cluster_points
     )
+    if keep.size == 0:
+        last = [step for step in FILTER_STEPS if removed[step]][-1]
+        raise EstimationError(
+            f"no point left: of {len(matches)} matches "
+            + ", ".join(f"{removed[step]} removed by {step}" for step in FILTER_STEPS)
+            + f"; the {last} step removed the last ones"
+            + (
+                f" (the {outlier_filter} outlier filter: another one, or none, may keep them)"
+                if last in ("isolated", "small_clusters")
+                else ""
+            )
+        )
     quality = _quality(
         matches.modulation_left[keep],
         matches.modulation_right[keep],
@@ -219,8 +255,10 @@ def reconstruct(
     )
     timings["filtering"] = time.perf_counter() - start
 
-    found = _warnings(matches, median_epipolar, max_epipolar_px)
-    return Reconstruction(cloud, median_epipolar, chosen, len(matches), removed, found, timings)
+    found = _warnings(matches, median_epipolar, max_epipolar_px, removed, outlier_filter)
+    return Reconstruction(
+        cloud, median_epipolar, chosen, len(matches), removed, found, outlier_filter, timings
+    )
 
 
 def _smooth_both(
@@ -307,7 +345,7 @@ def _filter(
     residual: np.ndarray,
     matches: Matches,
     max_reprojection_px: float,
-    neighbour_filter: str,
+    outlier_filter: str,
     min_cluster_points: int,
 ) -> tuple[np.ndarray, dict[str, int]]:
     """The points kept (index array) and how many each filter removed."""
@@ -323,28 +361,17 @@ def _filter(
     removed["reprojection"] = int(keep.size - np.count_nonzero(passed))
     if removed["reprojection"]:
         keep = keep[passed]
-    if neighbour_filter == "none" or keep.size == 0:
+    if outlier_filter == "off" or keep.size == 0:
         return keep, removed
     every = keep.size == len(matches)  # no copies of the arrays then
     p = tri.p if every else _rows(tri.p, keep)
-    if neighbour_filter == "grid":
+    if outlier_filter == "grid":
         index = matches.grid_index if every else matches.grid_index[keep]
         isolated, small = grid_outliers(
             p, index, matches.grid_shape, min_cluster_points=min_cluster_points
         )
-    elif neighbour_filter == "kdtree":
-        if keep.size <= 16:
-            return keep[:0], removed
-        isolated = kdtree_outliers(p)
-        small = np.zeros(keep.size, bool)
-        spacing = float(np.median(np.linalg.norm(np.diff(p, axis=0), axis=1)))
-        small[~isolated] = small_clusters(
-            p[~isolated], radius_mm=3.0 * spacing, min_points=min_cluster_points
-        )
     else:
-        raise ValueError(
-            f"neighbour_filter must be 'grid', 'kdtree' or 'none', not {neighbour_filter!r}"
-        )
+        isolated, small = spacing_outliers(p, min_cluster_points=min_cluster_points)
     removed["isolated"] = int(np.count_nonzero(isolated))
     removed["small_clusters"] = int(np.count_nonzero(small))
     return keep[~(isolated | small)], removed
@@ -357,9 +384,24 @@ def _rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 
 def _warnings(
-    matches: Matches, median_epipolar: float, max_epipolar_px: float
+    matches: Matches,
+    median_epipolar: float,
+    max_epipolar_px: float,
+    removed: dict[str, int],
+    outlier_filter: str,
 ) -> tuple[ReconstructionWarning, ...]:
     found = []
+    n = len(matches)
+    for step in FILTER_STEPS:
+        if removed[step] > LARGE_REMOVAL_FRACTION * n:
+            how = f" ({outlier_filter} filter)" if step in ("isolated", "small_clusters") else ""
+            found.append(
+                ReconstructionWarning(
+                    "filter_removed",
+                    f"the {step} step{how} removed {removed[step]} of {n} matches "
+                    f"({removed[step] / n:.0%}, more than {LARGE_REMOVAL_FRACTION:.0%})",
+                )
+            )
     if np.isfinite(median_epipolar) and median_epipolar > max_epipolar_px:
         found.append(
             ReconstructionWarning(
