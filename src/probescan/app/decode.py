@@ -308,6 +308,7 @@ class DecodeResult:
     sequence_path: Path
     output: Path
     seconds: float
+    stripe_edges: bool = False
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -326,6 +327,7 @@ class DecodeResult:
             "bit_depth": self.stack.bit_depth,
             "n_valid": n_valid,
             "valid_fraction": n_valid / self.maps.valid.size,
+            "stripe_edges": self.stripe_edges,
             "seconds": self.seconds,
             "warnings": list(self.warnings),
         }
@@ -338,6 +340,7 @@ def decode_files(
     *,
     list_file: str | os.PathLike | None = None,
     progress: Progress | None = None,
+    stripe_edges: bool = True,
 ) -> DecodeResult:
     """Decode one camera's captures to projector coordinates and write ``maps.npz``.
 
@@ -353,6 +356,10 @@ def decode_files(
         The images in order, one per line (see :func:`image_paths`).
     progress : callable, optional
         ``progress(step, done, total)``.
+    stripe_edges : bool
+        Directions coded by Gray frames alone get the sub-pixel coordinate of their
+        stripe edges (see :func:`probescan.structured_light.decode.decode`); False keeps
+        the integer stripe centres (OpenCV's ``getProjPixel``).
 
     Raises
     ------
@@ -367,7 +374,9 @@ def decode_files(
     stack = load_stack(
         paths, sequence, source=source, sequence_source=str(sequence_path), progress=progress
     )
-    maps = decode(stack.images, sequence, names=[str(p) for p in stack.paths])
+    maps = decode(
+        stack.images, sequence, names=[str(p) for p in stack.paths], stripe_edges=stripe_edges
+    )
     if not maps.valid.any():
         raise InputError(
             source,
@@ -381,9 +390,12 @@ def decode_files(
         "images": [str(p) for p in stack.paths],
         "image_size": list(stack.image_size),
         "bit_depth": stack.bit_depth,
+        "stripe_edges": stripe_edges,
     }
     save_maps(output, maps, info)
-    return DecodeResult(maps, stack, sequence, sequence_path, output, time.perf_counter() - start)
+    return DecodeResult(
+        maps, stack, sequence, sequence_path, output, time.perf_counter() - start, stripe_edges
+    )
 
 
 def save_maps(path: str | os.PathLike, maps: DecodedMaps, info: dict[str, Any]) -> None:

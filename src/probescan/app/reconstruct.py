@@ -77,6 +77,7 @@ class ReconstructResult:
             "median_epipolar_px": r.median_epipolar_px,
             "mode": r.mode,
             "n_matches": r.n_matches,
+            "outlier_filter": r.outlier_filter,
             "removed": dict(r.removed),
             "load_s": s["load"],
             "decode_s": s["decode"],
@@ -123,6 +124,8 @@ def reconstruct_files(
     mode: str = "auto",
     ascii: bool = False,
     double: bool = False,
+    outlier_filter: str = "auto",
+    stripe_edges: bool = True,
 ) -> ReconstructResult:
     """Reconstruct a scan from files and write its cloud as PLY.
 
@@ -143,6 +146,12 @@ def reconstruct_files(
         The matcher (see :func:`~probescan.structured_light.reconstruct.reconstruct`).
     ascii, double : bool
         PLY options (see :func:`~probescan.app.cloud_io.write_ply`).
+    outlier_filter : {"auto", "grid", "spacing", "off"}
+        See :func:`~probescan.structured_light.reconstruct.reconstruct`.
+    stripe_edges : bool
+        Gray-only directions decoded to the sub-pixel coordinate of their stripe edges
+        (a cloud not quantised to projector pixels); False: integer codes, matched by
+        their centroids.
 
     Returns
     -------
@@ -155,7 +164,8 @@ def reconstruct_files(
         :func:`probescan.app.decode.load_stack`) or the rig's camera sizes; no pixel
         decoded in a camera; an output that cannot be written.
     EstimationError
-        Nothing to match (no pixel decoded in both cameras).
+        Nothing to match (no pixel decoded in both cameras), no match, or no point left
+        after the filters (the message names the step); nothing is written then.
     """
     seconds: dict[str, float] = {}
     start = time.perf_counter()
@@ -189,7 +199,8 @@ def reconstruct_files(
 
     start = time.perf_counter()
     maps = [
-        _decoded(stack, sequence, sequence_source, progress, i) for i, stack in enumerate(stacks)
+        _decoded(stack, sequence, sequence_source, progress, i, stripe_edges)
+        for i, stack in enumerate(stacks)
     ]
     seconds["decode"] = time.perf_counter() - start
 
@@ -198,7 +209,7 @@ def reconstruct_files(
     # the warnings come back in the result (the CLI prints them once)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = reconstruct(maps[0], maps[1], rig, mode=mode)
+        result = reconstruct(maps[0], maps[1], rig, mode=mode, outlier_filter=outlier_filter)
     t = result.timings_s
     seconds["match"] = t.get("smoothing", 0.0) + t["matching"] + t["epipolar"]
     seconds["triangulate"] = t["triangulating"]
@@ -221,10 +232,12 @@ def _decoded(
     sequence_source: str,
     progress: Progress | None,
     index: int,
+    stripe_edges: bool,
 ) -> DecodedMaps:
     if progress is not None:
         progress("decoding", index, 2)
-    maps = decode(stack.images, sequence, names=[str(p) for p in stack.paths])
+    names = [str(p) for p in stack.paths]
+    maps = decode(stack.images, sequence, names=names, stripe_edges=stripe_edges)
     if not maps.valid.any():
         raise InputError(
             stack.source,
