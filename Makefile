@@ -17,18 +17,24 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/probescan demo
 
-# The trigger firmware (firmware/): installs Debian's AVR toolchain and simavr when missing,
-# builds both sketches for the ATmega328P (printing flash/RAM use), runs the logic's host
-# unit tests and builds the simavr rig that tests/firmware runs.
-FIRMWARE_PACKAGES := g++ gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1
+# The trigger firmware (firmware/): installs Debian's AVR toolchain and simavr's library when
+# missing, builds both sketches for the ATmega328P (printing flash/RAM use), runs the logic's
+# host unit tests and builds the simavr rig that tests/firmware runs. Only what the build
+# uses, without apt's recommended packages: the compilers (g++ and gcc for the host tests and
+# the rig; gcc-avr, which brings binutils-avr, and avr-libc), the Arduino core sources
+# (arduino-core-avr; firmware/sketch.mk builds them, so neither arduino-mk nor the Java IDE it
+# depends on) and libsimavr-dev (the rig links libsimavr; the simavr program is not used).
+FIRMWARE_PACKAGES := g++ gcc gcc-avr avr-libc arduino-core-avr libsimavr-dev
+ARDUINO_CORE := /usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 firmware:
 	@if ! command -v avr-gcc >/dev/null || ! command -v g++ >/dev/null \
-	    || [ ! -f /usr/share/arduino/Arduino.mk ] || [ ! -f /usr/include/simavr/sim_avr.h ]; then \
+	    || [ ! -f $(ARDUINO_CORE) ] || [ ! -f /usr/include/simavr/sim_avr.h ]; then \
 	  echo "installing the firmware toolchain: $(FIRMWARE_PACKAGES)"; \
-	  $(SUDO) apt-get install -y $(FIRMWARE_PACKAGES) \
-	    || { $(SUDO) apt-get update && $(SUDO) apt-get install -y $(FIRMWARE_PACKAGES); }; \
+	  $(SUDO) apt-get install -y --no-install-recommends $(FIRMWARE_PACKAGES) \
+	    || { $(SUDO) apt-get update \
+	         && $(SUDO) apt-get install -y --no-install-recommends $(FIRMWARE_PACKAGES); }; \
 	fi
 	$(MAKE) -C firmware test
 

@@ -1,7 +1,7 @@
 # The trigger firmware: both sketches for the ATmega328P (arduino-mk), their logic's host unit
 # tests (g++), and the simavr rig that runs both compiled firmwares together.
-# Needs Debian's gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev
-# libsimavrparts1 (the project's `make firmware` installs them).
+# Needs Debian's gcc-avr avr-libc arduino-core-avr libsimavr-dev, g++ and gcc (the project's
+# `make firmware` installs them). The sketches are built by sketch.mk.
 #   make            build everything and print flash/RAM use
 #   make test       build, then run the host unit tests
 CXX ?= g++
@@ -16,7 +16,7 @@ all: sketches $(BUILD)/host/test_trigger $(BUILD)/trigger_rig size
 
 sketches: $(BUILD)/handle/handle.elf $(BUILD)/receiver/receiver.elf
 
-# arduino-mk is chatty: its log is kept and shown only when the build fails.
+# each sketch's build log is kept and shown only when the build fails
 $(BUILD)/handle/handle.elf: handle/handle.ino handle/Makefile $(COMMON)
 	@mkdir -p $(BUILD)
 	@$(MAKE) -s -C handle > $(BUILD)/handle.log 2>&1 || { cat $(BUILD)/handle.log; exit 1; }

@@ -1,12 +1,8 @@
-# arduino-mk build of the handle sketch for the ATmega328P (Debian: arduino-mk, arduino-core-avr,
-# gcc-avr, avr-libc). Normally run through firmware/Makefile.
-BOARD_TAG = nano
-BOARD_SUB = atmega328
-ARDUINO_DIR = /usr/share/arduino
-ARDUINO_LIBS = common
-USER_LIB_PATH = $(realpath ..)
-OBJDIR = ../build/handle
-TARGET = handle
-# arduino-core-avr 1.8.7's WString.cpp needs DECIMAL_DIG, which gcc-avr 5.4 does not define.
-CPPFLAGS += -DDECIMAL_DIG=17
-include /usr/share/arduino/Arduino.mk
+# The handle sketch for an Arduino Nano (ATmega328P, 16 MHz); the rules are in ../sketch.mk.
+# Normally run through firmware/Makefile. Nano clones with the old bootloader upload at
+# 57600 baud: make upload PORT=/dev/ttyUSB0 UPLOAD_BAUD=57600
+SKETCH = handle
+BOARD = AVR_NANO
+VARIANT = eightanaloginputs
+UPLOAD_BAUD ?= 115200
+include ../sketch.mk

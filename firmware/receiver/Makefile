@@ -1,12 +1,7 @@
-# arduino-mk build of the receiver sketch for the ATmega328P (Debian: arduino-mk, arduino-core-avr,
-# gcc-avr, avr-libc). Normally run through firmware/Makefile.
-BOARD_TAG = uno
-
-ARDUINO_DIR = /usr/share/arduino
-ARDUINO_LIBS = common
-USER_LIB_PATH = $(realpath ..)
-OBJDIR = ../build/receiver
-TARGET = receiver
-# arduino-core-avr 1.8.7's WString.cpp needs DECIMAL_DIG, which gcc-avr 5.4 does not define.
-CPPFLAGS += -DDECIMAL_DIG=17
-include /usr/share/arduino/Arduino.mk
+# The receiver sketch for an Arduino Uno (ATmega328P, 16 MHz); the rules are in ../sketch.mk.
+# Normally run through firmware/Makefile.
+SKETCH = receiver
+BOARD = AVR_UNO
+VARIANT = standard
+UPLOAD_BAUD ?= 115200
+include ../sketch.mk

@@ -1,7 +1,7 @@
 """The trigger firmware end to end: both sketches compiled for the ATmega328P, run together on
 simavr (firmware/sim/trigger_rig.c), the receiver's UART read by ``probescan trigger monitor``.
 
-Needs Debian's gcc-avr, avr-libc, arduino-core-avr, arduino-mk and simavr (``make firmware``
+Needs Debian's gcc-avr, avr-libc, arduino-core-avr and libsimavr-dev (``make firmware``
 installs them); skipped with the reason when they are absent.
 """
 
@@ -25,7 +25,9 @@ NEEDED = {
     "avr-gcc (gcc-avr)": shutil.which("avr-gcc") is not None,
     "make": shutil.which("make") is not None,
     "g++": shutil.which("g++") is not None,
-    "arduino-mk (/usr/share/arduino/Arduino.mk)": Path("/usr/share/arduino/Arduino.mk").is_file(),
+    "arduino-core-avr": Path(
+        "/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h"
+    ).is_file(),
     "simavr headers (libsimavr-dev)": Path("/usr/include/simavr/sim_avr.h").is_file(),
 }
 MISSING = [name for name, present in NEEDED.items() if not present]
