@@ -125,3 +125,45 @@ def test_reconstruct_files_on_the_real_bust(real_data_dir, tmp_path):
     assert summary["mode"] == "one-direction"
     assert summary["n_points"] > 370_000
     assert len(read_ply(tmp_path / "bust.ply")) == summary["n_points"]
+
+
+def _write_opencv_yaml(path, rig, size=None):
+    """The rig as OpenCV's stereo_calib sample writes it (M1 D1 M2 D2 R T), with or
+    without an image size."""
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for key, value in (("M1", rig.left.K), ("D1", rig.left.dist), ("M2", rig.right.K),
+                       ("D2", rig.right.dist), ("R", rig.T_right_left.R),
+                       ("T", rig.T_right_left.t)):  # fmt: skip
+        fs.write(key, np.asarray(value, np.float64).reshape(3, -1) if key[0] in "MR" else
+                 np.asarray(value, np.float64).reshape(-1, 1))  # fmt: skip
+    if size is not None:
+        fs.write("S", np.array(size, np.float64).reshape(1, 2))
+    fs.release()
+
+
+def test_an_opencv_rig_without_an_image_size_takes_it_from_the_images(capture, tmp_path):
+    rig = paper_rig(binning=4).stereo
+    _write_opencv_yaml(tmp_path / "rig.yml", rig)
+    result = reconstruct_files(
+        tmp_path / "rig.yml",
+        capture / "sequence.json",
+        str(capture / "left" / "*.png"),
+        str(capture / "right" / "*.png"),
+        tmp_path / "cloud.ply",
+    )
+    assert result.to_dict()["n_points"] > 100_000
+    assert result.to_dict()["median_epipolar_px"] < 0.01
+
+
+def test_an_opencv_rig_with_another_image_size_is_refused(capture, tmp_path):
+    rig = paper_rig(binning=4).stereo
+    _write_opencv_yaml(tmp_path / "rig.yml", rig, size=(800, 600))
+    with pytest.raises(InputError, match=r"im1\.png: is 400x300 but the left camera of .*800x600"):
+        reconstruct_files(
+            tmp_path / "rig.yml",
+            capture / "sequence.json",
+            str(capture / "left" / "*.png"),
+            str(capture / "right" / "*.png"),
+            tmp_path / "cloud.ply",
+        )
+    assert not (tmp_path / "cloud.ply").exists()

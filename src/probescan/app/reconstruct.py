@@ -96,8 +96,15 @@ class ReconstructResult:
         }
 
 
-def load_any_rig(path: str | os.PathLike) -> StereoRig:
+def load_any_rig(
+    path: str | os.PathLike,
+    image_sizes: tuple[tuple[int, int], tuple[int, int]] | None = None,
+) -> StereoRig:
     """A rig from a ``probescan.stereo_rig`` JSON file or an OpenCV FileStorage YAML file.
+
+    ``image_sizes``, the (width, height) of the left and right images, complete a YAML
+    file that holds no image size; a file that holds one is checked against the images
+    by the caller.
 
     Raises
     ------
@@ -110,7 +117,9 @@ def load_any_rig(path: str | os.PathLike) -> StereoRig:
             yaml = f.read(16).lstrip().startswith(b"%YAML")
     except OSError:
         yaml = False  # read_rig words the file system's error
-    return import_opencv([path]).rig if yaml else read_rig(path).rig
+    if yaml:
+        return import_opencv([path], default_image_sizes=image_sizes).rig
+    return read_rig(path).rig
 
 
 def reconstruct_files(
@@ -170,23 +179,27 @@ def reconstruct_files(
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     rig_path = Path(rig_path)
-    rig = load_any_rig(rig_path)
     if isinstance(sequence_path_or_sequence, PatternSequence):
         sequence, sequence_source = sequence_path_or_sequence, "the sequence"
     else:
         sequence = read_sequence(sequence_path_or_sequence)
         sequence_source = str(sequence_path_or_sequence)
     stacks = []
-    for which, glob, cam in (("left", left_glob, rig.left), ("right", right_glob, rig.right)):
+    for which, glob in (("left", left_glob), ("right", right_glob)):
         paths, source = image_paths(glob)
 
         def step(name: str, done: int, total: int, which: str = which) -> None:
             if progress is not None:
                 progress(f"{name} ({which})", done, total)
 
-        stack = load_stack(
-            paths, sequence, source=source, sequence_source=sequence_source, progress=step
+        stacks.append(
+            load_stack(
+                paths, sequence, source=source, sequence_source=sequence_source, progress=step
+            )
         )
+    # after the images: an OpenCV file without an image size takes theirs
+    rig = load_any_rig(rig_path, (stacks[0].image_size, stacks[1].image_size))
+    for which, stack, cam in (("left", stacks[0], rig.left), ("right", stacks[1], rig.right)):
         if stack.image_size != cam.image_size:
             (w, h), (cw, ch) = stack.image_size, cam.image_size
             raise InputError(
@@ -194,7 +207,6 @@ def reconstruct_files(
                 f"is {w}x{h} but the {which} camera of {rig_path} is {cw}x{ch}: "
                 "images and rig do not belong together",
             )
-        stacks.append(stack)
     seconds["load"] = time.perf_counter() - start
 
     start = time.perf_counter()

@@ -18,7 +18,13 @@ import numpy as np
 
 from probescan.app.files import read_text, write_text_atomic
 from probescan.camera.model import StereoRig
-from probescan.camera.opencv_yaml import KeySet, match_key_set, parse_opencv_yaml, rig_from_opencv
+from probescan.camera.opencv_yaml import (
+    KeySet,
+    has_image_size,
+    match_key_set,
+    parse_opencv_yaml,
+    rig_from_opencv,
+)
 from probescan.camera.rig_io import rig_from_dict, rig_metadata, rig_to_dict
 from probescan.errors import InputError
 
@@ -111,11 +117,15 @@ def load_rig(path: str | os.PathLike) -> StereoRig:
 
 @dataclass(frozen=True, eq=False)
 class ImportedRig:
-    """A rig imported from OpenCV files, and how it was read."""
+    """A rig imported from OpenCV files, and how it was read.
+
+    ``image_size_from`` says where the cameras' image sizes came from: ``"file"``,
+    ``"given"`` (``image_size``) or ``"images"`` (``default_image_sizes``)."""
 
     rig: StereoRig
     key_set: KeySet
     files: tuple[Path, ...]
+    image_size_from: str = "file"
 
     def metadata(self) -> dict[str, Any]:
         """What to store beside the rig: ``{"imported_from": {...}}``."""
@@ -125,6 +135,7 @@ class ImportedRig:
                 "key_set": self.key_set.name,
                 "keys": list(self.key_set.required),
                 "rt_maps_right_to_left": self.key_set.rt_maps_right_to_left,
+                "image_size_from": self.image_size_from,
             }
         }
 
@@ -134,6 +145,7 @@ def import_opencv(
     *,
     image_size: tuple[int, int] | None = None,
     rt_maps_right_to_left: bool | None = None,
+    default_image_sizes: tuple[tuple[int, int], tuple[int, int]] | None = None,
 ) -> ImportedRig:
     """A rig from one or more OpenCV FileStorage YAML files (their entries merged).
 
@@ -146,6 +158,9 @@ def import_opencv(
         (width, height) for files that do not hold it.
     rt_maps_right_to_left : bool, optional
         Override the key set's convention for ``R, T``.
+    default_image_sizes : pair of (width, height), optional
+        The left and right sizes for files that hold none and no ``image_size``: the
+        images the rig is used with.
 
     Raises
     ------
@@ -174,8 +189,13 @@ def import_opencv(
         source=source,
         image_size=image_size,
         rt_maps_right_to_left=key_set.rt_maps_right_to_left,
+        default_image_sizes=default_image_sizes,
     )
-    return ImportedRig(rig, key_set, tuple(paths))
+    in_file = has_image_size(merged, key_set.left_size) and has_image_size(
+        merged, key_set.right_size
+    )
+    size_from = "file" if in_file else "given" if image_size is not None else "images"
+    return ImportedRig(rig, key_set, tuple(paths), size_from)
 
 
 def _same(a: Any, b: Any) -> bool:

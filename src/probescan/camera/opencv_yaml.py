@@ -81,7 +81,7 @@ class KeySet:
 
 KEY_SETS = (
     KeySet(
-        name="OpenCV stereo_calib sample, intrinsics.yml + extrinsics.yml",
+        name="OpenCV stereo_calib sample's keys (stereoCalibrate's R, T)",
         left=("M1", "D1"),
         right=("M2", "D2"),
         R="R",
@@ -299,6 +299,7 @@ def rig_from_opencv(
     source: str,
     image_size: tuple[int, int] | None = None,
     rt_maps_right_to_left: bool | None = None,
+    default_image_sizes: tuple[tuple[int, int], tuple[int, int]] | None = None,
 ) -> StereoRig:
     """A stereo rig from the entries of an OpenCV calibration file.
 
@@ -313,6 +314,9 @@ def rig_from_opencv(
         file holds it too, the two must agree.
     rt_maps_right_to_left : bool, optional
         Override the key set's convention for ``R, T`` (:class:`KeySet`).
+    default_image_sizes : pair of (width, height), optional
+        The left and right cameras' sizes where neither the file nor ``image_size``
+        gives one (the size of the images a rig is used with).
 
     Returns
     -------
@@ -328,10 +332,18 @@ def rig_from_opencv(
     """
     ks = match_key_set(mapping, source=source)
     cameras = []
-    for (k_key, d_key), size_keys in ((ks.left, ks.left_size), (ks.right, ks.right_size)):
+    sides = ((ks.left, ks.left_size), (ks.right, ks.right_size))
+    for side, ((k_key, d_key), size_keys) in enumerate(sides):
         K = _shaped(mapping, k_key, (3, 3), source)
         dist = _distortion(mapping, d_key, source)
-        size = _image_size(mapping, size_keys, image_size, source)
+        given = image_size
+        if (
+            given is None
+            and default_image_sizes is not None
+            and not has_image_size(mapping, size_keys)
+        ):
+            given = tuple(default_image_sizes[side])
+        size = _image_size(mapping, size_keys, given, source)
         try:
             cameras.append(Camera(K, dist, size))
         except ValueError as exc:
@@ -349,6 +361,11 @@ def rig_from_opencv(
             source, f"key {ks.R}: not a rotation matrix (orthonormal, determinant +1, to 1e-6)"
         ) from None
     return StereoRig(cameras[0], cameras[1], T_right_left)
+
+
+def has_image_size(mapping: Mapping[str, Any], keys: tuple[str, ...] = SIZE_KEYS) -> bool:
+    """Whether the entries hold an image size under one of ``keys``."""
+    return any(k in mapping for k in keys)
 
 
 def _array(mapping: Mapping[str, Any], key: str, source: str) -> np.ndarray:
