@@ -153,7 +153,7 @@ def test_camera_specs(text, expected):
     assert (spec.kind, spec.indices, spec.cti_file) == expected
 
 
-@pytest.mark.parametrize("text", ["opencv:1,1", "opencv:0", "uvc:0,1", "genicam:", "sim:1"])
+@pytest.mark.parametrize("text", ["opencv:1,1", "opencv:0", "uvc:0,1", "genicam:", "sim:"])
 def test_bad_camera_specs(text):
     with pytest.raises(InputError, match="--cameras"):
         parse_cameras(text)

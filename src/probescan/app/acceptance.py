@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.scan import default_sequence, scan_reconstruct
+from probescan.app.scan import default_sequence
+from probescan.devices.virtual import scan_reconstruct
 from probescan.errors import EstimationError, InputError
 from probescan.inspection.acceptance import (
     OUTLIER_FRACTION,

@@ -41,6 +41,8 @@ def capture_sequence(
     Parameters
     ----------
     projector : Projector
+        A projector with a ``preload(patterns)`` method is given the patterns first (the
+        virtual rig renders its cameras' views of them in one pass).
     stereo_source : StereoCapture
         Opened; its cameras' timestamps on ``clock`` (the end of each exposure).
     patterns : sequence of ndarray (H, W) uint8
@@ -68,6 +70,9 @@ def capture_sequence(
     """
     if latency_s < 0 or exposure_s < 0:
         raise ValueError("latency_s and exposure_s must be >= 0")
+    preload = getattr(projector, "preload", None)
+    if preload is not None:
+        preload(patterns)
     pairs = []
     for k, pattern in enumerate(patterns):
         projector.show(pattern)

@@ -14,20 +14,15 @@ its status and reason in the acquisition's meta, the tip (accepted or rejected, 
 covariance) as a point of the session, the calibration files copied into the session and
 referenced. Without a measurer the loop stores the frames only, and says so.
 
-Camera set-ups:
-
-- ``sim``: the virtual rig's two cameras, free-running at 15 Hz on the host's clock,
-  looking at a calibration board that moves between a few poses (rendered once, cheap).
-- ``opencv:IDX,IDX``: two UVC cameras, free-running; the pair nearest the press's
-  arrival time is taken from the ring buffer (:meth:`StereoCapture.pair_at`).
-- ``genicam:CTI_FILE``: the first two cameras of a GenTL producer, hardware-triggered
-  by one pulse on their ``Line0`` inputs (a sync output of the receiver or a pulse
-  generator); each press takes the next triggered pair, paired by frame number.
+The cameras and the trigger are opened from their spec strings by
+:mod:`probescan.devices` (``sim[:WORLD]``, ``opencv:IDX,IDX``, ``genicam:CTI_FILE``;
+``sim[:WORLD]``, ``keyboard``, ``serial:PATH``): free-running cameras give the pair
+nearest the press's time from the ring buffer (:meth:`StereoCapture.pair_at`),
+hardware-triggered ones the next triggered pair.
 """
 
 from __future__ import annotations
 
-import functools
 import queue
 import threading
 import time
@@ -42,20 +37,27 @@ from probescan.app.flag import load_flag_model
 from probescan.app.probe_files import read_probe_calibration
 from probescan.app.rig import load_rig
 from probescan.camera.model import StereoRig
-from probescan.errors import InputError, ProbescanError
+from probescan.devices import open as devices
+from probescan.devices.open import (  # noqa: F401 (the probing loop's devices, for cli.probe)
+    SIM_PERIOD_S,
+    open_trigger,
+    sim_board_views,
+    sim_probe_views,
+)
+from probescan.devices.spec import (  # noqa: F401
+    CameraSpec,
+    TriggerSpec,
+    parse_cameras,
+    parse_trigger,
+)
+from probescan.errors import ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.flag.stereo import StereoDetector
 from probescan.hardware.camera import Clock, StereoCapture, StereoFrame
-from probescan.hardware.camera_genicam import GenICamCamera
-from probescan.hardware.camera_opencv import OpenCVCamera
-from probescan.hardware.camera_virtual import VirtualCamera
 from probescan.hardware.trigger import (
-    KeyboardTrigger,
-    SerialTrigger,
     TriggerEvent,
     TriggerSource,
-    VirtualTrigger,
 )
 from probescan.probe.measure import (
     MeasureLimits,
@@ -68,169 +70,16 @@ from probescan.session.journal import AcquisitionRecord, RawFrame, RecoveryRepor
 
 NOT_MEASURED = "frames only: the tip is measured once the probe calibration exists"
 
-SIM_PERIOD_S = 1 / 15
-SIM_PRESS_INTERVAL_S = 0.4
-SIM_VIEWS = 3
 _POLL_S = 0.2
 
 
-@dataclass(frozen=True)
-class CameraSpec:
-    """What ``--cameras`` names: ``kind`` ``sim``, ``opencv`` (with ``indices``) or
-    ``genicam`` (with ``cti_file``)."""
-
-    kind: str
-    indices: tuple[int, int] | None = None
-    cti_file: str | None = None
-
-
-@dataclass(frozen=True)
-class TriggerSpec:
-    """What ``--trigger`` names: ``kind`` ``sim``, ``keyboard`` or ``serial`` (with ``port``)."""
-
-    kind: str
-    port: str | None = None
-
-
-def parse_cameras(text: str) -> CameraSpec:
-    """``sim``, ``opencv:IDX,IDX`` or ``genicam:CTI_FILE``.
-
-    Raises
-    ------
-    InputError
-        Anything else (the message shows the accepted forms).
-    """
-    forms = "sim, opencv:IDX,IDX or genicam:CTI_FILE"
-    kind, _, rest = text.partition(":")
-    if kind == "sim" and not rest:
-        return CameraSpec("sim")
-    if kind == "opencv":
-        parts = rest.split(",")
-        if len(parts) == 2 and all(p.strip().isdigit() for p in parts):
-            a, b = (int(p) for p in parts)
-            if a != b:
-                return CameraSpec("opencv", indices=(a, b))
-        raise InputError("--cameras", f"{text!r}: opencv needs two different device indices")
-    if kind == "genicam" and rest:
-        return CameraSpec("genicam", cti_file=rest)
-    raise InputError("--cameras", f"{text!r} is not one of {forms}")
-
-
-def parse_trigger(text: str) -> TriggerSpec:
-    """``sim``, ``keyboard`` or ``serial:PATH``.
-
-    Raises
-    ------
-    InputError
-        Anything else.
-    """
-    kind, _, rest = text.partition(":")
-    if kind in ("sim", "keyboard") and not rest:
-        return TriggerSpec(kind)
-    if kind == "serial" and rest:
-        return TriggerSpec("serial", port=rest)
-    raise InputError("--trigger", f"{text!r} is not one of sim, keyboard or serial:PATH")
-
-
-@functools.lru_cache(maxsize=2)
-def sim_board_views(
-    n: int = SIM_VIEWS, *, seed: int = 0
-) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    """``n`` stereo views of the paper rig's board at hand-held poses (200x150 images;
-    rendered once per process, read only)."""
-    from probescan.sim.boards import PAPER_BOARD, board_poses_handheld, render_board_view
-    from probescan.sim.rig import paper_rig
-
-    sim_rig = paper_rig(binning=8)
-    poses = board_poses_handheld(sim_rig, PAPER_BOARD, n, seed)
-    views = []
-    for k, pose in enumerate(poses):
-        view = render_board_view(
-            sim_rig,
-            PAPER_BOARD,
-            pose,
-            seed=seed + k,
-            clutter=False,
-            samples_per_side=1,
-            refine_samples_per_side=1,
-        )
-        for image in (view.left, view.right):
-            image.flags.writeable = False
-        views.append((view.left, view.right))
-    return tuple(views)
-
-
-@functools.lru_cache(maxsize=2)
-def sim_probe_views(
-    n: int = SIM_VIEWS, *, seed: int = 0
-) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
-    """``n`` stereo views of the virtual probe held by hand on the paper rig (1600x1200,
-    the simulator's quick realism: one ray a pixel, 3x3 on edges, no tremor blur; the
-    hand, gloss and sensor noise kept; a dark room), each with its true tip in the rig's world (the
-    left camera's frame), mm; rendered once per process, read only."""
-    from probescan.sim import flag as sim_flag
-    from probescan.sim.rig import paper_rig
-
-    sim_rig = paper_rig()
-    flag = nominal_flag()
-    room = sim_flag.flag_room(
-        sim_rig, flag, seed, clutter=False, decoys=False, realism=sim_flag.QUICK
-    )
-    T_left_world = sim_rig.left.T_world_cam.inverse()
-    views = []
-    for k, pose in enumerate(sim_flag.probe_poses(sim_rig, flag, n, seed=seed)):
-        left, right = sim_flag.render_probe_images(
-            sim_rig, flag, pose, room, seed=seed * 1000 + k, realism=sim_flag.QUICK
-        )
-        tip = T_left_world.apply(pose.p_tip_world)
-        for a in (left, right, tip):
-            a.flags.writeable = False
-        views.append((left, right, tip))
-    return tuple(views)
-
-
 def open_cameras(spec: CameraSpec, *, probe: bool = False) -> StereoCapture:
-    """The stereo capture for ``spec`` (not opened).
-
-    ``sim``: :func:`sim_board_views` (or, with ``probe``, :func:`sim_probe_views`: the
-    hand-held probe, for measuring) shown in turn, each for ``SIM_PRESS_INTERVAL_S`` (so
-    consecutive presses see different poses), by virtual cameras on the host clock.
-    """
-    if spec.kind == "sim":
-        views = sim_probe_views() if probe else sim_board_views()
-        hold = max(1, round(SIM_PRESS_INTERVAL_S / SIM_PERIOD_S))
-
-        def cam(side: int, name: str) -> VirtualCamera:
-            return VirtualCamera(
-                lambda seq, t: views[(seq // hold) % len(views)][side],
-                name=name,
-                period_s=SIM_PERIOD_S,
-            )
-
-        return StereoCapture(cam(0, "left"), cam(1, "right"), tolerance_s=0.002)
-    if spec.kind == "opencv":
-        a, b = spec.indices
-        return StereoCapture(
-            OpenCVCamera(a, name="left"), OpenCVCamera(b, name="right"), tolerance_s=0.02
-        )
-    cti = spec.cti_file
-    return StereoCapture(
-        GenICamCamera(cti, index=0, name="left"),
-        GenICamCamera(cti, index=1, name="right"),
-        pair_by="sequence",
-        timeout_s=5.0,
-    )
-
-
-def open_trigger(spec: TriggerSpec, *, count: int | None = None) -> TriggerSource:
-    """The trigger for ``spec``; ``sim`` presses itself ``count`` times (default 5), every
-    ``SIM_PRESS_INTERVAL_S``, starting one interval from now."""
-    if spec.kind == "sim":
-        n = 5 if count is None else count
-        return VirtualTrigger([SIM_PRESS_INTERVAL_S * (k + 1) for k in range(n)], source="sim")
-    if spec.kind == "keyboard":
-        return KeyboardTrigger()
-    return SerialTrigger(spec.port)
+    """The stereo capture of the probing loop for ``spec`` (not opened): the virtual
+    world's operator holds the probe (``sim:WORLD``, or ``sim`` with ``probe``: the
+    hand-held probe to measure); ``sim`` without ``probe`` shows the board (frames only,
+    cheap). See :func:`probescan.devices.open.open_cameras`."""
+    scene = "probe" if probe or spec.world is not None else "board"
+    return devices.open_cameras(spec, scene=scene)
 
 
 @dataclass(frozen=True, eq=False)

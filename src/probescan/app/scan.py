@@ -1,13 +1,15 @@
-"""A scan on the virtual paper rig, compared with the scanned object's true surface.
+"""A structured-light scan through the devices: show the sequence, capture, reconstruct.
 
-:func:`scan_sim` renders both cameras' images of our default sequence
-(:func:`~probescan.structured_light.presets.phase_shift_graycode` for the rig's projector)
-with one object of :mod:`probescan.sim.objects` at its default placement, writes them
-as the scanner would have captured them, decodes and reconstructs them as
-``probescan reconstruct`` does, and measures the cloud against the object's exact
-signed distance. The folder it writes can be reconstructed again with
-``probescan reconstruct --rig DIR/rig.json --sequence DIR/sequence.json
---left 'DIR/left/*.png' --right 'DIR/right/*.png' -o cloud.ply``.
+:func:`scan` shows every pattern of a sequence with the projector, paces the cameras
+(:func:`~probescan.app.acquire.capture_sequence`), keeps the images (``DIR/left``,
+``DIR/right``, ``DIR/sequence.json``), reconstructs them as ``probescan reconstruct``
+does (:func:`~probescan.app.reconstruct.reconstruct_files`) and writes ``DIR/cloud.ply``.
+On the virtual rig the cloud can be compared with the part's true surface.
+
+:func:`scan_sim` is the same scan of one test object on a virtual world made for it
+(the true rig, written as ``DIR/rig.json``). The folder either writes can be
+reconstructed again with ``probescan reconstruct --rig rig.json --sequence
+DIR/sequence.json --left 'DIR/left/*.png' --right 'DIR/right/*.png' -o cloud.ply``.
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,65 +25,74 @@ from typing import Any
 import cv2
 import numpy as np
 
-from probescan.app.cloud_io import write_ply
+from probescan.app.acquire import capture_sequence
+from probescan.app.reconstruct import load_any_rig, reconstruct_files
 from probescan.app.rig import save_rig
-from probescan.app.sequence_io import write_sequence
+from probescan.app.sequence_io import read_sequence, write_sequence
+from probescan.devices import open as devices
+from probescan.devices.spec import parse_cameras, parse_projector
+from probescan.devices.world import PARTS, World
 from probescan.errors import InputError
-from probescan.sim.objects import SimObject, default_object
-from probescan.sim.rig import SimRig, paper_rig
-from probescan.sim.scan import render_scan
-from probescan.structured_light.decode import decode
+from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode
-from probescan.structured_light.reconstruct import Reconstruction, reconstruct
+from probescan.structured_light.reconstruct import Reconstruction
 from probescan.structured_light.sequence import PatternSequence
 
 Progress = Callable[[str, int, int], None]
 
-SCAN_OBJECTS = ("plane", "sphere", "dumbbell", "blade", "block")
+SCAN_OBJECTS = tuple(p for p in PARTS if p != "case-study")
 """Names ``scan_sim`` takes (``block`` is :func:`~probescan.sim.objects.bore_block`)."""
-_SIM_NAMES = {"block": "bore-block", "bore-block": "bore-block"}
 
-SCAN_FORMAT = "probescan.sim_scan"
+SCAN_FORMAT = "probescan.scan"
+SIM_SCAN_FORMAT = "probescan.sim_scan"
 SCAN_VERSION = 1
+
+DEFAULT_LATENCY_S = 0.1
+"""The projector's latency when neither the devices nor the user give it: DLP projectors
+buffer one to three frames (17-50 ms at 60 Hz) after the display's refresh; with margin."""
+DEFAULT_EXPOSURE_S = 0.05
 
 
 @dataclass(frozen=True, eq=False)
 class ScanResult:
-    """What :func:`scan_sim` made and how the cloud compares with the truth.
+    """What :func:`scan` made and, on the virtual rig, how the cloud compares with the truth.
 
     Attributes
     ----------
-    object_name : str
     out_dir : Path
     reconstruction : Reconstruction
-    distance : dict of str to float
-        Signed distances of the cloud's points to the object's true surface (positive
+    distance : dict of str to float or None
+        Signed distances of the cloud's points to the part's true surface (positive
         outside): ``n_points`` (compared), ``mean_mm``, ``std_mm``, ``rms_mm``,
-        ``p99_abs_mm`` (99th percentile of the absolute distance), ``max_abs_mm``. NaN
+        ``p99_abs_mm`` (99th percentile of the absolute distance), ``max_abs_mm``; NaN
         without points. Over every point, or an evenly spaced sample of
-        ``max_compare_points``.
+        ``max_compare_points``. None: not compared.
     image_size : tuple of int
         (width, height) of each camera's images.
     n_frames : int
         Frames of the sequence (images per camera).
-    seed : int
-    noise_scale : float
-    binning : float
+    part : str or None
+        The virtual world's part (None for real devices).
+    world : dict or None
+        ``seed``, ``noise_scale``, ``binning`` of the virtual world.
     seconds : dict of str to float
-        ``render``, ``write_images``, ``decode``, ``reconstruct``, ``compare``,
-        ``write_cloud``.
+        ``capture``, ``write_images``, ``reconstruct`` (load, decode, match, write),
+        ``compare``.
     """
 
-    object_name: str
     out_dir: Path
     reconstruction: Reconstruction
-    distance: dict[str, float]
+    distance: dict[str, float] | None
     image_size: tuple[int, int]
     n_frames: int
-    seed: int
-    noise_scale: float
-    binning: float
+    part: str | None = None
+    world: dict[str, Any] | None = None
     seconds: dict[str, float] = field(default_factory=dict)
+    format: str = SCAN_FORMAT
+
+    @property
+    def object_name(self) -> str | None:
+        return self.part
 
     @property
     def warnings(self) -> tuple[str, ...]:
@@ -91,49 +101,38 @@ class ScanResult:
     def to_dict(self) -> dict[str, Any]:
         """The JSON summary (``scan.json``); NaN figures as null."""
         r = self.reconstruction
-        return {
-            "format": SCAN_FORMAT,
-            "version": SCAN_VERSION,
-            "object": self.object_name,
-            "output": str(self.out_dir),
-            "seed": self.seed,
-            "noise_scale": self.noise_scale,
-            "binning": self.binning,
-            "image_size": list(self.image_size),
-            "n_frames": self.n_frames,
-            "n_points": len(r.cloud),
-            "n_matches": r.n_matches,
-            "removed": dict(r.removed),
-            "median_epipolar_px": _finite(r.median_epipolar_px),
-            "mode": r.mode,
-            "distance_to_truth": {k: _finite(v) for k, v in self.distance.items()},
-            "seconds": dict(self.seconds),
-            "warnings": list(self.warnings),
-            "files": {
-                "left": "left/image_*.png",
-                "right": "right/image_*.png",
-                "sequence": "sequence.json",
-                "rig": "rig.json",
-                "cloud": "cloud.ply",
-            },
-        }
+        out: dict[str, Any] = {"format": self.format, "version": SCAN_VERSION}
+        if self.format == SIM_SCAN_FORMAT:
+            out["object"] = self.part
+        elif self.part is not None:
+            out["part"] = self.part
+        out["output"] = str(self.out_dir)
+        out.update(self.world or {})
+        out.update(
+            {
+                "image_size": list(self.image_size),
+                "n_frames": self.n_frames,
+                "n_points": len(r.cloud),
+                "n_matches": r.n_matches,
+                "removed": dict(r.removed),
+                "median_epipolar_px": _finite(r.median_epipolar_px),
+                "mode": r.mode,
+            }
+        )
+        if self.distance is not None:
+            out["distance_to_truth"] = {k: _finite(v) for k, v in self.distance.items()}
+        out["seconds"] = dict(self.seconds)
+        out["warnings"] = list(self.warnings)
+        files = {"left": "left/image_*.png", "right": "right/image_*.png",
+                 "sequence": "sequence.json", "cloud": "cloud.ply"}  # fmt: skip
+        if self.format == SIM_SCAN_FORMAT:
+            files["rig"] = "rig.json"
+        out["files"] = files
+        return out
 
 
 def _finite(value: float) -> float | None:
     return value if np.isfinite(value) else None
-
-
-def sim_object(name: str, sim_rig: SimRig) -> SimObject:
-    """One of :data:`SCAN_OBJECTS` at its default placement on ``sim_rig``.
-
-    Raises
-    ------
-    InputError
-        An unknown name (the message lists the known ones).
-    """
-    if name not in SCAN_OBJECTS and name not in _SIM_NAMES:
-        raise InputError("object", f"unknown object {name!r}; known: {', '.join(SCAN_OBJECTS)}")
-    return default_object(_SIM_NAMES.get(name, name), sim_rig)
 
 
 SCAN_STEPS = 16
@@ -142,11 +141,16 @@ SCAN_STEPS = 16
 (docs/reconstruction.md, "Where the noise comes from")."""
 MIN_PERIOD_CAMERA_PX = 14.0
 """Shortest fringe period, in camera pixels, of the scanner's sequence."""
+UNKNOWN_RATIO_PERIOD_PX = 16.0
+"""The fringe period, projector pixels, when the camera pixels per projector pixel are
+not known (real devices without ``--sequence``)."""
 
 
-def default_sequence(sim_rig: SimRig) -> PatternSequence:
-    """The scanner's sequence for the rig: :data:`SCAN_STEPS` phase steps, complementary
-    Gray code, both directions, white and black.
+def scanner_sequence(
+    projector_size: tuple[int, int], camera_px_per_projector_px: float | None
+) -> PatternSequence:
+    """The scanner's sequence for a projector: :data:`SCAN_STEPS` phase steps,
+    complementary Gray code, both directions, white and black.
 
     The period is the shortest power of two of projector pixels (at least 8) that spans
     :data:`MIN_PERIOD_CAMERA_PX` camera pixels at the working distance: phase noise in
@@ -154,14 +158,26 @@ def default_sequence(sim_rig: SimRig) -> PatternSequence:
     focus, defocus at the volume's ends) leaves 80 % of the modulation at 8 px. On the
     full-size paper rig (1.78 camera pixels per projector pixel) that is 8 px, 50 frames;
     binned cameras get longer periods (16 px at binning 2), so that a pixel never
-    averages over much of a fringe.
+    averages over much of a fringe. An unknown ratio gives
+    :data:`UNKNOWN_RATIO_PERIOD_PX`.
     """
+    w, h = projector_size
+    if camera_px_per_projector_px is None:
+        period = UNKNOWN_RATIO_PERIOD_PX
+    else:
+        period = 8.0
+        while period * camera_px_per_projector_px < MIN_PERIOD_CAMERA_PX:
+            period *= 2.0
+    return phase_shift_graycode(w, h, steps=SCAN_STEPS, period_px=period)
+
+
+def default_sequence(sim_rig) -> PatternSequence:
+    """:func:`scanner_sequence` for a virtual rig (``sim_rig``: a
+    :class:`~probescan.sim.rig.SimRig`, read for its projector's size and the cameras'
+    and projector's focal lengths)."""
     c = sim_rig.projector.config
     ratio = float(sim_rig.left.camera.K[0, 0] / sim_rig.projector.camera.K[0, 0])
-    period = 8.0
-    while period * ratio < MIN_PERIOD_CAMERA_PX:
-        period *= 2.0
-    return phase_shift_graycode(c.width_px, c.height_px, steps=SCAN_STEPS, period_px=period)
+    return scanner_sequence((c.width_px, c.height_px), ratio)
 
 
 def distance_stats(d_mm: np.ndarray) -> dict[str, float]:
@@ -182,40 +198,153 @@ def distance_stats(d_mm: np.ndarray) -> dict[str, float]:
     }
 
 
-def scan_reconstruct(
-    sim_rig: SimRig,
-    obj: SimObject,
-    sequence: PatternSequence,
-    *,
-    seed: int,
-    noise_scale: float,
-):
-    """Render, decode and reconstruct one object (nothing written).
+def open_scanner(cameras: str, projector: str) -> devices.Scanner:
+    """The projector and cameras named by ``--cameras`` and ``--projector`` (not opened).
 
-    Returns
-    -------
-    scan : ScanImages
-    reconstruction : Reconstruction
-        The cloud in the left camera's frame.
-    p_world : ndarray of shape (N, 3), mm
-        The cloud's points in the world frame of the truth.
-    seconds : dict of str to float
-        ``render``, ``decode``, ``reconstruct``.
+    Raises
+    ------
+    InputError
+        A spec that is none of the accepted forms, virtual cameras with a real projector
+        (or the reverse), a world file missing or malformed.
     """
-    seconds = {}
+    return devices.open_scanner(parse_cameras(cameras), parse_projector(projector))
+
+
+def _prepare_folders(out: Path) -> dict[str, Path]:
+    folders = {name: out / name for name in ("left", "right")}
+    for folder in folders.values():
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            for stale in folder.glob("image_*.png"):  # an earlier scan would join the glob
+                stale.unlink()
+        except OSError as exc:
+            raise InputError(str(folder), f"cannot write the folder ({exc.strerror})") from None
+    return folders
+
+
+def scan(
+    rig_path: str | os.PathLike,
+    scanner: devices.Scanner,
+    out_dir: str | os.PathLike,
+    *,
+    sequence: PatternSequence | str | os.PathLike | None = None,
+    latency_s: float | None = None,
+    exposure_s: float | None = None,
+    compare_truth: bool = False,
+    max_compare_points: int | None = 50_000,
+    progress: Progress | None = None,
+    _format: str = SCAN_FORMAT,
+) -> ScanResult:
+    """Scan with a projector and two cameras, reconstruct, write the cloud.
+
+    Parameters
+    ----------
+    rig_path : path
+        The calibrated rig (``probescan.stereo_rig`` JSON or OpenCV YAML); its cameras'
+        image size must be the cameras'.
+    scanner : Scanner
+        From :func:`probescan.devices.open.open_scanner` (not opened; opened and closed
+        here).
+    out_dir : path
+        Created if needed; receives ``left/image_NN.png``, ``right/image_NN.png`` (one per
+        frame, in the sequence's order), ``sequence.json``, ``cloud.ply`` and
+        ``scan.json`` (:meth:`ScanResult.to_dict`).
+    sequence : PatternSequence or path, optional
+        Default :func:`scanner_sequence` for the projector.
+    latency_s, exposure_s : float, optional
+        The projector's latency and the cameras' exposure, s; default what the devices
+        know, else :data:`DEFAULT_LATENCY_S`, :data:`DEFAULT_EXPOSURE_S`.
+    compare_truth : bool
+        Compare the cloud with the true surface (virtual devices only). The cloud is in
+        the rig's world (its left camera); the truth is placed by the true left camera.
+    max_compare_points : int, optional
+        Compare an evenly spaced sample of this many points (None: all).
+    progress : callable, optional
+        ``progress(step, done, total)``.
+
+    Raises
+    ------
+    InputError
+        A bad rig or sequence, a sequence for another projector size, frames of another
+        size than the rig's cameras, ``compare_truth`` on real devices, a folder or file
+        that cannot be written.
+    HardwareError
+        A device failed (no camera, a camera timed out after its retries).
+    EstimationError
+        Nothing to match (no pixel decoded in both cameras).
+    """
+    if compare_truth and scanner.truth is None:
+        raise InputError("--compare-truth", "the truth is known on the virtual devices only")
+    rig = load_any_rig(rig_path)
+    if sequence is None:
+        sequence = scanner_sequence(scanner.projector.size, scanner.camera_px_per_projector_px)
+    elif not isinstance(sequence, PatternSequence):
+        sequence = read_sequence(sequence)
+    if tuple(sequence.projector_size) != tuple(scanner.projector.size):
+        (sw, sh), (pw, ph) = sequence.projector_size, scanner.projector.size
+        raise InputError("--sequence", f"the sequence is for a {sw}x{sh} projector, the "
+                         f"projector is {pw}x{ph}")  # fmt: skip
+    latency = _first(latency_s, scanner.latency_s, DEFAULT_LATENCY_S)
+    exposure = _first(exposure_s, scanner.exposure_s, DEFAULT_EXPOSURE_S)
+    out = Path(out_dir)
+    folders = _prepare_folders(out)
+    seconds: dict[str, float] = {}
+
     t0 = time.perf_counter()
-    scan = render_scan(sim_rig, [obj], sequence, seed=seed, noise_scale=noise_scale)
-    seconds["render"] = time.perf_counter() - t0
+    patterns = render_patterns(sequence)
+    _tick(progress, "capturing", 0, len(patterns))
+    try:
+        scanner.stereo.open()
+        pairs = capture_sequence(scanner.projector, scanner.stereo, patterns, latency, exposure,
+                                 clock=scanner.clock, sleep=scanner.sleep,
+                                 progress=progress)  # fmt: skip
+    finally:
+        scanner.close()
+    seconds["capture"] = time.perf_counter() - t0
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        h, w = getattr(pairs[0], side).image.shape[:2]
+        if (w, h) != tuple(cam.image_size):
+            cw, ch = cam.image_size
+            raise InputError(str(rig_path), f"the {side} camera gives {w}x{h} frames, the rig's "
+                             f"{side} camera is {cw}x{ch}: not this rig's cameras (or "
+                             "another binning)")  # fmt: skip
+
     t0 = time.perf_counter()
-    maps = [decode(images, sequence) for images in (scan.left, scan.right)]
-    seconds["decode"] = time.perf_counter() - t0
+    n = len(pairs)
+    digits = max(2, len(str(n - 1)))
+    for k, pair in enumerate(pairs):
+        _write_png(folders["left"] / f"image_{k:0{digits}d}.png", pair.left.image)
+        _write_png(folders["right"] / f"image_{k:0{digits}d}.png", pair.right.image)
+        _tick(progress, "writing images", k + 1, n)
+    write_sequence(out / "sequence.json", sequence)
+    seconds["write_images"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
-    with warnings.catch_warnings():  # they come back in the result
-        warnings.simplefilter("ignore")
-        rec = reconstruct(maps[0], maps[1], sim_rig.stereo)
+    rec = reconstruct_files(rig_path, sequence, str(folders["left"] / "image_*.png"),
+                            str(folders["right"] / "image_*.png"), out / "cloud.ply",
+                            progress=progress).reconstruction  # fmt: skip
     seconds["reconstruct"] = time.perf_counter() - t0
-    p_world = sim_rig.left.T_world_cam.apply(rec.cloud.p)
-    return scan, rec, p_world, seconds
+
+    distance = None
+    world = None
+    part = None
+    if scanner.truth is not None:
+        w = scanner.truth.world
+        part = w.part
+        world = {"seed": w.seed, "noise_scale": w.noise_scale, "binning": w.binning}
+    if compare_truth:
+        t0 = time.perf_counter()
+        _tick(progress, "comparing with the truth", 0, 1)
+        p_world = scanner.truth.T_world_left.apply(rec.cloud.p)
+        if max_compare_points is not None and len(p_world) > max_compare_points:
+            p_world = p_world[np.linspace(0, len(p_world) - 1, max_compare_points).astype(int)]
+        distance = distance_stats(scanner.truth.distance_mm(p_world))
+        seconds["compare"] = time.perf_counter() - t0
+    h, w = pairs[0].left.image.shape[:2]
+    result = ScanResult(out, rec, distance, (w, h), n, part, world, seconds, _format)
+    text = json.dumps(result.to_dict(), indent=2, allow_nan=False)
+    _write(out / "scan.json", (text + "\n").encode("utf-8"))
+    return result
 
 
 def scan_sim(
@@ -228,98 +357,44 @@ def scan_sim(
     max_compare_points: int | None = 50_000,
     progress: Progress | None = None,
 ) -> ScanResult:
-    """Scan one object on the virtual paper rig and compare the cloud with its truth.
+    """Scan one test object on a virtual world made for it, with the true rig, and compare
+    the cloud with its truth (:func:`scan`; also writes the true rig as ``rig.json``).
 
     Parameters
     ----------
     object_name : str
         One of :data:`SCAN_OBJECTS`.
-    out_dir : path
-        Created if needed; receives ``left/image_NN.png`` and ``right/image_NN.png`` (one
-        per frame, in the sequence's order), ``sequence.json``, ``rig.json`` (the true
-        rig), ``cloud.ply`` and ``scan.json`` (:meth:`ScanResult.to_dict`).
     seed : int
         Seeds the sensor noise.
     noise_scale : float
         Scales every noise source (1 realistic, 0 noiseless).
     binning : float
         Camera binning of the paper rig (1: 1600x1200; 4: 400x300, for quick runs).
-    max_compare_points : int, optional
-        Compare an evenly spaced sample of this many points with the truth where the
-        cloud has more (None: all). The blade's exact mesh distance costs about 1 ms a
-        point; the analytic shapes' cost nothing.
-    progress : callable, optional
-        ``progress(step, done, total)``.
-
-    Returns
-    -------
-    ScanResult
 
     Raises
     ------
     InputError
         An unknown object, or a folder or file that cannot be written.
     EstimationError
-        Nothing to match (no pixel decoded in both cameras).
+        Nothing to match.
     """
+    if object_name not in SCAN_OBJECTS:
+        raise InputError(
+            "object", f"unknown object {object_name!r}; known: {', '.join(SCAN_OBJECTS)}"
+        )
+    world = World(part=object_name, binning=binning, seed=seed, noise_scale=noise_scale)
+    scanner = devices.virtual_scanner(world)
     out = Path(out_dir)
-    folders = {name: out / name for name in ("left", "right")}
-    for folder in folders.values():
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            for stale in folder.glob("image_*.png"):  # an earlier scan would join the glob
-                stale.unlink()
-        except OSError as exc:
-            raise InputError(str(folder), f"cannot write the folder ({exc.strerror})") from None
-    sim_rig = paper_rig(binning=binning)
-    obj = sim_object(object_name, sim_rig)
-    sequence = default_sequence(sim_rig)
+    _prepare_folders(out)
+    save_rig(out / "rig.json", scanner.truth.true_rig,
+             metadata={"source": "virtual paper rig (true)"})  # fmt: skip
+    return scan(out / "rig.json", scanner, out, compare_truth=True,
+                max_compare_points=max_compare_points, progress=progress,
+                _format=SIM_SCAN_FORMAT)  # fmt: skip
 
-    _tick(progress, "rendering", 0, 1)
-    scan, rec, p_world, seconds = scan_reconstruct(
-        sim_rig, obj, sequence, seed=seed, noise_scale=noise_scale
-    )
-    _tick(progress, "rendering", 1, 1)
 
-    t0 = time.perf_counter()
-    n = len(sequence.frames)
-    digits = max(2, len(str(n - 1)))
-    for k, (left, right) in enumerate(zip(scan.left, scan.right, strict=True)):
-        _write_png(folders["left"] / f"image_{k:0{digits}d}.png", left)
-        _write_png(folders["right"] / f"image_{k:0{digits}d}.png", right)
-        _tick(progress, "writing images", k + 1, n)
-    write_sequence(out / "sequence.json", sequence)
-    save_rig(out / "rig.json", sim_rig.stereo, metadata={"source": "virtual paper rig (true)"})
-    seconds["write_images"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    _tick(progress, "comparing with the truth", 0, 1)
-    if max_compare_points is not None and len(p_world) > max_compare_points:
-        p_world = p_world[np.linspace(0, len(p_world) - 1, max_compare_points).astype(int)]
-    distance = distance_stats(obj.truth.distance_mm(p_world))
-    seconds["compare"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    comments = (f"virtual paper rig scan of {object_name}", f"sequence {sequence.name}")
-    write_ply(out / "cloud.ply", rec.cloud, comments=comments)
-    seconds["write_cloud"] = time.perf_counter() - t0
-
-    h, w = scan.left[0].shape
-    result = ScanResult(
-        object_name,
-        out,
-        rec,
-        distance,
-        (w, h),
-        n,
-        seed,
-        float(noise_scale),
-        float(binning),
-        seconds,
-    )
-    text = json.dumps(result.to_dict(), indent=2, allow_nan=False)
-    _write(out / "scan.json", (text + "\n").encode("utf-8"))
-    return result
+def _first(*values):
+    return next(v for v in values if v is not None)
 
 
 def _tick(progress: Progress | None, step: str, done: int, total: int) -> None:

@@ -169,13 +169,92 @@ def render_scan(
         )
     if lighting.pattern is not None:
         raise ValueError("lighting.pattern must be None: the sequence sets the patterns")
+    patterns = render_patterns(sequence)
+    directions = [
+        f.direction if isinstance(f, GrayFrame | PhaseFrame) else "columns"
+        for f in sequence.frames
+    ]
+    left, right, truth_left, truth_right, names = _render_frames(
+        sim_rig, objects, patterns, directions, seed, noise_scale, lighting,
+        samples_per_side, refine_samples_per_side,
+    )  # fmt: skip
+    return ScanImages(left, right, sequence, truth_left, truth_right, names)
+
+
+def pattern_direction(image: np.ndarray) -> str | None:
+    """``"columns"`` when a projector image (H, W) varies along its columns only (every
+    row the same; also a uniform image), ``"rows"`` when along its rows only, else None."""
+    image = np.asarray(image)
+    if np.all(image == image[:1, :]):
+        return "columns"
+    if np.all(image == image[:, :1]):
+        return "rows"
+    return None
+
+
+def render_pattern_images(
+    sim_rig: SimRig,
+    objects: Sequence[SceneObject | SimObject],
+    patterns: Sequence[np.ndarray],
+    *,
+    seed: int,
+    noise_scale: float = 1.0,
+    lighting: Lighting = SCAN_LIGHTING,
+    samples_per_side: int = 2,
+    refine_samples_per_side: int = 6,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Both cameras' images of the scene under each of ``patterns``, as :func:`render_scan`
+    renders a sequence's frames (the same images for the same patterns and seed).
+
+    Parameters
+    ----------
+    patterns : sequence of ndarray (H, W), uint8
+        Projector images at the projector's size, each varying along one axis only
+        (:func:`pattern_direction`): every structured-light frame of
+        :mod:`probescan.structured_light` does.
+
+    Returns
+    -------
+    left, right : list of ndarray (H, W)
+        One camera image per pattern, in order.
+
+    Raises
+    ------
+    ValueError
+        A pattern of another size than the projector's, or varying along both axes.
+    """
+    size = (sim_rig.projector.config.width_px, sim_rig.projector.config.height_px)
+    directions = []
+    for k, image in enumerate(patterns):
+        image = np.asarray(image)
+        if image.shape[:2] != (size[1], size[0]) or image.ndim != 2:
+            raise ValueError(
+                f"pattern {k} is {image.shape}, the projector shows {size[0]}x{size[1]} grey"
+            )
+        direction = pattern_direction(image)
+        if direction is None:
+            raise ValueError(f"pattern {k} varies along both axes: the virtual rig renders "
+                             "patterns that vary along one")  # fmt: skip
+        directions.append(direction)
+    left, right, *_ = _render_frames(
+        sim_rig, objects, patterns, directions, seed, noise_scale, lighting,
+        samples_per_side, refine_samples_per_side,
+    )  # fmt: skip
+    return left, right
+
+
+def _render_frames(
+    sim_rig, objects, patterns, directions, seed, noise_scale, lighting, samples_per_side,
+    refine_samples_per_side,
+):  # fmt: skip
+    """Both cameras' images of ``patterns`` (each varying along its direction), their pixel
+    truths and the scene objects' names."""
     scene_objects = [
         s for o in objects for s in (o.scene_objects if isinstance(o, SimObject) else [o])
     ]
     scene = _Scene(scene_objects, sim_rig.rig_centre_world)
     light = _Light(sim_rig.projector, scene)
-    patterns = render_patterns(sequence)
-    frames = [light.frame(f, img) for f, img in zip(sequence.frames, patterns, strict=True)]
+    frames = [light.frame(d, img) for d, img in zip(directions, patterns, strict=True)]
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
     # the two cameras in two threads (Embree, the sparse products and the large numpy
     # operations release the GIL); each has its own noise stream
@@ -198,7 +277,7 @@ def render_scan(
         )
     (left, truth_left), (right, truth_right) = results
     names = tuple(s.name for s in scene_objects)
-    return ScanImages(left, right, sequence, truth_left, truth_right, names)
+    return left, right, truth_left, truth_right, names
 
 
 # ----------------------------------------------------------------------------- light
@@ -233,10 +312,9 @@ class _Light:
         row = np.pad(np.repeat(linear, u), self.pad).astype(np.float32)[None, :]
         return np.stack([_gaussian(row, s * u)[0].astype(np.float64) for s in self.levels])
 
-    def frame(self, frame, image: np.ndarray) -> tuple[str, np.ndarray]:
+    def frame(self, direction: str, image: np.ndarray) -> tuple[str, np.ndarray]:
         """The direction a frame varies along and its blurred profile stack, flattened."""
         c = self.projector.config
-        direction = frame.direction if isinstance(frame, GrayFrame | PhaseFrame) else "columns"
         profile = image[0, :] if direction == "columns" else image[:, 0]
         black = 1.0 / c.contrast_ratio
         linear = black + (1.0 - black) * (profile.astype(np.float64) / 255.0) ** c.gamma

@@ -1,0 +1,112 @@
+"""A new virtual world: the board's poses and the operator's probing plan, drawn once and
+written down (``world.json``) so that every later command sees the same ones."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from probescan.devices.world import PlannedPress, Timing, World
+from probescan.errors import InputError
+from probescan.flag.model import nominal_flag
+from probescan.sim import flag as sim_flag
+from probescan.sim.boards import PAPER_BOARD, board_poses_handheld
+from probescan.sim.case_study import case_study_part, probing_plan
+from probescan.sim.rig import paper_rig
+
+Progress = Callable[[str, int, int], None]
+
+
+def new_world(
+    part: str = "case-study",
+    *,
+    binning: float = 1.0,
+    seed: int = 0,
+    noise_scale: float = 1.0,
+    realism: str = "quick",
+    clutter: bool = False,
+    board_views: int = 0,
+    points: tuple[int, int] = (0, 0),
+    poses: int = 0,
+    timing: Timing | None = None,
+    progress: Progress | None = None,
+) -> World:
+    """A world with ``board_views`` board poses and a probing plan.
+
+    Parameters
+    ----------
+    part : str
+        One of :data:`~probescan.devices.world.PARTS`.
+    binning : float
+        Camera binning of the paper rig (1: 1600x1200).
+    seed, noise_scale, realism, clutter, timing
+        As the :class:`~probescan.devices.world.World` fields.
+    board_views : int
+        Hand-held board poses (a camera calibration's presses).
+    points : (int, int)
+        The case study's plan: points on the blade's face the scanner sees, and on the
+        fixture's undercut (:func:`~probescan.sim.case_study.probing_plan`).
+    poses : int
+        Hand-held probe poses across the working volume, not touching anything
+        (:func:`~probescan.sim.flag.probe_poses`), after the plan's points.
+
+    Raises
+    ------
+    InputError
+        A bad part or count, or a plan that cannot be placed (the message says why).
+    """
+    if min(board_views, poses, *points) < 0:
+        raise InputError("world", "counts must be zero or positive")
+    if any(points) and part != "case-study":
+        raise InputError("--points", "the probing plan's points are on the case study's part")
+    world = World(part=part, binning=binning, seed=seed, noise_scale=noise_scale,
+                  realism=realism, clutter=clutter, timing=timing or Timing())  # fmt: skip
+    sim_rig = paper_rig(binning=binning)
+    flag = nominal_flag()
+    boards = ()
+    if board_views:
+        _tick(progress, "board poses", 0, 1)
+        boards = tuple(board_poses_handheld(sim_rig, PAPER_BOARD, board_views, seed))
+        _tick(progress, "board poses", 1, 1)
+    plan: list[PlannedPress] = []
+    if any(points):
+        if binning != 1.0:
+            raise InputError("--points", "the probing plan is made on the full-size rig "
+                             "(binning 1)")  # fmt: skip
+        _tick(progress, "probing plan", 0, 1)
+        try:
+            targets = probing_plan(sim_rig, flag, case_study_part(sim_rig),
+                                   n_visible=points[0], n_hidden=points[1], seed=seed)  # fmt: skip
+        except ValueError as exc:
+            raise InputError("--points", str(exc)) from None
+        _tick(progress, "probing plan", 1, 1)
+        for t in targets:
+            plan.append(_press(t.pose, t.p_world, t.normal_world, t.hidden))
+    if poses:
+        for pose in sim_flag.probe_poses(sim_rig, flag, poses, seed=seed):
+            plan.append(_press(pose))
+    return World(**{**_fields(world), "board_poses": boards, "plan": tuple(plan)})
+
+
+def _fields(world: World) -> dict:
+    return {k: getattr(world, k) for k in World.__dataclass_fields__}
+
+
+def _press(pose, p_contact=None, normal=None, hidden=False) -> PlannedPress:
+    g = pose.grip
+    return PlannedPress(
+        pose.T_world_flag,
+        (float(g.azimuth_deg), float(g.thumb_top_mm), float(g.forearm_drop_deg)),
+        float(pose.skin_albedo),
+        np.asarray(pose.tremor_direction, float),
+        np.asarray(pose.tremor_axis, float),
+        None if p_contact is None else np.asarray(p_contact, float),
+        None if normal is None else np.asarray(normal, float),
+        bool(hidden),
+    )
+
+
+def _tick(progress: Progress | None, step: str, done: int, total: int) -> None:
+    if progress is not None:
+        progress(step, done, total)

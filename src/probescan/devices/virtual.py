@@ -1,0 +1,425 @@
+"""The virtual rig's devices over one world: cameras that render what stands in front of
+them, a projector that tells them what it shows, a trigger pressed by the virtual operator.
+
+What the cameras see is what the command asks the operator to put in front of them (the
+``scene`` a workflow names when it opens the cameras; real cameras ignore it):
+
+- ``part``: the world's part on its fixture, lit by whatever the projector shows (a scan).
+  The projector is told the sequence beforehand (:meth:`WorldProjector.preload`) and the
+  cameras' views of every pattern are rendered in one pass
+  (:func:`~probescan.sim.scan.render_pattern_images`); each frame blends the views of the
+  patterns on the wall during its exposure. On the world's virtual clock: nothing waits.
+- ``board``: the calibration board at the world's board pose of each press.
+- ``probe``: the probe in the operator's hand at the plan's pose of each press, over the
+  part (the case study) or in a dark room.
+
+The operator holds pose ``k`` from ``k`` to ``k + 1`` press intervals after the cameras
+open and presses the button half way (:class:`WorldTrigger`). Each pose's stereo pair is
+rendered once, when the cameras open.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import threading
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from probescan.camera.model import StereoRig
+from probescan.devices.world import PlannedPress, World, read_world
+from probescan.errors import HardwareError, InputError
+from probescan.flag.model import FlagModel, nominal_flag
+from probescan.geometry.transform import RigidTransform
+from probescan.hardware.camera import StereoCapture
+from probescan.hardware.camera_virtual import VirtualCamera
+from probescan.hardware.projector import VirtualProjector
+from probescan.hardware.trigger import TriggerEvent
+from probescan.hardware.virtual_clock import VirtualClock
+from probescan.sim import flag as sim_flag
+from probescan.sim.boards import PAPER_BOARD, board_room, render_board_view
+from probescan.sim.case_study import case_study_part, case_study_room
+from probescan.sim.objects import default_object
+from probescan.sim.probe_geometry import Grip
+from probescan.sim.rig import SimRig, paper_rig
+from probescan.sim.scan import render_pattern_images, render_scan
+from probescan.structured_light.decode import decode
+from probescan.structured_light.reconstruct import reconstruct
+
+SCENES = ("part", "board", "probe")
+
+_OBJECT_NAMES = {"block": "bore-block"}
+
+
+class VirtualWorld:
+    """The world's rig, part and renders, shared by its devices (one per world file and
+    process: :func:`world_runtime`).
+
+    Parameters
+    ----------
+    world : World
+    """
+
+    def __init__(self, world: World):
+        self.world = world
+        self.sim_rig: SimRig = paper_rig(binning=world.binning)
+        self.flag: FlagModel = nominal_flag()
+        self.clock = VirtualClock()
+        self._lock = threading.RLock()
+        self._scan_views: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._press_views: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.t0_s: float | None = None
+
+    # ----------------------------------------------------------------- the truth
+    @property
+    def true_rig(self) -> StereoRig:
+        """The rig the images are rendered with."""
+        return self.sim_rig.stereo
+
+    @property
+    def T_world_left(self) -> RigidTransform:
+        """The true left camera in the world (``dst="world"``, ``src="cam_left"``)."""
+        return self.sim_rig.left.T_world_cam.relabel("world", "cam_left")
+
+    @functools.cached_property
+    def case_study(self):
+        """The case study's part (the blade on its fixture; None for a test object)."""
+        return case_study_part(self.sim_rig) if self.world.part == "case-study" else None
+
+    @functools.cached_property
+    def test_object(self):
+        """The test object at its default placement (None for the case study)."""
+        if self.world.part == "case-study":
+            return None
+        name = self.world.part
+        return default_object(_OBJECT_NAMES.get(name, name), self.sim_rig)
+
+    @property
+    def part_objects(self) -> tuple:
+        """The part's scene objects."""
+        if self.case_study is not None:
+            return self.case_study.scene_objects
+        return tuple(self.test_object.scene_objects)
+
+    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
+        """Signed distance of points (N, 3) in the world frame to the part's true surface
+        (positive outside), (N,) mm."""
+        if self.case_study is not None:
+            return self.case_study.distance_mm(p_world)
+        return self.test_object.truth.distance_mm(p_world)
+
+    # ----------------------------------------------------------------- renders
+    def scan_views(self, patterns: Sequence[np.ndarray]) -> None:
+        """Render both cameras' views of the part under each pattern not yet rendered."""
+        with self._lock:
+            todo, keys = [], set()
+            for p in patterns:
+                key = np.ascontiguousarray(p).tobytes()
+                if key not in self._scan_views and key not in keys:
+                    todo.append(np.asarray(p))
+                    keys.add(key)
+            if not todo:
+                return
+            w = self.world
+            try:
+                left, right = render_pattern_images(
+                    self.sim_rig, self.part_objects, todo, seed=w.seed, noise_scale=w.noise_scale
+                )
+            except ValueError as exc:
+                raise HardwareError(f"virtual projector: {exc}") from None
+            for p, a, b in zip(todo, left, right, strict=True):
+                a.flags.writeable = False
+                b.flags.writeable = False
+                self._scan_views[np.ascontiguousarray(p).tobytes()] = (a, b)
+
+    def scan_view(self, pattern: np.ndarray, side: int) -> np.ndarray:
+        key = np.ascontiguousarray(pattern).tobytes()
+        if key not in self._scan_views:
+            self.scan_views([pattern])
+        return self._scan_views[key][side]
+
+    def dark_view(self, side: int) -> np.ndarray:
+        """The part under the room's light only (the projector dark)."""
+        c = self.sim_rig.projector.config
+        return self.scan_view(np.zeros((c.height_px, c.width_px), np.uint8), side)
+
+    def press_views(self, scene: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The stereo pair of each press of ``scene`` (``board`` or ``probe``), rendered
+        once.
+
+        Raises
+        ------
+        InputError
+            The world has no pose for this scene (the message says how to add them).
+        """
+        with self._lock:
+            if scene not in self._press_views:
+                if scene == "board":
+                    views = self._board_views()
+                else:
+                    views = self._probe_views()
+                for pair in views:
+                    for image in pair:
+                        image.flags.writeable = False
+                self._press_views[scene] = views
+            return self._press_views[scene]
+
+    def _board_views(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        w = self.world
+        if not w.board_poses:
+            raise InputError("world", "no board poses: make the world with --board-views N")
+        quick = w.realism == "quick"
+        room = board_room(
+            self.sim_rig,
+            samples_per_side=1 if quick else 2,
+            refine_samples_per_side=3 if quick else 6,
+        )
+        views = []
+        for k, T in enumerate(w.board_poses):
+            view = render_board_view(
+                self.sim_rig, PAPER_BOARD, T, seed=w.seed * 1000 + k,
+                noise_scale=w.noise_scale, room=room,
+            )  # fmt: skip
+            views.append((view.left, view.right))
+        return views
+
+    @property
+    def realism(self) -> sim_flag.FlagRealism:
+        base = sim_flag.QUICK if self.world.realism == "quick" else sim_flag.REALISTIC
+        return dataclasses.replace(base, noise_scale=self.world.noise_scale)
+
+    def probe_pose(self, press: PlannedPress) -> sim_flag.ProbePose:
+        return sim_flag.ProbePose(
+            press.T_world_flag, Grip(*press.grip), press.skin_albedo,
+            press.tremor_direction, press.tremor_axis,
+        )  # fmt: skip
+
+    @functools.cached_property
+    def probe_room(self) -> sim_flag.FlagRoom:
+        """The room the hand-held probe is rendered in: the case study's part in it, or
+        an empty dark room."""
+        w = self.world
+        if self.case_study is not None:
+            return case_study_room(
+                self.sim_rig, self.flag, self.part_objects, w.seed + 29,
+                realism=self.realism, clutter=w.clutter,
+            )  # fmt: skip
+        return sim_flag.flag_room(
+            self.sim_rig, self.flag, w.seed, clutter=w.clutter, decoys=False,
+            realism=self.realism,
+        )  # fmt: skip
+
+    def probe_images(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Both cameras' images of press ``k`` of the plan."""
+        w = self.world
+        near = self.part_objects if self.case_study is not None else ()
+        return sim_flag.render_probe_images(
+            self.sim_rig, self.flag, self.probe_pose(w.plan[k]), self.probe_room,
+            seed=w.seed * 7919 + 5000 + k, realism=self.realism, near=near,
+        )  # fmt: skip
+
+    def _probe_views(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        if not self.world.plan:
+            raise InputError("world", "no probing plan: make the world with --points or --poses")
+        return [self.probe_images(k) for k in range(len(self.world.plan))]
+
+    # ----------------------------------------------------------------- the operator
+    def start(self) -> float:
+        """The operator's start on the host's clock (set once, when the cameras open)."""
+        with self._lock:
+            if self.t0_s is None:
+                self.t0_s = time.monotonic()
+            return self.t0_s
+
+    def pose_at(self, time_s: float, n: int) -> int:
+        """The pose the operator holds at ``time_s`` (host clock), 0 to n - 1."""
+        t0 = self.start()
+        k = int(np.floor((time_s - t0) / self.world.timing.press_interval_s))
+        return min(max(k, 0), n - 1)
+
+
+@functools.lru_cache(maxsize=4)
+def _runtime(path: str, mtime_ns: int) -> VirtualWorld:
+    return VirtualWorld(read_world(path))
+
+
+def world_runtime(path: str | None) -> VirtualWorld:
+    """The process's runtime of a world file: the same object for the same unchanged
+    file, so that cameras, projector and trigger opened apart share it. None: the default
+    world (:class:`~probescan.devices.world.World`'s defaults: the case study's part on
+    the full-size paper rig, no board poses and no plan).
+
+    Raises
+    ------
+    InputError
+        The file is missing or malformed.
+    """
+    if path is None:
+        return _default_runtime()
+    p = Path(path)
+    try:
+        mtime = p.stat().st_mtime_ns
+    except FileNotFoundError:
+        raise InputError(str(path), "no such file (make one with 'probescan world new')") from None
+    return _runtime(str(p.resolve()), mtime)
+
+
+@functools.lru_cache(maxsize=1)
+def _default_runtime() -> VirtualWorld:
+    return VirtualWorld(World())
+
+
+class WorldCamera(VirtualCamera):
+    """A virtual camera of a world: renders what ``scene`` puts in front of it."""
+
+    def __init__(self, runtime: VirtualWorld, side: int, scene: str, projector=None):
+        self.runtime, self.side, self.scene = runtime, side, scene
+        t = runtime.world.timing
+        name = ("left", "right")[side]
+        if scene == "part":
+            super().__init__(
+                self._scan_frame, name=name, period_s=t.camera_period_s,
+                clock=runtime.clock.now, sleep=runtime.clock.sleep,
+            )  # fmt: skip
+        else:
+            super().__init__(self._press_frame, name=name, period_s=t.camera_period_s)
+        self.projector = projector
+
+    def open(self) -> None:
+        if self.scene != "part":
+            self.runtime.press_views(self.scene)  # rendered before the operator starts
+            self.runtime.start()
+        super().open()
+
+    def _press_frame(self, seq: int, time_s: float) -> np.ndarray:
+        views = self.runtime.press_views(self.scene)
+        return views[self.runtime.pose_at(time_s, len(views))][self.side]
+
+    def _scan_frame(self, seq: int, time_s: float) -> np.ndarray:
+        exposure = self.runtime.world.timing.exposure_s
+        parts = [] if self.projector is None else self.projector.on_during(
+            time_s - exposure, time_s
+        )  # fmt: skip
+        dark = self.runtime.dark_view(self.side)
+        covered = sum(w for _, w in parts)
+        if len(parts) == 1 and covered == 1.0:
+            return self.runtime.scan_view(parts[0][0], self.side)
+        total = dark.astype(np.float64) * (1.0 - covered)
+        for pattern, weight in parts:
+            total = total + weight * self.runtime.scan_view(pattern, self.side)
+        return np.clip(np.rint(total), 0, np.iinfo(dark.dtype).max).astype(dark.dtype)
+
+
+class WorldProjector(VirtualProjector):
+    """The world's projector: on the world's clock, with its latency; :meth:`preload`
+    has the cameras' views of a sequence rendered in one pass."""
+
+    def __init__(self, runtime: VirtualWorld):
+        c = runtime.sim_rig.projector.config
+        super().__init__(
+            (c.width_px, c.height_px), clock=runtime.clock.now,
+            latency_s=runtime.world.timing.projector_latency_s,
+        )  # fmt: skip
+        self.runtime = runtime
+
+    def preload(self, patterns: Sequence[np.ndarray]) -> None:
+        """Take the images about to be shown (the virtual rig renders its views of them).
+
+        Raises
+        ------
+        HardwareError
+            An image of another size, or one the virtual rig cannot render.
+        """
+        for image in patterns:
+            image = np.asarray(image)
+            if image.shape[:2] != (self.size[1], self.size[0]):
+                raise HardwareError(
+                    f"projector virtual: shows {self.size[0]}x{self.size[1]} images, got "
+                    f"{image.shape[1]}x{image.shape[0]}"
+                )
+        self.runtime.scan_views(patterns)
+
+
+class WorldTrigger:
+    """The virtual operator's button: press ``k`` half way through pose ``k``'s hold, on
+    the host's clock, ``count`` presses; none before the cameras open."""
+
+    def __init__(self, runtime: VirtualWorld, count: int, *, source: str = "sim"):
+        self.runtime, self.count, self.source = runtime, int(count), source
+        self._next = 0
+        self._closed = threading.Event()
+
+    def _due_s(self, k: int) -> float | None:
+        t0 = self.runtime.t0_s
+        if t0 is None:
+            return None
+        return t0 + (k + 0.5) * self.runtime.world.timing.press_interval_s
+
+    def wait(self, timeout_s: float) -> TriggerEvent | None:
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while not self._closed.is_set() and self._next < self.count:
+            due = self._due_s(self._next)
+            now = time.monotonic()
+            if due is not None and now >= due:
+                self._next += 1
+                return TriggerEvent(seq=self._next, time_s=due, source=self.source)
+            if now >= deadline:
+                return None
+            until = deadline if due is None else min(deadline, due)
+            self._closed.wait(max(0.0, min(until - now, 0.05)))
+        if not self._closed.is_set():
+            self._closed.wait(max(0.0, deadline - time.monotonic()))
+        return None
+
+    def close(self) -> None:
+        self._closed.set()
+
+
+def world_cameras(runtime: VirtualWorld, scene: str, projector=None) -> StereoCapture:
+    """The world's stereo capture for ``scene`` (not opened)."""
+    if scene not in SCENES:
+        raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
+    cams = [WorldCamera(runtime, side, scene, projector) for side in (0, 1)]
+    return StereoCapture(*cams, tolerance_s=0.002)
+
+
+
+def scan_reconstruct(
+    sim_rig: SimRig,
+    obj,
+    sequence,
+    *,
+    seed: int,
+    noise_scale: float,
+):
+    """Render, decode and reconstruct one object with the true rig, nothing written and no
+    device in between (the studies of the virtual scanner itself, e.g. its acceptance test).
+
+    Returns
+    -------
+    scan : ScanImages
+    reconstruction : Reconstruction
+        The cloud in the left camera's frame.
+    p_world : ndarray of shape (N, 3), mm
+        The cloud's points in the world frame of the truth.
+    seconds : dict of str to float
+        ``render``, ``decode``, ``reconstruct``.
+    """
+    seconds = {}
+    t0 = time.perf_counter()
+    scan = render_scan(sim_rig, [obj], sequence, seed=seed, noise_scale=noise_scale)
+    seconds["render"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    maps = [decode(images, sequence) for images in (scan.left, scan.right)]
+    seconds["decode"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():  # they come back in the result
+        warnings.simplefilter("ignore")
+        rec = reconstruct(maps[0], maps[1], sim_rig.stereo)
+    seconds["reconstruct"] = time.perf_counter() - t0
+    p_world = sim_rig.left.T_world_cam.apply(rec.cloud.p)
+    return scan, rec, p_world, seconds
