@@ -101,10 +101,17 @@ def test_a_calibration_that_does_not_fit_is_reported(sim, plane_views):
     assert len(result.cloud) > 0.9 * result.n_matches  # points kept, with the warning
 
 
-def test_swapped_cameras_are_suspected(sim, plane_views):
+def test_swapped_cameras_are_refused(sim, plane_views):
+    """Two directions: the matches miss their epipolar lines as given, meet them swapped."""
     left, right = plane_views
-    with pytest.warns(CalibrationWarning, match="left and right are not swapped"):
+    with pytest.raises(EstimationError, match=r"left and right are swapped: .* px with the"):
         reconstruct(right, left, sim.stereo)
+
+
+def test_one_camera_twice_is_refused(sim, plane_views):
+    left, _ = plane_views
+    with pytest.raises(EstimationError, match="one camera's images given for both"):
+        reconstruct(left, left, sim.stereo)
 
 
 def test_few_matches_are_reported(sim, plane_views):

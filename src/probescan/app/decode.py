@@ -12,6 +12,11 @@ against the sequence, one size and one bit depth, readability, and the exposure:
   phase frame (decoding leaves those pixels invalid: clipped fringes bias the phase).
   Binary frames (Gray code, white) may clip without harm and are not checked.
 - no pixel decoded at all is an error.
+- **the decoded codes must look like a projection**
+  (:func:`~probescan.structured_light.consistency.plausibility`): neighbouring decoded
+  pixels see neighbouring projector pixels. Pure noise or frames out of order decode to
+  codes that jump between neighbours: under 90 % of the neighbour pairs within 4
+  projector pixels is an error, under 97 % a warning, both with the figures.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +33,16 @@ import cv2
 import numpy as np
 
 from probescan.app.files import write_atomic
-from probescan.app.images import describe_files, expand_glob, load_gray, natural_key
+from probescan.app.images import (
+    describe_files,
+    expand_glob,
+    load_gray,
+    natural_key,
+    refuse_output_among_inputs,
+)
 from probescan.app.sequence_io import read_sequence
 from probescan.errors import InputError
+from probescan.structured_light.consistency import plausibility
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.sequence import PatternSequence
 
@@ -327,6 +339,7 @@ class DecodeResult:
             "bit_depth": self.stack.bit_depth,
             "n_valid": n_valid,
             "valid_fraction": n_valid / self.maps.valid.size,
+            "plausibility": _finite(plausibility(self.maps).fraction),
             "stripe_edges": self.stripe_edges,
             "seconds": self.seconds,
             "warnings": list(self.warnings),
@@ -365,24 +378,23 @@ def decode_files(
     ------
     InputError
         A bad sequence file, images that do not fit it (see :func:`load_stack`), no
-        pixel decoded, or an output that cannot be written.
+        pixel decoded, codes that do not look like a projection (see
+        :func:`checked_decoding`), an output that is one of the inputs or cannot be
+        written.
     """
     start = time.perf_counter()
     sequence_path, output = Path(sequence_path), Path(output)
     sequence = read_sequence(sequence_path)
     paths, source = image_paths(images, list_file=list_file)
+    inputs = [sequence_path, *paths, *([list_file] if list_file is not None else [])]
+    refuse_output_among_inputs(output, inputs)
     stack = load_stack(
         paths, sequence, source=source, sequence_source=str(sequence_path), progress=progress
     )
     maps = decode(
         stack.images, sequence, names=[str(p) for p in stack.paths], stripe_edges=stripe_edges
     )
-    if not maps.valid.any():
-        raise InputError(
-            source,
-            "no pixel could be decoded (bit contrast, shadow contrast or modulation below the "
-            f"thresholds everywhere): are these the images of {sequence_path}, in its order?",
-        )
+    stack = checked_decoding(maps, stack, str(sequence_path))
     info = {
         "format": MAPS_FORMAT,
         "version": MAPS_VERSION,
@@ -396,6 +408,42 @@ def decode_files(
     return DecodeResult(
         maps, stack, sequence, sequence_path, output, time.perf_counter() - start, stripe_edges
     )
+
+
+def checked_decoding(maps: DecodedMaps, stack: ImageStack, sequence_source: str) -> ImageStack:
+    """Refuse maps that decode nothing or do not look like a projection; the stack with a
+    warning added where they look doubtful (see the module's rules).
+
+    Raises
+    ------
+    InputError
+        Naming the images (their glob or list file) and giving the figures.
+    """
+    if not maps.valid.any():
+        raise InputError(
+            stack.source,
+            "no pixel could be decoded (bit contrast, shadow contrast or modulation below the "
+            f"thresholds everywhere): are these the images of {sequence_source}, in its order?",
+        )
+    figure = plausibility(maps)
+    if figure.verdict == "refuse":
+        raise InputError(
+            stack.source,
+            f"the images do not decode as a projection of {sequence_source}: only "
+            f"{figure.describe()}; are they this sequence's images, in its order (not "
+            "reversed, not the Gray frames first, not noise)?",
+        )
+    if figure.verdict == "warn":
+        warning = (
+            f"{stack.source}: the decoded codes jump between neighbours more than a capture "
+            f"of {sequence_source} should: {figure.describe()}; check the frames' order"
+        )
+        return replace(stack, warnings=(*stack.warnings, warning))
+    return stack
+
+
+def _finite(value: float) -> float | None:
+    return value if np.isfinite(value) else None
 
 
 def save_maps(path: str | os.PathLike, maps: DecodedMaps, info: dict[str, Any]) -> None:

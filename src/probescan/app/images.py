@@ -189,3 +189,30 @@ def _load_one_size(paths: Sequence[Path]) -> list[np.ndarray]:
             )
         images.append(image)
     return images
+
+
+def refuse_output_among_inputs(
+    output: str | os.PathLike, inputs: Sequence[str | os.PathLike]
+) -> None:
+    """Refuse an output file that is one of the inputs (by any path that resolves to it:
+    relative, through ``..`` or a symbolic link, a hard link to it).
+
+    Raises
+    ------
+    InputError
+        Naming the output and the input it would overwrite.
+    """
+    out = Path(output)
+    target = out.resolve()
+    for path in inputs:
+        path = Path(path)
+        same = path.resolve() == target
+        if not same and out.exists() and path.exists():
+            try:
+                same = os.path.samefile(out, path)
+            except OSError:
+                same = False
+        if same:
+            raise InputError(
+                str(output), f"is one of the inputs ({path}): refusing to overwrite it"
+            )

@@ -17,9 +17,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from probescan.app.cloud_io import write_ply
-from probescan.app.decode import ImageStack, image_paths, load_stack
-from probescan.app.images import describe_files
+from probescan.app.decode import ImageStack, checked_decoding, image_paths, load_stack
+from probescan.app.images import describe_files, refuse_output_among_inputs
 from probescan.app.rig import import_opencv, read_rig
 from probescan.app.sequence_io import read_sequence
 from probescan.camera.model import StereoRig
@@ -170,8 +172,10 @@ def reconstruct_files(
     ------
     InputError
         A bad rig or sequence file; images that do not fit the sequence (see
-        :func:`probescan.app.decode.load_stack`) or the rig's camera sizes; no pixel
-        decoded in a camera; an output that cannot be written.
+        :func:`probescan.app.decode.load_stack`) or the rig's camera sizes; the same
+        images for both cameras; no pixel decoded in a camera, or codes that do not
+        look like a projection; an output that is one of the inputs or cannot be
+        written.
     EstimationError
         Nothing to match (no pixel decoded in both cameras), no match, or no point left
         after the filters (the message names the step); nothing is written then.
@@ -184,9 +188,14 @@ def reconstruct_files(
     else:
         sequence = read_sequence(sequence_path_or_sequence)
         sequence_source = str(sequence_path_or_sequence)
+    found = [image_paths(glob) for glob in (left_glob, right_glob)]
+    inputs = [rig_path, *found[0][0], *found[1][0]]
+    if not isinstance(sequence_path_or_sequence, PatternSequence):
+        inputs.append(Path(sequence_path_or_sequence))
+    refuse_output_among_inputs(out_ply, inputs)
+    _refuse_one_camera_twice(found[0], found[1])
     stacks = []
-    for which, glob in (("left", left_glob), ("right", right_glob)):
-        paths, source = image_paths(glob)
+    for which, (paths, source) in zip(("left", "right"), found, strict=True):
 
         def step(name: str, done: int, total: int, which: str = which) -> None:
             if progress is not None:
@@ -197,6 +206,7 @@ def reconstruct_files(
                 paths, sequence, source=source, sequence_source=sequence_source, progress=step
             )
         )
+    _refuse_identical_stacks(stacks[0], stacks[1])
     # after the images: an OpenCV file without an image size takes theirs
     rig = load_any_rig(rig_path, (stacks[0].image_size, stacks[1].image_size))
     for which, stack, cam in (("left", stacks[0], rig.left), ("right", stacks[1], rig.right)):
@@ -210,10 +220,10 @@ def reconstruct_files(
     seconds["load"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    maps = [
-        _decoded(stack, sequence, sequence_source, progress, i, stripe_edges)
-        for i, stack in enumerate(stacks)
-    ]
+    maps = []
+    for i, stack in enumerate(stacks):
+        maps.append(_decoded(stack, sequence, progress, i, stripe_edges))
+        stacks[i] = checked_decoding(maps[-1], stack, sequence_source)
     seconds["decode"] = time.perf_counter() - start
 
     if progress is not None:
@@ -238,10 +248,32 @@ def reconstruct_files(
     )
 
 
+def _refuse_one_camera_twice(left: tuple[list[Path], str], right: tuple[list[Path], str]) -> None:
+    """The same files given for both cameras (by any path resolving to them)."""
+    shared = {p.resolve() for p in left[0]} & {p.resolve() for p in right[0]}
+    if shared:
+        raise InputError(
+            right[1],
+            f"{len(shared)} of these images are also given for the left camera "
+            f"({sorted(shared)[0].name}...): one camera's images twice, not a stereo pair",
+        )
+
+
+def _refuse_identical_stacks(left: ImageStack, right: ImageStack) -> None:
+    """Both cameras' images the same pixels (copies of one camera's files)."""
+    if left.image_size == right.image_size and all(
+        np.array_equal(a, b) for a, b in zip(left.images, right.images, strict=True)
+    ):
+        raise InputError(
+            right.source,
+            f"the images are those of the left camera ({left.source}), pixel for pixel: one "
+            "camera's images twice, not a stereo pair",
+        )
+
+
 def _decoded(
     stack: ImageStack,
     sequence: PatternSequence,
-    sequence_source: str,
     progress: Progress | None,
     index: int,
     stripe_edges: bool,
@@ -249,11 +281,4 @@ def _decoded(
     if progress is not None:
         progress("decoding", index, 2)
     names = [str(p) for p in stack.paths]
-    maps = decode(stack.images, sequence, names=names, stripe_edges=stripe_edges)
-    if not maps.valid.any():
-        raise InputError(
-            stack.source,
-            "no pixel could be decoded (bit contrast, shadow contrast or modulation below the "
-            f"thresholds everywhere): are these the images of {sequence_source}, in its order?",
-        )
-    return maps
+    return decode(stack.images, sequence, names=names, stripe_edges=stripe_edges)

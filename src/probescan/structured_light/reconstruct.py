@@ -13,6 +13,7 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from probescan.camera.model import StereoRig
@@ -23,6 +24,7 @@ from probescan.structured_light.cloud import PointCloud, grid_outliers, spacing_
 from probescan.structured_light.decode import DecodedMaps
 from probescan.structured_light.matching import (
     Matches,
+    _nearest,
     affine,
     ideal_coordinates,
     in_chunks,
@@ -47,6 +49,10 @@ FILTER_STEPS = ("triangulation", "reprojection", "isolated", "small_clusters")
 LARGE_REMOVAL_FRACTION = 0.2
 """A step that removes more than this fraction of the matches is a ``filter_removed``
 warning."""
+SWAP_TEXTURE_MARGIN = 0.2
+"""One-direction mode: the cameras are taken to be swapped when the matches made the
+other way round agree in texture by this much more (correlation) than those as given."""
+_TEXTURE_WINDOW_PX = 15  # the local mean removed from the intensity before correlating
 _SECOND_ITERATION_PX = 0.05  # Lindstrom's second iteration only for corrections above this
 _PARALLEL_SIN2 = 1e-24  # rays closer to parallel than a sine of 1e-12 meet nowhere
 
@@ -215,6 +221,7 @@ def reconstruct(
 
     start = time.perf_counter()
     median_epipolar = _median_epipolar(rig, x_left, x_right)
+    _refuse_swapped(decoded_left, decoded_right, rig, matches, median_epipolar, max_epipolar_px)
     timings["epipolar"] = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -259,6 +266,74 @@ def reconstruct(
     return Reconstruction(
         cloud, median_epipolar, chosen, len(matches), removed, found, outlier_filter, timings
     )
+
+
+def _refuse_swapped(
+    left: DecodedMaps,
+    right: DecodedMaps,
+    rig: StereoRig,
+    matches: Matches,
+    median_epipolar: float,
+    max_epipolar_px: float,
+) -> None:
+    """Raise EstimationError where the two cameras' maps are swapped or one camera's twice.
+
+    - identical maps: one camera's images given for both;
+    - two directions (or codes): the matches miss their epipolar lines as given but meet
+      them with the cameras swapped;
+    - one direction (the matches lie on epipolar lines by construction): the matches
+      made the other way round agree better in texture, the high-passed intensity of
+      the two pixels of each match (the same surface point shows the same texture in
+      both cameras; a match along a wrong epipolar line pairs two different points).
+    """
+    if np.array_equal(left.u, right.u, equal_nan=True) and np.array_equal(
+        left.v, right.v, equal_nan=True
+    ):
+        raise EstimationError(
+            "the left and right maps are identical: one camera's images given for both"
+        )
+    if matches.mode != "one-direction":
+        if not median_epipolar > max_epipolar_px:
+            return
+        swapped = _median_epipolar(
+            rig,
+            ideal_coordinates(rig.left, matches.q_right_px),
+            ideal_coordinates(rig.right, matches.q_left_px),
+        )
+        if swapped <= max_epipolar_px and swapped < 0.25 * median_epipolar:
+            raise EstimationError(
+                f"left and right are swapped: the matches lie a median {median_epipolar:.2f} "
+                f"px from their epipolar lines as given, {swapped:.2f} px with the cameras "
+                "swapped; give the left camera's images as the left ones"
+            )
+        return
+    given = _texture_agreement(left, right, matches)
+    other = _texture_agreement(right, left, match_one_direction(right, left, rig))
+    if other > 0.3 and other > given + SWAP_TEXTURE_MARGIN:
+        raise EstimationError(
+            f"left and right look swapped: the matches' texture agrees with correlation "
+            f"{given:.2f} as given and {other:.2f} with the cameras swapped (the two pixels "
+            "of a right match see one surface point); give the left camera's images as the "
+            "left ones"
+        )
+
+
+def _texture_agreement(left: DecodedMaps, right: DecodedMaps, matches: Matches) -> float:
+    """Correlation over the matches of the two pixels' intensity less its local mean
+    (:data:`_TEXTURE_WINDOW_PX` square); 0 for fewer than 1000 matches or no texture."""
+    if len(matches) < 1000:
+        return 0.0
+    pick = np.linspace(0, len(matches) - 1, min(len(matches), 100_000)).astype(np.int64)
+    values = []
+    for maps, q in ((left, matches.q_left_px), (right, matches.q_right_px)):
+        image = np.nan_to_num(maps.intensity.astype(np.float32))
+        size = (_TEXTURE_WINDOW_PX, _TEXTURE_WINDOW_PX)
+        texture = image - cv2.blur(image, size)
+        values.append(texture.ravel().take(_nearest(maps.u.shape, q[pick])).astype(np.float64))
+    a, b = values
+    a, b = a - a.mean(), b - b.mean()
+    denominator = np.sqrt((a * a).sum() * (b * b).sum())
+    return float((a * b).sum() / denominator) if denominator > 0 else 0.0
 
 
 def _smooth_both(
