@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "trigger",
     "probe",
     "session",
+    "fit",
     "flag",
     "track",
     "bench",

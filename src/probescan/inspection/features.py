@@ -168,7 +168,7 @@ def _warnings(kind: str, fit: ShapeFit, p: np.ndarray) -> list[str]:
             std = float(fit.std_of("radius")[0])
             out.append(
                 f"ill-conditioned {kind}: its radius is {amp:.0f} times less certain than "
-                f"from {n} points around a complete {kind} (std {std:.4f} mm)"
+                f"from {n} points around a complete {kind} (std {std:.3g} mm)"
             )
     if kind in ("cylinder", "cone"):
         z = (p - s.point) @ s.axis
