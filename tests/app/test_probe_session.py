@@ -1,5 +1,6 @@
-"""The probing loop and the probe/session commands: end to end on the virtual rig, UVC
-cameras (fake VideoCapture) with a camera that stops, a disk that fills up."""
+"""The probing loop and the probe/session commands: end to end on the virtual rig, a slow
+measurer and Ctrl-C on the virtual clock, a disk that fills up (UVC cameras in the loop:
+tests/hardware/test_camera_uvc.py)."""
 
 from __future__ import annotations
 
@@ -20,9 +21,8 @@ from probescan.app.probe_session import (
     sim_board_views,
 )
 from probescan.cli.main import main
-from probescan.errors import HardwareError, InputError
+from probescan.errors import InputError
 from probescan.hardware.camera import StereoCapture
-from probescan.hardware.camera_opencv import OpenCVCamera
 from probescan.hardware.camera_virtual import VirtualCamera
 from probescan.hardware.trigger import VirtualTrigger
 from probescan.hardware.virtual_clock import VirtualClock
@@ -69,54 +69,6 @@ def test_probe_sim_end_to_end_then_show_and_export(tmp_path, capsys):
     with open(out_csv, newline="") as f:
         rows = list(csv.DictReader(f))
     assert [r["acquisition_id"] for r in rows] == ["1", "2", "3", "4"]
-
-
-class _TimedCapture:
-    """A UVC camera at about 100 Hz (read blocks 10 ms) that stops after ``stop_after``."""
-
-    def __init__(self, index, stop_after=None):
-        self.index, self.stop_after, self.reads = index, stop_after, 0
-
-    def isOpened(self):
-        return True
-
-    def set(self, prop, value):
-        return True
-
-    def read(self):
-        time.sleep(0.01)
-        self.reads += 1
-        if self.stop_after is not None and self.reads > self.stop_after:
-            return False, None
-        return True, np.full((8, 8, 3), self.reads % 256, np.uint8)
-
-    def release(self):
-        pass
-
-
-def _uvc_stereo(stop_after=None):
-    left = OpenCVCamera(0, name="left", capture_factory=lambda i: _TimedCapture(i))
-    right = OpenCVCamera(1, name="right",
-                         capture_factory=lambda i: _TimedCapture(i, stop_after))  # fmt: skip
-    return StereoCapture(left, right, tolerance_s=0.03, timeout_s=0.05, retries=2, buffer_size=30)
-
-
-def test_uvc_probe_loop_keeps_the_pair_of_each_press(tmp_path):
-    trigger = VirtualTrigger([0.2, 0.4, 0.6])
-    result = probe_session(tmp_path / "s", _uvc_stereo(), trigger, count=3)
-    assert len(result.acquisitions) == 3
-    for a in result.acquisitions:
-        assert abs(a.delay_s) <= 0.1  # a pair every ~20 ms; slack for a loaded machine
-        assert a.record.time_s == a.event.time_s - a.event.latency_s
-    assert verify_session(tmp_path / "s").ok
-
-
-def test_camera_that_stops_fails_the_loop_clearly_keeping_what_was_stored(tmp_path):
-    trigger = VirtualTrigger([0.15, 0.3, 2.0])
-    with pytest.raises(HardwareError, match=r"camera 'right': no frame in 3 tries"):
-        probe_session(tmp_path / "s", _uvc_stereo(stop_after=40), trigger, count=3)
-    acqs = read_acquisitions(tmp_path / "s")
-    assert [a.trigger_seq for a in acqs] == [1, 2] and verify_session(tmp_path / "s").ok
 
 
 def test_disk_full_stops_probing_with_a_clear_error(tmp_path, monkeypatch, capsys):

@@ -61,21 +61,20 @@ class FakeCapture:
 
 def test_opencv_camera_reads_grey_frames_with_host_timestamps():
     made = []
-    ticks = iter([1.0, 1.5, 2.0])
+    ticks = iter([1.0, 1.0, 1.5, 1.5, 2.0])  # before and after each read
 
-    def factory(index):
-        made.append(FakeCapture(index))
+    def factory(device, api):
+        made.append(FakeCapture(device))
         return made[-1]
 
     cam = OpenCVCamera(3, name="left", width=64, height=48, fps=30, capture_factory=factory,
-                       clock=lambda: next(ticks))  # fmt: skip
+                       timestamps="host", clock=lambda: next(ticks))  # fmt: skip
     assert isinstance(cam, FrameSource)
     cam.open()
     cap = made[0]
     assert cap.index == 3
     assert cap.props[cv2.CAP_PROP_FRAME_WIDTH] == 64 and cap.props[cv2.CAP_PROP_FPS] == 30
     f0, f1 = cam.grab(0.5), cam.grab(0.5)
-    assert cap.props[cv2.CAP_PROP_READ_TIMEOUT_MSEC] == 500
     assert f0.image.shape == (48, 64) and f0.image.dtype == np.uint8
     expected = round(0.114 * 10 + 0.587 * 20 + 0.299 * 30)  # OpenCV's BGR weights
     assert abs(int(f0.image[0, 0]) - expected) <= 1
@@ -87,29 +86,31 @@ def test_opencv_camera_reads_grey_frames_with_host_timestamps():
 
 
 def test_opencv_camera_unopened_device_is_a_clear_error():
-    cam = OpenCVCamera(7, capture_factory=lambda i: FakeCapture(i, opened=False))
+    cam = OpenCVCamera(7, capture_factory=lambda d, api: FakeCapture(d, opened=False))
     with pytest.raises(HardwareError, match="cannot open video device 7"):
         cam.open()
 
 
 def test_opencv_camera_wrong_size_is_an_error():
-    cam = OpenCVCamera(0, width=640, height=480, capture_factory=lambda i: FakeCapture(i))
+    cam = OpenCVCamera(0, width=640, height=480, capture_factory=lambda d, api: FakeCapture(d),
+                       timestamps="host")  # fmt: skip
     cam.open()
     with pytest.raises(HardwareError, match="delivers 64x48 frames, 640x480"):
         cam.grab(1.0)
 
 
 def test_timeouts_are_retried_then_a_clear_error():
-    cap = FakeCapture(0, fail={0, 1})
-    cam = OpenCVCamera(0, capture_factory=lambda i: cap)
+    cap = FakeCapture(0, fail={1, 2})
+    cam = OpenCVCamera(0, capture_factory=lambda d, api: cap, timestamps="host")
     cam.open()
+    assert cam.grab(0.1).seq == 0  # streaming
     frame = grab_retry(cam, 0.1, retries=2)  # two failed reads, the third succeeds
-    assert cap.reads == 3 and frame.seq == 0
-    cap.fail = {3, 4, 5}
+    assert cap.reads == 4 and frame.seq == 1
+    cap.fail = {4, 5, 6}
     with pytest.raises(HardwareError, match=r"no frame in 3 tries of 0.1 s") as info:
         grab_retry(cam, 0.1, retries=2)
     assert not isinstance(info.value, CameraTimeoutError)
-    assert cap.reads == 6
+    assert cap.reads == 7
 
 
 def _write_recording(folder, n, sidecar=None):

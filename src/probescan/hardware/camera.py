@@ -126,6 +126,9 @@ PAIR_MODES = ("timestamp", "sequence")
 
 _MAX_CATCH_UP_GRABS = 1000
 
+_DEFAULT_TOLERANCE_S = 0.005
+"""Pairing tolerance when neither the caller nor the cameras' frame rate gives one."""
+
 
 class StereoCapture:
     """Two frame sources paired into stereo frames, the last ones kept in a ring buffer.
@@ -138,8 +141,10 @@ class StereoCapture:
         timestamps differ by at most ``tolerance_s``; otherwise the older frame is dropped
         and its camera grabbed again. ``"sequence"``: frames of cameras triggered by the
         same pulse are paired by equal ``seq``; the camera behind is grabbed again.
-    tolerance_s : float, s
-        Largest timestamp difference of a pair (``pair_by="timestamp"``).
+    tolerance_s : float, s, optional
+        Largest timestamp difference of a pair (``pair_by="timestamp"``). Default: half
+        the longer frame interval of the two cameras where both report one (``period_s``,
+        known once open: free-running cameras are at most that far apart), else 5 ms.
     buffer_size : int
         Pairs kept for :meth:`pair_at`.
     timeout_s : float, s
@@ -157,7 +162,7 @@ class StereoCapture:
         right: FrameSource,
         *,
         pair_by: str = "timestamp",
-        tolerance_s: float = 0.005,
+        tolerance_s: float | None = None,
         buffer_size: int = 8,
         timeout_s: float = 1.0,
         retries: int = 2,
@@ -169,7 +174,8 @@ class StereoCapture:
             raise ValueError(f"buffer_size must be >= 1, got {buffer_size}")
         self.left, self.right = left, right
         self.pair_by = pair_by
-        self.tolerance_s = float(tolerance_s)
+        self._tolerance_given = tolerance_s
+        self.tolerance_s = _DEFAULT_TOLERANCE_S if tolerance_s is None else float(tolerance_s)
         self.timeout_s = float(timeout_s)
         self.retries = int(retries)
         self.max_resync = int(max_resync)
@@ -187,6 +193,10 @@ class StereoCapture:
         except BaseException:
             self.left.close()
             raise
+        if self._tolerance_given is None:
+            periods = [getattr(c, "period_s", None) for c in (self.left, self.right)]
+            if all(p is not None and p > 0 for p in periods):
+                self.tolerance_s = 0.5 * max(periods)
 
     def close(self) -> None:
         self.stop()
