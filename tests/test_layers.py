@@ -2,8 +2,10 @@
 
 geometry depends on nothing of ours; camera, structured_light, flag, probe and
 inspection on geometry and on each other downward (in that order); sim on those;
-app on all of them plus hardware and session; cli and web only on app. The leaf
-module ``probescan.errors`` may be imported by every layer.
+devices on those, hardware and sim; app on the pure layers, devices, hardware and
+session, never on sim (but for the studies of the simulator itself: :data:`SIM_STUDIES`);
+cli and web only on app. The leaf module ``probescan.errors`` may be imported by every
+layer.
 """
 
 from __future__ import annotations
@@ -21,10 +23,20 @@ ALLOWED: dict[str, set[str]] = {layer: set(PURE_ORDER[:i]) for i, layer in enume
 ALLOWED["sim"] = set(PURE_ORDER)
 ALLOWED["hardware"] = set(PURE_ORDER) | {"sim"}
 ALLOWED["session"] = set(PURE_ORDER)
-ALLOWED["app"] = set(PURE_ORDER) | {"sim", "hardware", "session"}
+ALLOWED["devices"] = set(PURE_ORDER) | {"hardware", "sim"}
+ALLOWED["app"] = set(PURE_ORDER) | {"devices", "hardware", "session"}
 ALLOWED["cli"] = {"app"}
 ALLOWED["web"] = {"app"}
 LEAVES = {"errors"}
+
+SIM_STUDIES = {
+    "app/bench_tracking.py",
+    "app/campaign_renders.py",
+    "app/acceptance.py",
+}
+"""Modules of app that study the simulator itself and may import sim: the tracking
+campaign (its renders and their truth) and the scanner's acceptance test on the virtual
+rig's test bodies."""
 
 
 def _probescan_imports(path: Path) -> list[tuple[int, str]]:
@@ -65,10 +77,13 @@ def test_every_layer_is_known():
 
 @pytest.mark.parametrize("layer,path", _layer_files(), ids=lambda v: str(v))
 def test_imports_follow_the_layer_rule(layer, path):
+    allowed = set(ALLOWED[layer])
+    if path.relative_to(SRC).as_posix() in SIM_STUDIES:
+        allowed.add("sim")
     bad = [
         f"{path.relative_to(SRC.parent)}:{line} imports probescan.{target}"
         for line, target in _probescan_imports(path)
-        if target != layer and target not in LEAVES and target not in ALLOWED[layer]
+        if target != layer and target not in LEAVES and target not in allowed
     ]
     assert not bad, "layer rule broken:\n" + "\n".join(bad)
 
@@ -81,3 +96,9 @@ def test_the_checker_catches_a_violation(tmp_path, monkeypatch):
     )
     assert _probescan_imports(fake) == [(1, "camera")]
     assert "camera" not in ALLOWED["geometry"]
+
+
+def test_the_studies_exist():
+    """Each exception names a module that is there (a renamed study drops its licence)."""
+    missing = [m for m in SIM_STUDIES if not (SRC / m).exists()]
+    assert not missing, missing

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from probescan.app.case_study import _measure, bin_camera
+from probescan.app.case_study import measure_pair
 from probescan.flag.model import nominal_flag
 from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
 from probescan.sim import case_study as cs
@@ -148,9 +148,9 @@ def test_cropped_and_binned_cameras_see_the_same_points(rig):
     cam = rig.left.camera
     p = np.array([[10.0, -20.0, 700.0], [-60.0, 40.0, 650.0]])
     q = cam.project(p)
-    crop = cs.crop_camera(cam, (300, 200, 900, 700))
+    crop = cam.cropped((300, 200, 900, 700))
     np.testing.assert_allclose(crop.project(p), q - [300, 200], atol=1e-9)
-    binned = bin_camera(cam, 2.0)
+    binned = cam.binned(2.0)
     np.testing.assert_allclose(binned.project(p), (q + 0.5) / 2 - 0.5, atol=1e-9)
     assert binned.image_size == (800, 600)
 
@@ -176,12 +176,9 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
     )  # fmt: skip
     cal = calibrate_probe([face], flag)
 
-    class _Config:
-        realism = sf.QUICK
-        noise_scale = 1.0
-        seed = 0
-
-    m, status, left, right, _ = _measure(rig, rig.stereo, flag, cal, room, part, target, _Config)
+    images = sf.render_probe_images(rig, flag, target.pose, room, seed=5000, realism=sf.QUICK,
+                                    near=part.scene_objects, threads=False)  # fmt: skip
+    m, status, left, right, _ = measure_pair(*images, rig.stereo, flag, cal)
     assert m is None
     assert "calibrated" in status or "both cameras" in status
     assert left or right  # the detector did see the flag

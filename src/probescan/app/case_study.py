@@ -25,7 +25,6 @@ met) is reported with its reason and the run goes on.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 import warnings
@@ -36,12 +35,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from probescan.app.cloud_io import write_ply
 from probescan.app.probe_files import write_probe_calibration, write_probe_points, write_report
-from probescan.app.scan import default_sequence
+from probescan.app.scan import scanner_sequence
 from probescan.camera.model import Camera, StereoRig
+from probescan.devices.case_study import CaseStudyBench
 from probescan.errors import EstimationError, InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
@@ -55,25 +54,8 @@ from probescan.probe.tip_calibration import (
     calibrate_face_three_planes,
     calibrate_probe,
 )
-from probescan.sim import flag as sim_flag
-from probescan.sim.case_study import (
-    CalibrationSetup,
-    CaseStudyPart,
-    ProbingTarget,
-    calibration_probe,
-    calibration_setups,
-    case_study_part,
-    case_study_room,
-    crop_camera,
-    place_probe,
-    probing_plan,
-    windowed_rig,
-)
-from probescan.sim.flag import FlagRealism, FlagRoom, ProbePose, render_probe_images
-from probescan.sim.probe_geometry import P_TIP_FLAG, Grip
-from probescan.sim.rig import SimRig, paper_rig
-from probescan.sim.scan import render_scan
 from probescan.structured_light.decode import decode
+from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.reconstruct import reconstruct
 
 Progress = Callable[[str, int, int], None]
@@ -94,8 +76,6 @@ TARGETS = {"mean_abs_distance_mm": 0.05, "std_distance_mm": 0.03, "hidden_error_
 ROI_RADIUS_MM = 28.0
 """Half-size of the region of interest read out around the tip in a plane scan."""
 
-STATIC = FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1, hand=False)
-"""The clamped probe of the tip calibration: no hand, no tremor."""
 
 
 @dataclass(frozen=True)
@@ -111,10 +91,12 @@ class CaseStudyConfig:
         Scales the sensor noise of every render (1 realistic).
     scan_binning : float
         Binning of the blade scan's cameras (1: full 1600x1200).
-    realism : FlagRealism
-        Of the hand-held acquisitions (its noise_scale is replaced by ``noise_scale``).
-    static_realism : FlagRealism
-        Of the clamped probe's views in the tip calibration.
+    realism : str
+        Of the hand-held acquisitions' renders: ``realistic`` (2x2 rays a pixel, 6x6 on
+        edges, tremor blur) or ``quick`` (1 ray, 3x3 on edges, no tremor blur).
+    static_realism : str
+        Of the clamped probe's views in the tip calibration: ``static`` (no hand, no
+        tremor, 2x2 / 6x6 rays) or ``static-quick`` (1 ray, 3x3 on edges).
     plate_binning : float
         Binning of the cameras in the plate scans of the tip calibration.
     retries : int
@@ -131,9 +113,9 @@ class CaseStudyConfig:
     seed: int = 0
     noise_scale: float = 1.0
     scan_binning: float = 1.0
-    realism: FlagRealism = sim_flag.REALISTIC
+    realism: str = "realistic"
     clutter: bool = True
-    static_realism: FlagRealism = STATIC
+    static_realism: str = "static"
     plate_binning: float = 1.0
     retries: int = 2
     workers: int = max(1, min(2, os.cpu_count() or 1))
@@ -142,13 +124,9 @@ class CaseStudyConfig:
 QUICK_CASE = CaseStudyConfig(
     n_hidden=16,
     scan_binning=2.0,
-    realism=sim_flag.QUICK,
+    realism="quick",
     clutter=False,
-    static_realism=dataclasses.replace(
-        STATIC,
-        samples_per_side=sim_flag.QUICK.samples_per_side,
-        refine_samples_per_side=sim_flag.QUICK.refine_samples_per_side,
-    ),
+    static_realism="static-quick",
     plate_binning=2.0,
 )
 """The quick pass: all 27 points on the seen blade (spread over it by farthest-point
@@ -186,33 +164,17 @@ def _tick(progress: Progress | None, step: str, done: int, total: int) -> None:
         progress(step, done, total)
 
 
-def bin_camera(camera: Camera, factor: float) -> Camera:
-    """The camera read out with ``factor`` x ``factor`` binning (pixel centres: x_binned =
-    (x + 0.5) / factor - 0.5)."""
-    if factor == 1.0:
-        return camera
-    K = camera.K.copy()
-    K[0, 0] /= factor
-    K[1, 1] /= factor
-    K[0, 1] /= factor
-    K[:2, 2] = (K[:2, 2] + 0.5) / factor - 0.5
-    w, h = camera.image_size
-    return Camera(K, camera.dist.copy(), (round(w / factor), round(h / factor)))
-
-
-def _rig_with(rig: StereoRig, left: Camera, right: Camera) -> StereoRig:
-    return StereoRig(left, right, rig.T_right_left)
-
-
-def _scan(sim_rig: SimRig, rig: StereoRig, objects, sequence, seed: int, noise: float):
-    """Render, decode and reconstruct: the cloud (N, 3) in the rig's world, and the
-    reconstruction."""
-    images = render_scan(sim_rig, objects, sequence, seed=seed, noise_scale=noise)
-    maps = [decode(im, sequence) for im in (images.left, images.right)]
+def _reconstruct(rig: StereoRig, left, right, sequence):
+    """Decode and reconstruct: the cloud (N, 3) in the rig's world, and the reconstruction."""
+    maps = [decode(im, sequence) for im in (left, right)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = reconstruct(maps[0], maps[1], rig)
     return rec.cloud.p, rec
+
+
+def _sequence(bench: CaseStudyBench, binning: float):
+    return scanner_sequence(*bench.sequence_geometry(binning))
 
 
 def _roi(camera: Camera, T_world_cam: RigidTransform, p_world: np.ndarray, radius: float):
@@ -225,37 +187,27 @@ def _roi(camera: Camera, T_world_cam: RigidTransform, p_world: np.ndarray, radiu
     return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
 
-def _flag_pose(sim_rig, rig, flag, setup: CalibrationSetup, room, config, k: int):
+def _flag_pose(bench: CaseStudyBench, rig, flag, k: int):
     """The clamped probe's stereo pair (taken before the plate is put against the tip),
     detected: the face's pose and the cameras' regions of interest around the tip; (None,
     None, reason) when the face is not seen in both cameras."""
-    realism = _with_noise(config.static_realism, config.noise_scale)
-    pose = ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
-    left, right = render_probe_images(
-        sim_rig,
-        flag,
-        pose,
-        room,
-        seed=config.seed * 7919 + 100 + k,
-        realism=realism,
-        hand=False,
-        threads=False,
-    )
+    face_id = bench.tip_faces[k]
+    left, right = bench.clamped_pair(k)
     dl, dr = detect_faces(left, flag), detect_faces(right, flag)
-    obs = [o for o in match_detections(dl, dr) if o.face_id == setup.face_id]
+    obs = [o for o in match_detections(dl, dr) if o.face_id == face_id]
     if not obs:
         return (
             None,
             None,
             (
-                f"face {setup.face_id} not found in both cameras (left: faces "
+                f"face {face_id} not found in both cameras (left: faces "
                 f"{sorted(d.face_id for d in dl if d.accepted)}, right: faces "
                 f"{sorted(d.face_id for d in dr if d.accepted)})"
             ),
         )
     est = estimate_static_pose([obs], rig, flag)
     # where the probe's drawing puts the tip: the centre of the regions of interest
-    return est, est.T.apply(P_TIP_FLAG), ""
+    return est, est.T.apply(bench.p_tip_flag), ""
 
 
 def _rois(rig: StereoRig, p_world: np.ndarray) -> tuple:
@@ -265,12 +217,8 @@ def _rois(rig: StereoRig, p_world: np.ndarray) -> tuple:
     return tuple(_roi(c, T, p_world, ROI_RADIUS_MM) for c, T in zip(cams, T_cams, strict=True))
 
 
-def _with_noise(realism: FlagRealism, noise_scale: float) -> FlagRealism:
-    return dataclasses.replace(realism, noise_scale=noise_scale)
-
-
 def calibrate_tip(
-    sim_rig: SimRig,
+    bench: CaseStudyBench,
     rig: StereoRig,
     flag: FlagModel,
     config: CaseStudyConfig,
@@ -279,7 +227,7 @@ def calibrate_tip(
 ) -> tuple[ProbeCalibration, list[dict[str, Any]]]:
     """All faces' three-plane tip calibrations (faces that fail are reported, not fatal).
 
-    The flag pairs of all faces are rendered first, then the plane scans (the renderer
+    The flag pairs of all faces are taken first, then the plane scans (the renderer
     caches each camera's rays; the regions of interest are cameras of their own).
 
     Raises
@@ -287,19 +235,16 @@ def calibrate_tip(
     EstimationError
         No face could be calibrated.
     """
-    setups = calibration_setups(sim_rig, flag, seed=config.seed)
-    room = sim_flag.flag_room(
-        sim_rig, flag, config.seed + 17, clutter=False, decoys=False, realism=STATIC
-    )
+    faces_ids = bench.tip_faces
     b = config.plate_binning
-    sim_plate = paper_rig(binning=b) if b != 1.0 else sim_rig
-    rig_plate = _rig_with(rig, bin_camera(rig.left, b), bin_camera(rig.right, b))
-    sequence = default_sequence(sim_plate)
-    n = len(setups)
+    rig_plate = rig.binned(b)
+    sequence = _sequence(bench, b)
+    patterns = render_patterns(sequence)
+    n = len(faces_ids)
     done = [0]
 
     def pose_of(k: int):
-        r = _flag_pose(sim_rig, rig, flag, setups[k], room, config, k)
+        r = _flag_pose(bench, rig, flag, k)
         done[0] += 1
         _tick(progress, "tip calibration: the clamped probe's flag", done[0], n)
         return r
@@ -308,24 +253,12 @@ def calibrate_tip(
         poses = list(pool.map(pose_of, range(n)))
     jobs = [(k, i) for k in range(n) if poses[k][0] is not None for i in range(3)]
     done[0] = 0
-    realism = _with_noise(config.static_realism, config.noise_scale)
 
     def scan_of(job):
         k, i = job
         windows = _rois(rig_plate, poses[k][1])
-        sim_win = windowed_rig(sim_plate, windows)
-        rig_win = _rig_with(
-            rig, crop_camera(rig_plate.left, windows[0]), crop_camera(rig_plate.right, windows[1])
-        )
-        probe = calibration_probe(flag, setups[k], realism)
-        p, _ = _scan(
-            sim_win,
-            rig_win,
-            [*setups[k].planes[i].scene_objects, *probe],
-            sequence,
-            config.seed * 7919 + 1000 + 10 * k + i,
-            config.noise_scale,
-        )
+        left, right = bench.plate_images(k, i, patterns, windows, binning=b)
+        p, _ = _reconstruct(rig_plate.cropped(windows), left, right, sequence)
         done[0] += 1
         _tick(progress, "tip calibration: scanning the plate", done[0], len(jobs))
         return p
@@ -333,9 +266,9 @@ def calibrate_tip(
     with ThreadPoolExecutor(max_workers=config.workers) as pool:
         clouds = dict(zip(jobs, pool.map(scan_of, jobs), strict=True))
     faces, infos = [], []
-    for k, setup in enumerate(setups):
+    for k, face_id in enumerate(faces_ids):
         est, guess, reason = poses[k]
-        info: dict[str, Any] = {"face": setup.face_id}
+        info: dict[str, Any] = {"face": face_id}
         infos.append(info)
         if est is None:
             info["error"] = reason
@@ -344,7 +277,7 @@ def calibrate_tip(
         info["plane_points"] = [len(c) for c in planes]
         info["roi_px"] = [list(w) for w in _rois(rig_plate, guess)]
         try:
-            cal = calibrate_face_three_planes(planes, est, face_id=setup.face_id, flag=flag)
+            cal = calibrate_face_three_planes(planes, est, face_id=face_id, flag=flag)
         except ProbescanError as exc:
             info["error"] = str(exc)
             continue
@@ -353,7 +286,7 @@ def calibrate_tip(
             rms_mm=cal.rms_mm,
             std_mm=cal.std_mm,
             angle_deg=cal.angle_deg,
-            tip_error_mm=float(np.linalg.norm(cal.p_tip_flag - P_TIP_FLAG)),
+            tip_error_mm=float(np.linalg.norm(cal.p_tip_flag - bench.p_tip_flag)),
             plane_rms_mm=[pl.rms_mm for pl in cal.planes],
         )
     if not faces:
@@ -362,22 +295,11 @@ def calibrate_tip(
     return calibrate_probe(faces, flag), infos
 
 
-def _measure(
-    sim_rig, rig, flag, cal, room, part, target, config: CaseStudyConfig
-) -> tuple[TipMeasurement | None, str, list[int], list[int], int]:
-    """Render, detect and measure one acquisition: (measurement or None, status, faces
-    accepted left, right, grids found / good)."""
-    realism = _with_noise(config.realism, config.noise_scale)
-    left, right = render_probe_images(
-        sim_rig,
-        flag,
-        target.pose,
-        room,
-        seed=config.seed * 7919 + 5000 + target.index,
-        realism=realism,
-        near=part.scene_objects,
-        threads=False,
-    )
+def measure_pair(
+    left: np.ndarray, right: np.ndarray, rig: StereoRig, flag: FlagModel, cal: ProbeCalibration
+) -> tuple[TipMeasurement | None, str, list[int], list[int], tuple[int, int]]:
+    """Detect and measure one acquisition: (measurement or None, status, faces accepted
+    left, right, (grids found, good))."""
     dl, dr = detect_faces(left, flag), detect_faces(right, flag)
     grids = (len(dl) + len(dr), sum(d.accepted for d in dl) + sum(d.accepted for d in dr))
     ids_l = sorted(d.face_id for d in dl if d.accepted)
@@ -387,34 +309,6 @@ def _measure(
     except ProbescanError as exc:
         return None, str(exc), ids_l, ids_r, grids
     return m, ("ok" if m.accepted else f"rejected: {m.reason}"), ids_l, ids_r, grids
-
-
-def _part_mesh(part) -> trimesh.Trimesh:
-    meshes = []
-    for s in part.scene_objects:
-        m = s.mesh.copy()
-        m.apply_transform(s.T_world_obj.as_matrix())
-        meshes.append(m)
-    return trimesh.util.concatenate(meshes)
-
-
-def _plan_and_room(
-    sim_rig: SimRig, flag: FlagModel, part: CaseStudyPart, config: CaseStudyConfig
-) -> tuple[list[ProbingTarget], FlagRoom]:
-    """The probing plan (:func:`~probescan.sim.case_study.probing_plan`) and the room
-    the acquisitions are rendered in."""
-    plan = probing_plan(
-        sim_rig, flag, part, n_visible=config.n_visible, n_hidden=config.n_hidden, seed=config.seed
-    )
-    room = case_study_room(
-        sim_rig,
-        flag,
-        part.scene_objects,
-        config.seed + 29,
-        realism=config.realism,
-        clutter=config.clutter,
-    )
-    return plan, room
 
 
 def run_case_study(
@@ -455,30 +349,25 @@ def run_case_study(
     except OSError as exc:
         raise InputError(str(out), f"cannot write the output folder ({exc.strerror})") from None
     flag = flag or nominal_flag()
-    sim_rig = paper_rig()
-    part = case_study_part(sim_rig)
+    bench = CaseStudyBench(flag, seed=config.seed, noise_scale=config.noise_scale,
+                           realism=config.realism, static_realism=config.static_realism,
+                           clutter=config.clutter)  # fmt: skip
     timings: dict[str, float] = {}
     metrics: dict[str, Any] = {}
     # The probing plan and its room depend on the true scene alone: made in the
     # background while the scan and the tip calibration render (the same plan either way).
-    planner = ThreadPoolExecutor(max_workers=1)
-    planned = planner.submit(_plan_and_room, sim_rig, flag, part, config)
-    planner.shutdown(wait=False)
+    planned = bench.plan_later(config.n_visible, config.n_hidden)
 
     # 1. the blade scan
     t0 = time.perf_counter()
     _tick(progress, "scanning the blade", 0, 1)
     b = config.scan_binning
-    sim_scan = paper_rig(binning=b)
-    rig_scan = _rig_with(rig, bin_camera(rig.left, b), bin_camera(rig.right, b))
-    cloud, rec = _scan(
-        sim_scan,
-        rig_scan,
-        case_study_part(sim_scan).scene_objects,
-        default_sequence(sim_scan),
-        config.seed * 7919 + 1,
-        config.noise_scale,
-    )
+    rig_scan = rig.binned(b)
+    sequence = _sequence(bench, b)
+    left, right = bench.scan_images(render_patterns(sequence), binning=b,
+                                    seed=config.seed * 7919 + 1)  # fmt: skip
+    cloud, rec = _reconstruct(rig_scan, left, right, sequence)
+    del left, right
     if len(cloud) == 0:
         raise EstimationError("the blade scan gave no point")
     write_ply(out / "cloud.ply", rec.cloud, comments=("probescan demo: blade on its fixture",))
@@ -489,11 +378,11 @@ def run_case_study(
 
     # the true part in the calibrated world: a best fit of its mesh to the scan
     t0 = time.perf_counter()
-    mesh = MeshIndex(_part_mesh(part))
+    mesh = MeshIndex(bench.part_mesh)
     alignment = align_mesh(mesh, cloud, max_points=5000, max_iterations=30, rng=config.seed)
     T_true_world = alignment.T_world_mesh.inverse()
     sample = cloud[np.linspace(0, len(cloud) - 1, min(len(cloud), 5000)).astype(int)]
-    d_scan = part.distance_mm(T_true_world.apply(sample))
+    d_scan = bench.distance_mm(T_true_world.apply(sample))
     metrics["scan_to_truth_mean_mm"] = float(np.mean(d_scan))
     metrics["scan_to_truth_std_mm"] = float(np.std(d_scan))
     metrics["scan_alignment_rms_mm"] = alignment.rms_mm
@@ -501,7 +390,7 @@ def run_case_study(
 
     # 2. tip calibration
     t0 = time.perf_counter()
-    cal, faces = calibrate_tip(sim_rig, rig, flag, config, progress=progress)
+    cal, faces = calibrate_tip(bench, rig, flag, config, progress=progress)
     write_probe_calibration(out / "probe.json", cal)
     timings["tip_calibration"] = time.perf_counter() - t0
     metrics["faces_calibrated"] = list(cal.face_ids)
@@ -513,14 +402,14 @@ def run_case_study(
     # 3. probing
     t0 = time.perf_counter()
     _tick(progress, "planning the probing", 0, 1)
-    plan, room = planned.result()
+    plan = planned.result()
     _tick(progress, "planning the probing", 1, 1)
     timings["plan_and_room"] = time.perf_counter() - t0  # the wait for it, if any
     t0 = time.perf_counter()
     done = [0]
 
     def one(target):
-        r = _measure(sim_rig, rig, flag, cal, room, part, target, config)
+        r = measure_pair(*bench.acquisition(target), rig, flag, cal)
         done[0] += 1
         _tick(progress, f"probing {len(plan)} points", done[0], len(plan))
         return r
@@ -538,15 +427,13 @@ def run_case_study(
             break
         for i in again:
             failures[i].append(measured[i][1])
-            p = plan[i]
-            pose = place_probe(sim_rig, flag, part, p.p_world, p.normal_world, rng)
-            plan[i] = dataclasses.replace(p, pose=pose, index=p.index + 1000 * tries[i])
+            plan[i] = bench.hold_again(plan[i], rng, plan[i].index + 1000 * tries[i])
             tries[i] += 1
         done[0] = 0
         with ThreadPoolExecutor(max_workers=config.workers) as pool:
             for i, r in zip(again, pool.map(one, [plan[i] for i in again]), strict=True):
                 measured[i] = r
-        plan = [dataclasses.replace(p, index=p.index % 1000) for p in plan]
+        plan = [bench.renumbered(p, p.index % 1000) for p in plan]
     timings["probing"] = time.perf_counter() - t0
 
     # 4. inspection
@@ -580,7 +467,7 @@ def run_case_study(
             mesh=mesh,
             T_world_mesh=alignment,
         )
-        err_true = part.distance_mm(T_true_world.apply(p_meas))
+        err_true = bench.distance_mm(T_true_world.apply(p_meas))
         err_3d = np.linalg.norm(
             T_true_world.apply(p_meas) - np.stack([plan[i].p_world for i in ok]), axis=1
         )

@@ -52,15 +52,9 @@ from probescan.camera.boards import ChessboardSpec
 from probescan.camera.detection import detect_board
 from probescan.camera.model import Camera, StereoRig
 from probescan.camera.stereo import triangulate_pixels
+from probescan.devices.boards import PAPER_BOARD, BoardBench
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.registration import register_rigid
-from probescan.sim.boards import (
-    PAPER_BOARD,
-    board_poses_handheld,
-    board_room,
-    render_board_view,
-)
-from probescan.sim.rig import SimRig, paper_rig
 
 Progress = Callable[[str, int, int], None]
 
@@ -236,10 +230,10 @@ def run_demo(
                 stale.unlink()
         except OSError as exc:
             raise InputError(str(d), f"cannot write the output folder ({exc.strerror})") from None
-    sim_rig = paper_rig(binning=config.binning)
+    bench = BoardBench(config.binning)
     spec = config.board
     n_cal, n_hold = config.n_calibration_views, config.n_holdout_views
-    poses = board_poses_handheld(sim_rig, spec, n_cal + n_hold, config.seed)
+    poses = bench.poses(spec, n_cal + n_hold, config.seed)
     # The held-out views are drawn from the same hand-held distribution, interleaved,
     # so they are neither easier nor harder than the calibration views.
     hold_idx = set(np.linspace(0, n_cal + n_hold - 1, n_hold).round().astype(int).tolist())
@@ -250,21 +244,14 @@ def run_demo(
     # again only the pixels its board changes (where it is seen and where it shadows the
     # room; sim.boards.BoardRoom).
     _tick(progress, "rendering board views", 0, len(poses))
-    room = board_room(
-        sim_rig,
+    bench.light_room(
         samples_per_side=config.board_samples_per_side,
         refine_samples_per_side=config.board_refine_samples_per_side,
     )
 
     def render(k: int):
-        return render_board_view(
-            sim_rig,
-            spec,
-            poses[k],
-            seed=config.seed * 1000 + k,
-            noise_scale=config.noise_scale,
-            room=room,
-        )
+        return bench.view(spec, poses[k], seed=config.seed * 1000 + k,
+                          noise_scale=config.noise_scale)  # fmt: skip
 
     holdout = []
     # Embree and numpy release the GIL: a thread per core renders that many views at once.
@@ -284,10 +271,11 @@ def run_demo(
     )
     timings["calibrate"] = time.perf_counter() - t0
     save_rig(out / "rig.json", calibration.rig, calibration.to_dict())
-    save_rig(out / "true_rig.json", sim_rig.stereo, metadata={"source": "virtual paper rig"})
+    true_rig = bench.true_rig
+    save_rig(out / "true_rig.json", true_rig, metadata={"source": "virtual paper rig"})
 
     t0 = time.perf_counter()
-    holdout_metrics = _holdout_error(calibration.rig, sim_rig, spec, holdout, progress)
+    holdout_metrics = _holdout_error(calibration.rig, spec, holdout, progress)
     timings["holdout_check"] = time.perf_counter() - t0
 
     metrics: dict[str, Any] = {
@@ -297,13 +285,13 @@ def run_demo(
         "rms_left_px": calibration.left.rms_px,
         "rms_right_px": calibration.right.rms_px,
         "rms_stereo_px": calibration.rms_stereo_px,
-        **_rig_errors(calibration.rig, sim_rig.stereo),
+        **_rig_errors(calibration.rig, true_rig),
         **holdout_metrics,
         "seed": config.seed,
         "noise_scale": config.noise_scale,
-        "image_size": list(sim_rig.stereo.left.image_size),
+        "image_size": list(true_rig.left.image_size),
     }
-    intrinsics = _intrinsics_table(calibration, sim_rig.stereo)
+    intrinsics = _intrinsics_table(calibration, true_rig)
     case = None
     if config.case_study is not None:
         case_config = dataclasses.replace(
@@ -386,7 +374,6 @@ def _intrinsics_table(calibration, true: StereoRig) -> list[dict[str, Any]]:
 
 def _holdout_error(
     rig: StereoRig,
-    sim_rig: SimRig,
     spec: ChessboardSpec,
     holdout: list,
     progress: Progress | None,

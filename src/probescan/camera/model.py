@@ -186,6 +186,30 @@ class Camera:
         )
         return cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR)
 
+    def binned(self, factor: float) -> Camera:
+        """The camera read out with ``factor`` x ``factor`` binning: the same lens, pixels
+        ``factor`` times larger (pixel centres: x_binned = (x + 0.5) / factor - 0.5), the
+        image size divided by ``factor`` (rounded)."""
+        if factor == 1.0:
+            return self
+        K = self.K.copy()
+        K[0, 0] /= factor
+        K[1, 1] /= factor
+        K[0, 1] /= factor
+        K[:2, 2] = (K[:2, 2] + 0.5) / factor - 0.5
+        w, h = self.image_size
+        return Camera(K, self.dist.copy(), (round(w / factor), round(h / factor)))
+
+    def cropped(self, window: tuple[int, int, int, int]) -> Camera:
+        """The camera reading out only the pixels ``[y0:y1, x0:x1]`` of its sensor (a region
+        of interest), ``window = (x0, y0, x1, y1)`` end exclusive: the same lens and
+        distortion with the principal point moved."""
+        x0, y0, x1, y1 = (int(v) for v in window)
+        K = self.K.copy()
+        K[0, 2] -= x0
+        K[1, 2] -= y0
+        return Camera(K, self.dist.copy(), (x1 - x0, y1 - y0))
+
     def pixel_rays_grid(self) -> np.ndarray:
         """Rays of every pixel centre, shape (H, W, 3), as in :meth:`unproject`."""
         w, h = self.image_size
@@ -213,6 +237,18 @@ class StereoRig:
     def __post_init__(self) -> None:
         if (self.T_right_left.dst, self.T_right_left.src) != ("cam_right", "cam_left"):
             raise ValueError(f"expected T_cam_right_cam_left, got {self.T_right_left.name}")
+
+    def binned(self, factor: float) -> StereoRig:
+        """Both cameras binned (:meth:`Camera.binned`); the same relative pose."""
+        return StereoRig(self.left.binned(factor), self.right.binned(factor), self.T_right_left)
+
+    def cropped(
+        self, windows: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]
+    ) -> StereoRig:
+        """Each camera reading out its window (:meth:`Camera.cropped`), left then right."""
+        return StereoRig(
+            self.left.cropped(windows[0]), self.right.cropped(windows[1]), self.T_right_left
+        )
 
     @property
     def baseline_mm(self) -> float:

@@ -44,7 +44,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from probescan.camera.model import Camera, StereoRig
+from probescan.camera.model import StereoRig
 from probescan.flag.model import FlagModel
 from probescan.geometry.transform import RigidTransform
 from probescan.sim.flag import (
@@ -627,24 +627,14 @@ def calibration_probe(flag: FlagModel, setup: CalibrationSetup, realism: FlagRea
     return probe_objects(flag, setup.T_world_flag, realism=realism)
 
 
-def crop_camera(camera: Camera, window: tuple[int, int, int, int]) -> Camera:
-    """The camera reading out only the pixels ``[y0:y1, x0:x1]`` of its sensor (a region of
-    interest): the same lens and distortion with the principal point moved."""
-    x0, y0, x1, y1 = (int(v) for v in window)
-    K = camera.K.copy()
-    K[0, 2] -= x0
-    K[1, 2] -= y0
-    return Camera(K, camera.dist.copy(), (x1 - x0, y1 - y0))
-
-
 def windowed_rig(
     sim_rig: SimRig, windows: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]
 ) -> SimRig:
     """The rig with each camera reading out a window of its sensor, (x0, y0, x1, y1) end
-    exclusive (:func:`crop_camera`); the renders of this rig are those pixels of the full
-    rig's (same rays, optics and sensor)."""
+    exclusive (:meth:`~probescan.camera.model.Camera.cropped`); the renders of this rig are
+    those pixels of the full rig's (same rays, optics and sensor)."""
     cams = []
     for cam, win in zip(sim_rig.cameras, windows, strict=True):
-        cams.append(dataclasses.replace(cam, camera=crop_camera(cam.camera, win)))
+        cams.append(dataclasses.replace(cam, camera=cam.camera.cropped(win)))
     stereo = StereoRig(cams[0].camera, cams[1].camera, sim_rig.stereo.T_right_left)
     return dataclasses.replace(sim_rig, stereo=stereo, left=cams[0], right=cams[1])
