@@ -172,6 +172,46 @@ def test_device_paths_by_id(tmp_path):
     cam.close()
 
 
+@pytest.mark.parametrize("timestamps", ["driver", "host"])
+def test_uvc_cameras_with_a_driver_queue_give_each_pattern_its_own_frames(timestamps):
+    """UVC cameras whose driver queues four buffers (tests/hardware/fake_v4l2.py): with the
+    driver's timestamps every frame kept was exposed under its pattern; stamped on
+    arrival (the defect), queued frames of the previous pattern pass as new."""
+    from probescan.app.acquire import capture_sequence
+    from probescan.hardware.projector import VirtualProjector
+
+    clock = VirtualClock()
+    latency_s, exposure_s = 0.05, 0.010  # exposure: V4L2's 100 (x 100 us)
+    proj = VirtualProjector((4, 1), clock=clock.now, latency_s=latency_s)
+
+    def render(k, start_s):
+        parts = proj.on_during(start_s, start_s + exposure_s)
+        return np.full((480, 640), round(sum(w * img.mean() for img, w in parts)), np.uint8)
+
+    bus = UsbBus(1e12)
+
+    def cam(name):
+        def factory(device, api):
+            return FakeV4L2Capture(device, api, clock=clock, bus=bus, render=render)
+
+        return OpenCVCamera(0, name=name, buffers=4, exposure=100, timestamps=timestamps,
+                            capture_factory=factory, clock=clock.now)  # fmt: skip
+
+    values = [10, 200, 30, 250, 60, 180]
+    with StereoCapture(cam("left"), cam("right")) as stereo:
+        stereo.grab()  # streaming
+        pairs = []
+        for v in values:  # a pattern, then the caller busy for a while (decoding, saving)
+            pairs += capture_sequence(proj, stereo, [np.full((1, 4), v, np.uint8)], latency_s,
+                                      exposure_s, clock=clock.now, sleep=clock.sleep)  # fmt: skip
+            clock.sleep(0.3)
+    seen = [int(p.left.image[0, 0]) for p in pairs]
+    if timestamps == "driver":
+        assert seen == values
+    else:
+        assert sum(s != v for s, v in zip(seen, values, strict=True)) >= len(values) - 1
+
+
 # ------------------------------------------------------------------ in the probing loop
 def _uvc_rig(presses, stall_after=None):
     clock = VirtualClock()
