@@ -12,11 +12,13 @@ against the sequence, one size and one bit depth, readability, and the exposure:
   phase frame (decoding leaves those pixels invalid: clipped fringes bias the phase).
   Binary frames (Gray code, white) may clip without harm and are not checked.
 - no pixel decoded at all is an error.
-- **the decoded codes must look like a projection**
+- **the capture must be consistent with the sequence**
   (:func:`~probescan.structured_light.consistency.plausibility`): neighbouring decoded
-  pixels see neighbouring projector pixels. Pure noise or frames out of order decode to
-  codes that jump between neighbours: under 90 % of the neighbour pairs within 4
-  projector pixels is an error, under 97 % a warning, both with the figures.
+  pixels see neighbouring projector pixels, and phase frames fit the N-step model. Pure
+  noise or frames out of order decode to codes that jump between neighbours, and to
+  phase fits that do not fit: under 90 % of the neighbour pairs within 4 projector
+  pixels, or a phase residual above 0.5 of the modulation, is an error; under 97 % or
+  above 0.25 a warning; both with the figures.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from probescan.app.images import (
 )
 from probescan.app.sequence_io import read_sequence
 from probescan.errors import InputError
-from probescan.structured_light.consistency import plausibility
+from probescan.structured_light.consistency import Plausibility, plausibility
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.sequence import PatternSequence
 
@@ -323,6 +325,11 @@ class DecodeResult:
     stripe_edges: bool = False
 
     @property
+    def plausibility(self) -> Plausibility:
+        """The capture's consistency figures (see :func:`checked_decoding`)."""
+        return plausibility(self.maps, self.stack.images, self.sequence)
+
+    @property
     def warnings(self) -> tuple[str, ...]:
         return self.stack.warnings
 
@@ -339,7 +346,8 @@ class DecodeResult:
             "bit_depth": self.stack.bit_depth,
             "n_valid": n_valid,
             "valid_fraction": n_valid / self.maps.valid.size,
-            "plausibility": _finite(plausibility(self.maps).fraction),
+            "plausibility": _finite(self.plausibility.fraction),
+            "phase_residual": _finite(self.plausibility.phase_residual),
             "stripe_edges": self.stripe_edges,
             "seconds": self.seconds,
             "warnings": list(self.warnings),
@@ -394,7 +402,7 @@ def decode_files(
     maps = decode(
         stack.images, sequence, names=[str(p) for p in stack.paths], stripe_edges=stripe_edges
     )
-    stack = checked_decoding(maps, stack, str(sequence_path))
+    stack = checked_decoding(maps, stack, sequence, str(sequence_path))
     info = {
         "format": MAPS_FORMAT,
         "version": MAPS_VERSION,
@@ -410,7 +418,9 @@ def decode_files(
     )
 
 
-def checked_decoding(maps: DecodedMaps, stack: ImageStack, sequence_source: str) -> ImageStack:
+def checked_decoding(
+    maps: DecodedMaps, stack: ImageStack, sequence: PatternSequence, sequence_source: str
+) -> ImageStack:
     """Refuse maps that decode nothing or do not look like a projection; the stack with a
     warning added where they look doubtful (see the module's rules).
 
@@ -425,7 +435,7 @@ def checked_decoding(maps: DecodedMaps, stack: ImageStack, sequence_source: str)
             "no pixel could be decoded (bit contrast, shadow contrast or modulation below the "
             f"thresholds everywhere): are these the images of {sequence_source}, in its order?",
         )
-    figure = plausibility(maps)
+    figure = plausibility(maps, stack.images, sequence)
     if figure.verdict == "refuse":
         raise InputError(
             stack.source,

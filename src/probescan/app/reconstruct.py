@@ -223,7 +223,7 @@ def reconstruct_files(
     maps = []
     for i, stack in enumerate(stacks):
         maps.append(_decoded(stack, sequence, progress, i, stripe_edges))
-        stacks[i] = checked_decoding(maps[-1], stack, sequence_source)
+        stacks[i] = checked_decoding(maps[-1], stack, sequence, sequence_source)
     seconds["decode"] = time.perf_counter() - start
 
     if progress is not None:

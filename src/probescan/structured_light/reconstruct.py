@@ -52,6 +52,11 @@ warning."""
 SWAP_TEXTURE_MARGIN = 0.2
 """One-direction mode: the cameras are taken to be swapped when the matches made the
 other way round agree in texture by this much more (correlation) than those as given."""
+_BLAME = {
+    "triangulation": " (the rays meet behind a camera: are left and right swapped?)",
+    "isolated": " (the {} outlier filter: another one, or none, may keep them)",
+    "small_clusters": " (the {} outlier filter: another one, or none, may keep them)",
+}
 _TEXTURE_WINDOW_PX = 15  # the local mean removed from the intensity before correlating
 _SECOND_ITERATION_PX = 0.05  # Lindstrom's second iteration only for corrections above this
 _PARALLEL_SIN2 = 1e-24  # rays closer to parallel than a sine of 1e-12 meet nowhere
@@ -241,11 +246,7 @@ def reconstruct(
             f"no point left: of {len(matches)} matches "
             + ", ".join(f"{removed[step]} removed by {step}" for step in FILTER_STEPS)
             + f"; the {last} step removed the last ones"
-            + (
-                f" (the {outlier_filter} outlier filter: another one, or none, may keep them)"
-                if last in ("isolated", "small_clusters")
-                else ""
-            )
+            + _BLAME.get(last, "").format(outlier_filter)
         )
     quality = _quality(
         matches.modulation_left[keep],
@@ -469,7 +470,11 @@ def _warnings(
     n = len(matches)
     for step in FILTER_STEPS:
         if removed[step] > LARGE_REMOVAL_FRACTION * n:
-            how = f" ({outlier_filter} filter)" if step in ("isolated", "small_clusters") else ""
+            how = {
+                "triangulation": " (points behind a camera: are left and right swapped?)",
+                "isolated": f" ({outlier_filter} filter)",
+                "small_clusters": f" ({outlier_filter} filter)",
+            }.get(step, "")
             found.append(
                 ReconstructionWarning(
                     "filter_removed",
