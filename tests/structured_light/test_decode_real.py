@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from probescan.app.images import load_gray
+from probescan.structured_light.consistency import plausibility
 from probescan.structured_light.decode import decode
 from probescan.structured_light.presets import complementary_graycode, opencv_graycode
 
@@ -51,6 +52,45 @@ def test_statue_codes_agree_with_opencv_getprojpixel(statue, cam):
     assert both > 0.9 * opencv_valid  # we decode (nearly) every pixel OpenCV decodes
     assert both > 5_000  # about 40 % of the image shows the lit statue
     assert agree / both >= 0.995
+
+
+def test_statue_stripe_edges_lie_in_opencv_getprojpixel_pixel(statue):
+    """Sub-pixel stripe edges: each coordinate inside the projector pixel OpenCV decodes."""
+    images = statue[1]
+    maps = decode(images, STATUE, stripe_edges=True)
+    graycode = cv2.structured_light.GrayCodePattern.create(1280, 800)
+    rng = np.random.default_rng(1)
+    rows, cols = rng.integers(0, 1280, 20_000), rng.integers(0, 1920, 20_000)
+    offsets, opencv_valid = [], 0
+    for row, col in zip(rows.tolist(), cols.tolist(), strict=True):
+        error, (x, y) = graycode.getProjPixel(images[:42], col, row)
+        opencv_valid += not error
+        if not error and maps.valid[row, col]:
+            offsets.append((maps.u[row, col] - x, maps.v[row, col] - y))
+    offsets = np.abs(np.array(offsets))
+    assert len(offsets) > 0.95 * opencv_valid  # 98 % here
+    assert np.mean(offsets.max(axis=1) <= 0.5 + 1e-3) >= 0.995  # every one here
+    assert np.mean(offsets.max(axis=1) <= 1.0) >= 0.999
+    assert (offsets != np.rint(offsets)).mean() > 0.9  # not integers
+
+
+def test_statue_capture_is_plausible_and_its_frames_reversed_are_not(statue):
+    figure = plausibility(decode(statue[1], STATUE))
+    assert figure.verdict == "ok" and figure.fraction > 0.99
+    assert plausibility(decode(statue[1][::-1], STATUE)).verdict == "refuse"  # 28 % here
+
+
+def test_slmaster_capture_is_consistent_and_wrong_orders_are_not(slmaster):
+    images = slmaster["L"]
+    good = plausibility(decode(images, SLMASTER), images, SLMASTER)
+    assert good.verdict == "ok" and good.phase_residual < 0.1  # 0.07 here
+    for wrong in (images[::-1], images[12:] + images[:12]):
+        figure = plausibility(decode(wrong, SLMASTER), wrong, SLMASTER)
+        assert figure.verdict == "refuse" and figure.phase_residual > 1.0  # 1.45-1.47 here
+    rng = np.random.default_rng(0)
+    noise = [rng.integers(0, 256, images[0].shape, dtype=np.uint8) for _ in images]
+    figure = plausibility(decode(noise, SLMASTER), noise, SLMASTER)
+    assert figure.verdict == "refuse" and figure.fraction < 0.1
 
 
 def test_statue_maps_are_consistent(statue):

@@ -14,6 +14,7 @@ import pytest
 
 from probescan.app.images import load_gray
 from probescan.app.rig import import_opencv
+from probescan.errors import EstimationError
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import decode
 from probescan.structured_light.presets import complementary_graycode, opencv_graycode
@@ -84,3 +85,51 @@ def test_statue_calibration_is_reported_as_not_fitting(real_data_dir):
     assert warning.code == "calibration_mismatch"
     assert f"median {result.median_epipolar_px:.2f} px" in warning.message
     assert result.n_matches > 300_000  # the statue is matched all the same
+
+
+def test_slmaster_bust_with_the_cameras_swapped_is_refused(bust, real_data_dir):
+    rig, _ = bust
+    folder = real_data_dir / "slmaster-binocular"
+    maps = [
+        decode([load_gray(folder / cam / f"{i:02d}.png") for i in range(19)], SLMASTER)
+        for cam in "RL"
+    ]
+    # texture correlation of the matches: 0.20 as given, 0.56 swapped
+    with pytest.raises(EstimationError, match=r"left and right look swapped: .* correlation"):
+        reconstruct(*maps, rig)
+    with pytest.raises(EstimationError, match="one camera's images given for both"):
+        reconstruct(maps[0], maps[0], rig)
+
+
+def test_statue_stripe_edges_against_integer_codes(real_data_dir):
+    """Binary-only capture: sub-pixel stripe edges against integer code centroids on the
+    same images (the statue's own calibration, whose epipolar error both inherit)."""
+    folder = real_data_dir / "opencv-statue-front"
+    rig = import_opencv([folder / "calibrationParameters.yml"]).rig
+    sequence = opencv_graycode(1280, 800)
+    images = [
+        [load_gray(folder / f"pattern_cam{c}_im{i}.jpg") for i in range(1, 45)] for c in (1, 2)
+    ]
+    codes = [decode(im, sequence) for im in images]
+    edges = [decode(im, sequence, stripe_edges=True) for im in images]
+    with pytest.warns(CalibrationWarning):
+        by_codes = reconstruct(*codes, rig)
+    with pytest.warns(CalibrationWarning):
+        by_edges = reconstruct(*edges, rig)
+    assert by_codes.mode == "codes" and by_edges.mode == "two-direction"
+    noise = [
+        local_noise(r.cloud.p, k=24, degree=1, sample=50_000).median_mm
+        for r in (by_codes, by_edges)
+    ]
+    assert noise[1] <= 0.5 * noise[0]  # 0.032 against 0.387 here
+    assert by_edges.median_epipolar_px <= by_codes.median_epipolar_px  # 7.56 against 8.17
+
+    def seen(maps):
+        return maps.v[maps.valid].astype(np.int64) * 1280 + maps.u[maps.valid].astype(np.int64)
+
+    both = np.intersect1d(seen(codes[0]), seen(codes[1]))
+    index = by_edges.cloud.grid_index
+    kept = np.rint(edges[0].v.ravel()[index]).astype(np.int64) * 1280 + np.rint(
+        edges[0].u.ravel()[index]
+    ).astype(np.int64)
+    assert np.isin(both, kept).mean() >= 0.89  # 91 % here
