@@ -1,5 +1,6 @@
-"""Camera back-ends and the stereo capture: UVC with a fake VideoCapture, replay on
-real files, the virtual camera, pairing, the ring buffer, retries."""
+"""Camera back-ends and the stereo capture: UVC with a simple fake VideoCapture, replay on
+real files, the virtual camera, pairing, the ring buffer, retries (the UVC and GenICam
+drivers' own behaviour: test_camera_uvc.py, test_camera_genicam.py)."""
 
 from __future__ import annotations
 
@@ -184,96 +185,6 @@ def test_genicam_missing_cti_names_the_file(tmp_path):
     cam = GenICamCamera(tmp_path / "nope.cti", harvester_factory=lambda: pytest.fail("no"))
     with pytest.raises(HardwareError, match=r"GenTL producer .*nope\.cti not found"):
         cam.open()
-
-
-class _Node:
-    def __init__(self):
-        self.value = None
-
-
-class _FakeBuffer:
-    def __init__(self, k):
-        comp = type("C", (), {})()
-        comp.width, comp.height = 4, 2
-        comp.data = np.arange(8, dtype=np.uint8) + k
-        self.payload = type("P", (), {"components": [comp]})()
-        self.timestamp_ns = 1_000_000_000 + k * 50_000_000
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-
-class TimeoutException(Exception):  # the name genicam's timeout has
-    pass
-
-
-class _FakeAcquirer:
-    def __init__(self):
-        self.remote_device = type("R", (), {})()
-        self.remote_device.node_map = type("N", (), {})()
-        for name in ("TriggerSelector", "TriggerMode", "TriggerSource", "TriggerActivation",
-                     "ExposureAuto", "ExposureTime"):  # fmt: skip
-            setattr(self.remote_device.node_map, name, _Node())
-        self.k = 0
-        self.started = self.destroyed = False
-
-    def start(self):
-        self.started = True
-
-    def fetch(self, timeout):
-        self.k += 1
-        if self.k == 2:
-            raise TimeoutException("timed out")
-        return _FakeBuffer(self.k)
-
-    def stop(self):
-        pass
-
-    def destroy(self):
-        self.destroyed = True
-
-
-class _FakeHarvester:
-    def __init__(self):
-        self.files, self.ia = [], _FakeAcquirer()
-        self.device_info_list = [type("D", (), {"serial_number": "A1"})()]
-
-    def add_file(self, path, check_existence, check_validity):
-        self.files.append(path)
-
-    def update(self):
-        pass
-
-    def create(self, key):
-        assert key == {"serial_number": "A1"}
-        return self.ia
-
-    def reset(self):
-        pass
-
-
-def test_genicam_hardware_trigger_configuration_and_frames(tmp_path):
-    cti = tmp_path / "Producer.cti"
-    cti.write_bytes(b"")
-    h = _FakeHarvester()
-    cam = GenICamCamera(cti, serial="A1", exposure_us=5000, harvester_factory=lambda: h)
-    cam.open()
-    nodes = h.ia.remote_device.node_map
-    assert (nodes.TriggerMode.value, nodes.TriggerSource.value) == ("On", "Line0")
-    assert nodes.TriggerActivation.value == "RisingEdge" and nodes.ExposureTime.value == 5000
-    f = cam.grab(1.0)
-    np.testing.assert_array_equal(f.image, (np.arange(8) + 1).reshape(2, 4))
-    assert f.timestamp_s == pytest.approx(1.05) and f.seq == 0
-    with pytest.raises(CameraTimeoutError):
-        cam.grab(1.0)
-    assert cam.grab(1.0).seq == 1
-    cam.close()
-    assert h.ia.destroyed
-    with pytest.raises(HardwareError, match="no camera with serial B2"):
-        GenICamCamera(cti, serial="B2", harvester_factory=_FakeHarvester).open()
 
 
 def _virtual(name, clock, period_s=0.1, offset=0, **kw):

@@ -395,7 +395,6 @@ def _pin_presses(
     clock: Clock,
 ) -> None:
     """The pinning thread: each press's pair into ``pins`` as soon as the press arrives."""
-    free_running = stereo.pair_by == "timestamp"
     n = 0
     last = clock()
     try:
@@ -408,7 +407,7 @@ def _pin_presses(
             last = clock()
             # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
             pressed_s = event.time_s - event.latency_s
-            pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
+            pair = stereo.pair_of_press(pressed_s)
             pins.put(_Pinned(event, pair, pressed_s))
             n += 1
     except BaseException as exc:  # handed to the measuring thread, after the pinned presses

@@ -264,10 +264,80 @@ class StereoCapture:
             if not self._paired(left, right):
                 raise HardwareError(self._unpaired_message(left, right))
         pair = StereoFrame(left, right)
+        if self.pair_by == "sequence":
+            self._check_intervals(pair)
         with self._cond:
             self._buffer.append(pair)
             self._cond.notify_all()
         return pair
+
+    def _check_intervals(self, pair: StereoFrame) -> None:
+        """Equal frame numbers must also be equally far from the previous pair on each
+        camera's own clock (one trigger each), else the numbering slipped."""
+        with self._cond:
+            previous = self._buffer[-1] if self._buffer else None
+        if previous is None or pair.left.seq - previous.left.seq <= 0:
+            return
+        dl = pair.left.timestamp_s - previous.left.timestamp_s
+        dr = pair.right.timestamp_s - previous.right.timestamp_s
+        if abs(dl - dr) > self.tolerance_s:
+            raise HardwareError(
+                f"cameras {self.left.name!r} and {self.right.name!r}: frames "
+                f"{pair.left.seq} are {dl * 1e3:.1f} and {dr * 1e3:.1f} ms after the previous "
+                "pair on each camera's clock: the cameras' frame numbers slipped (a trigger "
+                "one of them missed?)"
+            )
+
+    @property
+    def software_triggered(self) -> bool:
+        """Whether both cameras are fired by the host (``software_trigger`` and ``fire``)."""
+        return all(getattr(c, "software_trigger", False) for c in (self.left, self.right))
+
+    def pair_of_press(self, time_s: float) -> StereoFrame:
+        """The pair for a button press at ``time_s`` (on the cameras' clock when
+        free-running): free-running cameras, the kept pair nearest it (:meth:`pair_at`);
+        software-triggered ones, a pair fired now (:meth:`grab_fired`); hardware-triggered
+        ones, the next pair (:meth:`grab`), the press's own pulse."""
+        if self.pair_by == "timestamp":
+            return self.pair_at(time_s)
+        if self.software_triggered:
+            return self.grab_fired()
+        return self.grab()
+
+    def grab_fired(self) -> StereoFrame:
+        """Fire both software-triggered cameras and pair the two frames of that trigger.
+
+        Frames already queued are dropped first (taken before the trigger), then each
+        camera is fired and its next frame taken: the pair is the two frames of one
+        trigger whatever the device numbered them. A camera whose frame does not come
+        (an incomplete buffer the producer dropped) has both fired again, up to
+        ``retries`` times.
+
+        Raises
+        ------
+        HardwareError
+            No pair after ``retries + 1`` triggers, or a camera failed.
+        """
+        cams = (self.left, self.right)
+        for _ in range(self.retries + 1):
+            for cam in cams:
+                cam.drop_stale()
+            for cam in cams:
+                cam.fire()
+            try:
+                left, right = (cam.grab(self.timeout_s) for cam in cams)
+            except CameraTimeoutError:
+                continue
+            pair = StereoFrame(left, right)
+            with self._cond:
+                self._buffer.append(pair)
+                self._cond.notify_all()
+            return pair
+        raise HardwareError(
+            f"cameras {self.left.name!r} and {self.right.name!r}: no pair in "
+            f"{self.retries + 1} software triggers of {self.timeout_s:g} s (check that both "
+            "are in software-trigger mode and their exposure is shorter than the timeout)"
+        )
 
     def _paired(self, left: Frame, right: Frame) -> bool:
         if self.pair_by == "sequence":
