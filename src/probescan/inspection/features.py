@@ -206,6 +206,8 @@ def _std(kind: str, fit: ShapeFit) -> dict[str, Any]:
 
 
 def _check_tip(kind: str, tip_radius_mm: float, material: str | None) -> None:
+    if material is not None and material not in MATERIAL_SIDES:
+        raise InputError("material", f"must be inside or outside, not {material!r}")
     if not np.isfinite(tip_radius_mm) or tip_radius_mm < 0:
         raise InputError("tip radius", f"must be zero or positive, got {tip_radius_mm}")
     if tip_radius_mm > 0:
@@ -321,7 +323,7 @@ def fit_feature(
         name=name or kind, kind=kind, method=method, shape=shape, fit=fit,
         residuals_mm=_frozen(fit.residuals_mm), contact_points=_frozen(contact),
         std=_std(kind, fit), cov_source=fit.cov_source, tip_radius_mm=float(tip_radius_mm),
-        material=material if tip_radius_mm > 0 else None, warnings=tuple(warnings),
+        material=material, warnings=tuple(warnings),
     )  # fmt: skip
 
 
@@ -468,5 +470,5 @@ def fit_slot(
         std={"point": np.sqrt(np.diag(cov_mid)).tolist(),
              "normal": np.sqrt(np.diag(cov_n)).tolist(), "width_mm": float(np.sqrt(var_w))},
         cov_source="point covariances" if cov_a is not None else "residuals",
-        tip_radius_mm=float(tip_radius_mm), material=material if tip_radius_mm else None,
+        tip_radius_mm=float(tip_radius_mm), material=material,
     )  # fmt: skip

@@ -121,19 +121,22 @@ def _check_cov(cov_points: np.ndarray | None, n: int) -> np.ndarray | None:
     return c
 
 
+_SCOUT_ITERATIONS = 8
+"""Each start of a kind with several runs this many iterations; the best is finished."""
+
+
 def _best_lsq(kind: ModuleType, starts: list[Shape], p: np.ndarray, linearise=None):
-    best, failure = None, None
-    for s in starts:
-        try:
-            fit = least_squares(kind, s, p, linearise)
-        except EstimationError as exc:
-            failure = exc
-            continue
-        if best is None or fit[1].r @ fit[1].r < best[1].r @ best[1].r:
-            best = fit
-    if best is None:
-        raise failure or EstimationError(f"no start for the {starts[0].kind if starts else ''} fit")
-    return best
+    if len(starts) == 1:
+        return least_squares(kind, starts[0], p, linearise)
+    if not starts:
+        raise EstimationError("the points give no start for the fit (are they collinear?)")
+    scouts = [
+        least_squares(kind, s, p, linearise, max_iterations=_SCOUT_ITERATIONS, must_converge=False)
+        for s in starts
+    ]
+    best = min(scouts, key=lambda fit: float(fit[1].r @ fit[1].r))
+    shape, lin, it = least_squares(kind, best[0], p, linearise)
+    return shape, lin, it + best[2]
 
 
 def fit_shape(

@@ -57,11 +57,18 @@ class Shape:
 def basis(axis: np.ndarray) -> np.ndarray:
     """A right-handed orthonormal basis (3, 3) whose third column is ``axis`` (unit)."""
     z = np.asarray(axis, dtype=np.float64)
-    z = z / np.linalg.norm(z)
+    z = z / np.sqrt(z @ z)
     helper = np.eye(3)[int(np.argmin(np.abs(z)))]
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
+    x = _cross(helper, z)
+    x /= np.sqrt(x @ x)
+    return np.column_stack([x, _cross(z, x), z])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors (numpy's general one is slow for one pair)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def local(shape: Shape, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

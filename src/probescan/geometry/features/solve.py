@@ -31,19 +31,26 @@ def extent(p: np.ndarray) -> float:
 
 
 def least_squares(
-    kind: ModuleType, shape: Shape, p: np.ndarray, linearise=None
+    kind: ModuleType,
+    shape: Shape,
+    p: np.ndarray,
+    linearise=None,
+    *,
+    max_iterations: int = MAX_ITERATIONS,
+    must_converge: bool = True,
 ) -> tuple[Shape, Linearisation, int]:
     """Minimise the sum of squared residuals from ``shape`` (Levenberg-Marquardt).
 
     Returns
     -------
     Shape, Linearisation, int
-        The solution, its linearisation and the iterations taken.
+        The solution (or, where ``must_converge`` is False, the estimate after
+        ``max_iterations``), its linearisation and the iterations taken.
 
     Raises
     ------
     EstimationError
-        No convergence in :data:`MAX_ITERATIONS` iterations.
+        No convergence in ``max_iterations`` iterations (where ``must_converge``).
     """
     linearise = linearise or kind.linearise
     scale = kind.scales(extent(p))
@@ -51,7 +58,7 @@ def least_squares(
     lin = linearise(shape, p)
     cost = float(lin.r @ lin.r)
     lam = 1e-6
-    for it in range(1, MAX_ITERATIONS + 1):
+    for it in range(1, max_iterations + 1):
         Js = lin.J / scale
         A = Js.T @ Js
         g = Js.T @ lin.r
@@ -76,7 +83,9 @@ def least_squares(
         lam = max(lam / 10, 1e-12)
         if np.max(np.abs(delta * scale)) <= tol:
             return shape, lin, it
-    raise EstimationError(f"the {shape.kind} fit did not converge in {MAX_ITERATIONS} iterations")
+    if not must_converge:
+        return shape, lin, max_iterations
+    raise EstimationError(f"the {shape.kind} fit did not converge in {max_iterations} iterations")
 
 
 def normal_inverse(lin: Linearisation, kind: ModuleType, p: np.ndarray) -> np.ndarray:

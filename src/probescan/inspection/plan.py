@@ -1,0 +1,435 @@
+"""An inspection plan: named features, the part's alignment, characteristics with tolerances.
+
+:func:`plan_from_dict` checks a plan (as read from YAML or JSON by the app layer) and
+names the first problem; :func:`evaluate_plan` fits the features to probed points (by
+their ids) or to regions of a scanned cloud, aligns the part (3-2-1), measures each
+characteristic in the part's frame and gives its uncertainty by Monte-Carlo: the whole
+evaluation is repeated with the points redrawn from their covariances (a scan's points,
+and probed points without one, from their feature's residual RMS, isotropic), and the
+standard deviation of each characteristic over the draws is its standard uncertainty.
+
+A characteristic passes when its value lies within its limits (simple acceptance);
+``uncertain`` marks those whose value lies within twice its uncertainty of a limit, where
+ISO 14253-1 would neither prove conformance nor non-conformance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from probescan.errors import EstimationError, InputError
+from probescan.geometry.features import ALLOWED_METHODS, KINDS
+from probescan.geometry.transform import RigidTransform
+from probescan.inspection.alignment import align_321, material_normal
+from probescan.inspection.characteristics import CharacteristicSpec, measure, spec_from_dict
+from probescan.inspection.features import (
+    FEATURE_KINDS,
+    MATERIAL_SIDES,
+    Feature,
+    fit_feature,
+    fit_point,
+    fit_slot,
+)
+
+PLAN_FORMAT = "probescan.inspection_plan"
+PLAN_VERSION = 1
+N_DRAWS = 100
+COVERAGE = 2.0
+"""The coverage factor of the decision's guard band (about 95 %)."""
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """One feature of a plan.
+
+    Parameters
+    ----------
+    name, kind : str
+    points : tuple of int
+        Probed point ids (a slot's first face).
+    points_b : tuple of int
+        A slot's second face.
+    region : tuple of (ndarray (3,), float) or None
+        Points of the scanned cloud within ``radius_mm`` of ``centre`` (world frame).
+    method : str
+    material : str or None
+    tip_radius_mm : float or None
+        Overrides the session's ball radius (0 for scanned regions).
+    normal_of : str or None
+        A point feature's surface normal: that plane feature's, out of its material.
+    outward : tuple of float or None
+        A plane's approximate direction out of its material (world frame): its material
+        side, which otherwise ``material`` gives (module :mod:`~probescan.inspection.features`).
+    """
+
+    name: str
+    kind: str
+    points: tuple[int, ...] = ()
+    points_b: tuple[int, ...] = ()
+    region: tuple[tuple[float, float, float], float] | None = None
+    method: str = "lsq"
+    material: str | None = None
+    tip_radius_mm: float | None = None
+    normal_of: str | None = None
+    outward: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    features: tuple[FeatureSpec, ...]
+    alignment: tuple[str, str, str] | None
+    characteristics: tuple[CharacteristicSpec, ...]
+
+    def feature(self, name: str) -> FeatureSpec:
+        return next(f for f in self.features if f.name == name)
+
+
+def _ids(value: Any, where: str, source: str) -> tuple[int, ...]:
+    """Point ids from a list of ints and ``"a-b"`` ranges, or one such string."""
+    items = value if isinstance(value, list | tuple) else str(value).replace(",", " ").split()
+    out: list[int] = []
+    try:
+        for item in items:
+            if isinstance(item, str) and "-" in item.strip("-"):
+                a, b = item.split("-")
+                out.extend(range(int(a), int(b) + 1))
+            else:
+                out.append(int(item))
+    except ValueError:
+        raise InputError(source, f"{where}: point ids must be integers or a-b ranges") from None
+    return tuple(out)
+
+
+def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
+    name = str(d.get("name", "")).strip()
+    if not name:
+        raise InputError(source, "a feature without a 'name'")
+    where = f"feature {name}"
+    kind = d.get("kind")
+    if kind not in FEATURE_KINDS:
+        raise InputError(source, f"{where}: kind {kind!r} is not one of {', '.join(FEATURE_KINDS)}")
+    method = str(d.get("method", "lsq"))
+    if kind in KINDS and method not in ALLOWED_METHODS[kind]:
+        raise InputError(source, f"{where}: a {kind} is fitted by "
+                         f"{', '.join(ALLOWED_METHODS[kind])}, not {method!r}")  # fmt: skip
+    material = d.get("material")
+    if material is not None and material not in MATERIAL_SIDES:
+        raise InputError(source, f"{where}: material is inside or outside, not {material!r}")
+    region = None
+    if "region" in d:
+        try:
+            r = d["region"]
+            region = (tuple(float(v) for v in r["centre"]), float(r["radius_mm"]))
+            assert len(region[0]) == 3 and region[1] > 0
+        except (KeyError, TypeError, ValueError, AssertionError):
+            raise InputError(
+                source, f"{where}: region is {{centre: [x, y, z], radius_mm: r}}"
+            ) from None
+    if kind == "slot":
+        if "points_a" not in d or "points_b" not in d:
+            raise InputError(source, f"{where}: a slot needs points_a and points_b")
+        pa, pb = _ids(d["points_a"], where, source), _ids(d["points_b"], where, source)
+    else:
+        pa, pb = (_ids(d["points"], where, source) if "points" in d else ()), ()
+        if not pa and region is None:
+            raise InputError(source, f"{where}: needs 'points' (probed ids) or a scan 'region'")
+    tip = d.get("tip_radius_mm")
+    outward = d.get("outward")
+    if outward is not None:
+        try:
+            outward = tuple(float(v) for v in outward)
+            assert len(outward) == 3 and any(outward)
+        except (TypeError, ValueError, AssertionError):
+            raise InputError(source, f"{where}: outward is a direction [x, y, z]") from None
+    return FeatureSpec(name, kind, pa, pb, region, method, material,
+                       None if tip is None else float(tip), d.get("normal_of"),
+                       outward)  # fmt: skip
+
+
+def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
+    """A checked plan from its dict (YAML or JSON).
+
+    Keys: ``format`` (``probescan.inspection_plan``, optional), ``version`` (1),
+    ``features`` (a list: ``name``, ``kind``, ``points`` or ``region``, ``method``,
+    ``material``, ``tip_radius_mm``, ``normal_of``; a slot's ``points_a``, ``points_b``),
+    ``alignment`` (``primary``, ``secondary``, ``tertiary``: feature names; optional),
+    ``characteristics`` (a list: ``name``, ``type``, ``feature`` or ``features``,
+    ``datum``, ``nominal``, ``tolerance`` (t or [lower, upper] about the nominal),
+    ``along``).
+
+    Raises
+    ------
+    InputError
+        Naming ``source`` and the first problem: an unknown key value, a duplicate
+        feature, a characteristic or alignment naming a missing feature...
+    """
+    if not isinstance(d, Mapping):
+        raise InputError(source, "not an inspection plan (expected a mapping at the top)")
+    if d.get("format", PLAN_FORMAT) != PLAN_FORMAT:
+        raise InputError(source, f"not an inspection plan (format {d.get('format')!r})")
+    if d.get("version", PLAN_VERSION) != PLAN_VERSION:
+        raise InputError(source, f"unsupported inspection plan version {d.get('version')!r}")
+    raw = d.get("features")
+    if not isinstance(raw, list) or not raw:
+        raise InputError(source, "the plan names no 'features'")
+    features = tuple(_feature_spec(f if isinstance(f, Mapping) else {}, source) for f in raw)
+    names = [f.name for f in features]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise InputError(source, f"feature {sorted(dup)[0]} is defined twice")
+
+    def known(name: Any, where: str) -> str:
+        if name not in names:
+            raise InputError(source, f"{where} names a missing feature {name!r}")
+        return str(name)
+
+    for f in features:
+        if f.normal_of is not None:
+            known(f.normal_of, f"feature {f.name}'s normal_of")
+    alignment = None
+    if d.get("alignment") is not None:
+        a = d["alignment"]
+        if not isinstance(a, Mapping):
+            raise InputError(source, "alignment is {primary: A, secondary: B, tertiary: C}")
+        alignment = tuple(known(a.get(k), f"the alignment's {k}")
+                          for k in ("primary", "secondary", "tertiary"))  # fmt: skip
+    chars = []
+    for c in d.get("characteristics") or []:
+        spec = spec_from_dict(c if isinstance(c, Mapping) else {}, source)
+        for n in spec.features + ((spec.datum,) if spec.datum else ()):
+            known(n, f"characteristic {spec.name}")
+        chars.append(spec)
+    return Plan(features, alignment, tuple(chars))
+
+
+@dataclass(frozen=True, eq=False)
+class CharacteristicResult:
+    """A characteristic's value, uncertainty and decision.
+
+    Parameters
+    ----------
+    spec : CharacteristicSpec
+    measured : float
+        mm (deg for an angle); NaN where it could not be measured.
+    uncertainty : float
+        Standard uncertainty (k = 1) by Monte-Carlo; NaN where the draws failed.
+    passed : bool
+    uncertain : bool
+        The value lies within ``COVERAGE`` uncertainties of a limit.
+    error : str
+        Why it could not be measured ("" when it was).
+    """
+
+    spec: CharacteristicSpec
+    measured: float
+    uncertainty: float
+    passed: bool
+    uncertain: bool
+    error: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        s = self.spec
+        nominal = list(s.nominal) if isinstance(s.nominal, tuple) else s.nominal
+        return {
+            "name": s.name, "type": s.type, "features": list(s.features), "datum": s.datum,
+            "unit": s.unit, "nominal": nominal, "lower": s.lower, "upper": s.upper,
+            "measured": self.measured, "uncertainty": self.uncertainty,
+            "deviation": self.measured - s.nominal if not isinstance(s.nominal, tuple)
+            else self.measured,
+            "status": "pass" if self.passed else "fail", "uncertain": self.uncertain,
+            "error": self.error,
+        }  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """An evaluated plan.
+
+    Parameters
+    ----------
+    features : dict of str to Feature
+        Fitted in the world frame.
+    T_part_world : RigidTransform or None
+        The 3-2-1 alignment, where the plan has one.
+    characteristics : tuple of CharacteristicResult
+    warnings : tuple of str
+        The features' warnings (prefixed by their names) and the evaluation's.
+    n_draws : int
+        Monte-Carlo draws that gave every characteristic.
+    """
+
+    features: dict[str, Feature]
+    T_part_world: RigidTransform | None
+    characteristics: tuple[CharacteristicResult, ...]
+    warnings: tuple[str, ...]
+    n_draws: int
+
+
+def _resolve(
+    plan: Plan, p: np.ndarray, cov: np.ndarray | None, ids: Sequence[int], cloud
+) -> dict[str, list[tuple[np.ndarray, np.ndarray | None]]]:
+    """Each feature's point sets [(points (n, 3), covariances or None)]."""
+    where = {int(i): k for k, i in enumerate(ids)}
+    out = {}
+    for f in plan.features:
+        sets = []
+        for group in (f.points, f.points_b) if f.kind == "slot" else (f.points,):
+            if not group:
+                continue
+            missing = [i for i in group if i not in where]
+            if missing:
+                listed = ", ".join(map(str, missing))
+                raise InputError(f"feature {f.name}", f"no probed point with id {listed}")
+            k = [where[i] for i in group]
+            sets.append((p[k], None if cov is None else cov[k]))
+        if f.region is not None:
+            if cloud is None:
+                raise InputError(f"feature {f.name}", "a scan region needs a scan (--scan)")
+            c, r = np.asarray(f.region[0]), f.region[1]
+            inside = np.linalg.norm(cloud - c, axis=1) <= r
+            if not np.any(inside):
+                raise InputError(f"feature {f.name}", f"no scan point within {r:g} mm of {list(c)}")
+            sets.append((cloud[inside], None))
+        out[f.name] = sets
+    return out
+
+
+def _plane_material(p: np.ndarray, outward: Sequence[float]) -> str:
+    """The ``material`` of a plane whose outside is towards ``outward``: a plane feature's
+    normal points away from the frame's origin, "inside" when that is into the material."""
+    c = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+    n = vt[2] if float(c @ vt[2]) >= 0 else -vt[2]
+    return "outside" if float(n @ np.asarray(outward, dtype=np.float64)) > 0 else "inside"
+
+
+def _fit_all(plan: Plan, sets, tip_radius_mm: float) -> dict[str, Feature]:
+    features: dict[str, Feature] = {}
+    order = sorted(plan.features, key=lambda f: f.kind == "point")  # points after planes
+    for f in order:
+        (pa, ca), *rest = sets[f.name]
+        ball = f.tip_radius_mm if f.tip_radius_mm is not None else (
+            tip_radius_mm if f.region is None else 0.0)  # fmt: skip
+        try:
+            if f.kind == "slot":
+                pb, cb = rest[0]
+                feat = fit_slot(pa, pb, cov_a=ca, cov_b=cb, tip_radius_mm=ball,
+                                material=f.material or "outside", name=f.name)  # fmt: skip
+            elif f.kind == "point":
+                normal = None
+                if f.normal_of is not None:
+                    normal = material_normal(features[f.normal_of])
+                feat = fit_point(pa, cov_points=ca, tip_radius_mm=ball, normal=normal, name=f.name)
+            else:
+                material = f.material
+                if f.outward is not None and f.kind == "plane":
+                    material = _plane_material(pa, f.outward)
+                feat = fit_feature(f.kind, pa, method=f.method, cov_points=ca, tip_radius_mm=ball,
+                                   material=material, name=f.name)  # fmt: skip
+        except (InputError, EstimationError) as exc:
+            raise type(exc)(f"feature {f.name}: {exc}") from None
+        features[f.name] = feat
+    return features
+
+
+def _measure_all(plan: Plan, features) -> tuple[RigidTransform | None, list[float], list[str]]:
+    T = None
+    primary = None
+    if plan.alignment is not None:
+        primary = features[plan.alignment[0]]
+        T = align_321(*(features[n] for n in plan.alignment))
+    values, errors = [], []
+    for spec in plan.characteristics:
+        try:
+            values.append(measure(spec, features, T, primary))
+            errors.append("")
+        except (InputError, EstimationError) as exc:
+            values.append(float("nan"))
+            errors.append(str(exc))
+    return T, values, errors
+
+
+def evaluate_plan(
+    plan: Plan,
+    p: np.ndarray,
+    *,
+    ids: Sequence[int],
+    cov: np.ndarray | None = None,
+    cloud: np.ndarray | None = None,
+    tip_radius_mm: float = 0.0,
+    n_draws: int = N_DRAWS,
+    rng: int = 0,
+) -> PlanResult:
+    """Fit the plan's features, align the part, measure and decide each characteristic.
+
+    Parameters
+    ----------
+    plan : Plan
+    p : ndarray of shape (N, 3), mm
+        The probed points (ball centres) in the world frame.
+    ids : sequence of int
+        Their ids, as the plan names them.
+    cov : ndarray of shape (N, 3, 3), mm^2, optional
+        Their covariances (the tip's).
+    cloud : ndarray of shape (K, 3), mm, optional
+        A scanned cloud, for the plan's regions.
+    tip_radius_mm : float
+        The ball's radius (a feature's ``tip_radius_mm`` overrides it).
+    n_draws : int
+        Monte-Carlo draws for the uncertainties (0: none, uncertainties NaN).
+    rng : int
+        Seed of the draws.
+
+    Returns
+    -------
+    PlanResult
+
+    Raises
+    ------
+    InputError, EstimationError
+        A feature that cannot be fitted (named), a missing point id, an alignment that
+        cannot be made.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    sets = _resolve(plan, p, cov, ids, cloud)
+    features = _fit_all(plan, sets, tip_radius_mm)
+    T, values, errors = _measure_all(plan, features)
+    gen = np.random.default_rng(rng)
+    draws = []
+    for _ in range(n_draws):
+        redrawn = {}
+        for name, groups in sets.items():
+            sigma = features[name].rms_mm if features[name].n_points > 1 else 0.0
+            new = []
+            for pts, c in groups:
+                z = gen.normal(size=pts.shape)
+                if c is not None:
+                    z = np.einsum("nij,nj->ni", np.linalg.cholesky(c + 1e-15 * np.eye(3)), z)
+                else:
+                    z = z * sigma
+                new.append((pts + z, c))
+            redrawn[name] = new
+        try:
+            _, v, _ = _measure_all(plan, _fit_all(plan, redrawn, tip_radius_mm))
+        except (InputError, EstimationError):
+            continue
+        draws.append(v)
+    warnings = [f"{n}: {w}" for n, f in features.items() for w in f.warnings]
+    if n_draws and len(draws) < 0.9 * n_draws:
+        warnings.append(f"only {len(draws)} of {n_draws} Monte-Carlo draws could be evaluated")
+    u = (
+        np.nanstd(np.array(draws), axis=0, ddof=1)
+        if len(draws) > 1
+        else np.full(len(values), np.nan)
+    )
+    results = []
+    for spec, value, err, ui in zip(plan.characteristics, values, errors, u, strict=True):
+        ok = bool(np.isfinite(value) and spec.lower <= value <= spec.upper)
+        lower = abs(value - spec.lower) if spec.type in ("size", "distance", "angle") else np.inf
+        near = bool(np.isfinite(ui) and min(lower, abs(value - spec.upper)) < COVERAGE * ui)
+        results.append(CharacteristicResult(spec, float(value), float(ui), ok, near, err))
+    return PlanResult(features, T, tuple(results), tuple(warnings), len(draws))
