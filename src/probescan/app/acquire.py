@@ -18,7 +18,7 @@ import numpy as np
 
 from probescan.errors import HardwareError
 from probescan.hardware.camera import StereoCapture, StereoFrame
-from probescan.hardware.projector import Projector
+from probescan.hardware.projector import Projector, check_exposure
 
 Progress = Callable[[str, int, int], None]
 
@@ -65,11 +65,15 @@ def capture_sequence(
     Raises
     ------
     HardwareError
-        A camera failed, or the cameras kept delivering frames older than the pattern
-        (their clock is not ``clock``).
+        An exposure that is not a whole number of the projector's refresh periods
+        (:func:`~probescan.hardware.projector.check_exposure`), a camera failed, or the
+        cameras kept delivering frames older than the pattern (their clock is not
+        ``clock``).
     """
     if latency_s < 0 or exposure_s < 0:
         raise ValueError("latency_s and exposure_s must be >= 0")
+    check_exposure(exposure_s, getattr(projector, "refresh_period_s", None),
+                   getattr(projector, "name", ""))  # fmt: skip
     preload = getattr(projector, "preload", None)
     if preload is not None:
         preload(patterns)

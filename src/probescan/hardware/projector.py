@@ -16,6 +16,7 @@ capture (:func:`probescan.app.acquire.capture_sequence`) is tested for real.
 from __future__ import annotations
 
 import ctypes
+import math
 import time
 from typing import Any, Protocol, runtime_checkable
 
@@ -71,25 +72,53 @@ def _sdl() -> Any:
 class SDLProjector:
     """A borderless full-screen window on one display, showing 8-bit images 1:1.
 
+    What a real desktop does, and what is checked here:
+
+    - SDL gives display bounds in logical coordinates: on a scaled (HiDPI) desktop a
+      window of those bounds is drawn at the scale and resampled, which destroys
+      one-pixel stripes. The process declares itself DPI-aware
+      (``SDL_HINT_WINDOWS_DPI_AWARENESS``), the window asks for full resolution
+      (``SDL_WINDOW_ALLOW_HIGHDPI``), and the renderer's output size in pixels must be
+      the display mode's: otherwise the projector is refused, naming the scale.
+      :attr:`size` is that size in pixels (what patterns must have).
+    - Present must wait for the vertical blank: a renderer without vsync tears patterns
+      across a refresh, and is refused unless ``require_vsync=False`` (a headless test).
+    - :attr:`refresh_period_s` is the display mode's refresh period: a DLP projector makes
+      grey levels by mirror modulation within each refresh, so exposures must be whole
+      multiples of it (:func:`check_exposure`).
+
     Parameters
     ----------
     display : int
         SDL's display index (0 the primary; the projector is usually 1).
     title : str
-    vsync : bool
-        Wait for the vertical blank on present.
+    require_vsync : bool
+        Refuse a renderer that does not synchronise with the vertical blank.
+    sdl : module, optional
+        The SDL2 binding (default pysdl2's ``sdl2``; tests pass a fake).
 
     Raises
     ------
     HardwareError
-        pysdl2 missing, no such display, or the window cannot be made (the message has
-        SDL's reason; headless machines need ``SDL_VIDEODRIVER=dummy``).
+        pysdl2 missing, no such display, a scaled desktop, no vsync, or the window cannot
+        be made (the message has SDL's reason; headless machines need
+        ``SDL_VIDEODRIVER=dummy``).
     """
 
-    def __init__(self, display: int = 0, *, title: str = "probescan projector", vsync: bool = True):
-        sdl2 = self._sdl = _sdl()
+    def __init__(
+        self,
+        display: int = 0,
+        *,
+        title: str = "probescan projector",
+        require_vsync: bool = True,
+        sdl: Any = None,
+    ):
+        sdl2 = self._sdl = sdl if sdl is not None else _sdl()
         self.display = int(display)
         self.name = f"display {self.display}"
+        # before the video subsystem starts: pixels, not the desktop's scaled points
+        sdl2.SDL_SetHint(sdl2.SDL_HINT_WINDOWS_DPI_AWARENESS, b"permonitorv2")
+        sdl2.SDL_SetHint(sdl2.SDL_HINT_VIDEO_HIGHDPI_DISABLED, b"0")
         if sdl2.SDL_InitSubSystem(sdl2.SDL_INIT_VIDEO) != 0:
             raise HardwareError(f"projector: cannot start SDL video ({self._error()})")
         self._video = True
@@ -103,19 +132,47 @@ class SDLProjector:
                 )
             rect = sdl2.SDL_Rect()
             sdl2.SDL_GetDisplayBounds(self.display, ctypes.byref(rect))
-            self.size = (int(rect.w), int(rect.h))
-            flags = sdl2.SDL_WINDOW_BORDERLESS | sdl2.SDL_WINDOW_FULLSCREEN_DESKTOP
+            mode = sdl2.SDL_DisplayMode()
+            if sdl2.SDL_GetCurrentDisplayMode(self.display, ctypes.byref(mode)) != 0:
+                raise HardwareError(f"projector: no display mode ({self._error()})")
+            self.refresh_period_s = 1.0 / mode.refresh_rate if mode.refresh_rate > 0 else None
+            flags = (
+                sdl2.SDL_WINDOW_BORDERLESS
+                | sdl2.SDL_WINDOW_FULLSCREEN_DESKTOP
+                | sdl2.SDL_WINDOW_ALLOW_HIGHDPI
+            )
             self._window = sdl2.SDL_CreateWindow(
                 title.encode(), rect.x, rect.y, rect.w, rect.h, flags
             )
             if not self._window:
                 raise HardwareError(f"projector: cannot open a window ({self._error()})")
-            accel = sdl2.SDL_RENDERER_ACCELERATED | (sdl2.SDL_RENDERER_PRESENTVSYNC if vsync else 0)
+            accel = sdl2.SDL_RENDERER_ACCELERATED | sdl2.SDL_RENDERER_PRESENTVSYNC
             self._renderer = sdl2.SDL_CreateRenderer(self._window, -1, accel) or (
                 sdl2.SDL_CreateRenderer(self._window, -1, sdl2.SDL_RENDERER_SOFTWARE)
             )
             if not self._renderer:
                 raise HardwareError(f"projector: no renderer ({self._error()})")
+            info = sdl2.SDL_RendererInfo()
+            sdl2.SDL_GetRendererInfo(self._renderer, ctypes.byref(info))
+            self.vsync = bool(info.flags & sdl2.SDL_RENDERER_PRESENTVSYNC)
+            if require_vsync and not self.vsync:
+                name = info.name.decode(errors="replace") if info.name else "?"
+                raise HardwareError(
+                    f"projector {self.name}: the renderer ({name}) does not wait for the "
+                    "vertical blank: patterns would tear across a refresh (enable vsync in "
+                    "the graphics driver; a remote or virtual display has none)"
+                )
+            w, h = ctypes.c_int(), ctypes.c_int()
+            sdl2.SDL_GetRendererOutputSize(self._renderer, ctypes.byref(w), ctypes.byref(h))
+            self.size = (int(w.value), int(h.value))
+            if self.size != (int(mode.w), int(mode.h)):
+                scale = mode.w / rect.w if rect.w else float("nan")
+                raise HardwareError(
+                    f"projector {self.name}: the window renders {self.size[0]}x{self.size[1]} "
+                    f"pixels on a {mode.w}x{mode.h} display (desktop scale {scale:.0%}): "
+                    "patterns would be resampled and fine stripes lost; set this display's "
+                    "scale to 100 % in the desktop settings"
+                )
             self._texture = sdl2.SDL_CreateTexture(
                 self._renderer,
                 sdl2.SDL_PIXELFORMAT_RGB24,
@@ -198,6 +255,34 @@ class SDLProjector:
         self.close()
 
 
+def check_exposure(exposure_s: float, refresh_period_s: float | None, name: str = "") -> None:
+    """Refuse an exposure that is not a whole number of the projector's refresh periods.
+
+    A DLP projector makes each grey level by switching its mirrors many times within one
+    refresh: an exposure that ends part-way through a refresh catches a part of that
+    sequence, and the phase-shifted fringes band. Whole multiples within 1 % (or 50 us)
+    pass; ``refresh_period_s`` None (unknown) passes.
+
+    Raises
+    ------
+    HardwareError
+        Naming the nearest whole multiples.
+    """
+    if refresh_period_s is None or refresh_period_s <= 0:
+        return
+    n = exposure_s / refresh_period_s
+    k = max(1, round(n))
+    if abs(n - k) * refresh_period_s <= max(0.01 * refresh_period_s, 50e-6) and n >= 0.99:
+        return
+    lo, hi = max(1, math.floor(n)), max(1, math.floor(n)) + 1
+    raise HardwareError(
+        f"projector {name}: an exposure of {exposure_s * 1e3:.3f} ms is {n:.2f} refresh periods "
+        f"of {refresh_period_s * 1e3:.3f} ms; a DLP projector needs whole periods "
+        f"({lo * refresh_period_s * 1e3:.3f} or {hi * refresh_period_s * 1e3:.3f} ms), or the "
+        "fringes band"
+    )
+
+
 class VirtualProjector:
     """The virtual rig's projector: remembers what it showed, and when.
 
@@ -209,14 +294,23 @@ class VirtualProjector:
         The clock ``show`` is timed on (the virtual cameras' clock).
     latency_s : float, s
         Time from ``show`` until the image is on the wall.
+    refresh_period_s : float, s, optional
+        The display's refresh period (exposures must be whole multiples of it:
+        :func:`check_exposure`); None: not checked.
     """
 
     def __init__(
-        self, size: tuple[int, int], *, clock: Clock = time.monotonic, latency_s: float = 0.0
+        self,
+        size: tuple[int, int],
+        *,
+        clock: Clock = time.monotonic,
+        latency_s: float = 0.0,
+        refresh_period_s: float | None = None,
     ):
         self.size = (int(size[0]), int(size[1]))
         self.name = "virtual"
         self.latency_s = float(latency_s)
+        self.refresh_period_s = refresh_period_s
         self._clock = clock
         self.shown: list[tuple[float, np.ndarray]] = []
         self.closed = False
