@@ -270,7 +270,8 @@ def test_as_a_subprocess_the_error_is_one_line(shots, tmp_path):
 # real data ----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def statue_decoded(real_data_dir, tmp_path_factory):
-    """``sequence opencv-graycode`` then ``decode --json`` on the statue's left camera, once."""
+    """``sequence opencv-graycode`` then ``decode --json --no-stripe-edges`` (integer codes)
+    on the statue's left camera, once."""
     folder = tmp_path_factory.mktemp("statue")
     images = real_data_dir / "opencv-statue-front" / "pattern_cam1_im*.jpg"
     out, err = io.StringIO(), io.StringIO()
@@ -283,7 +284,7 @@ def statue_decoded(real_data_dir, tmp_path_factory):
         out.seek(0)
         status = main(
             ["decode", "--sequence", str(folder / "seq.json"), "--images", str(images),
-             "-o", str(folder / "maps.npz"), "--json"]
+             "-o", str(folder / "maps.npz"), "--json", "--no-stripe-edges"]
         )  # fmt: skip
     return status_sequence, status, out.getvalue(), err.getvalue(), folder / "maps.npz"
 
@@ -381,3 +382,124 @@ def test_reconstruct_checks_each_camera_stack(capsys, projector, tmp_path):
     assert_one_line_error(
         status, out, err, 1, f"{tmp_path / 'right' / '*.png'}: {len(projector[0]) - 1} image(s)"
     )
+
+
+# a capture that is not the sequence's, outputs that are inputs ---------------------------
+def _write_frames(folder, images, names=None):
+    folder.mkdir(parents=True, exist_ok=True)
+    names = names or [f"im{i + 1:02d}.png" for i in range(len(images))]
+    for name, image in zip(names, images, strict=True):
+        cv2.imwrite(str(folder / name), image)
+    return [folder / name for name in names]
+
+
+@pytest.fixture(scope="module")
+def one_direction(tmp_path_factory):
+    """SLMaster's kind of sequence (12 phase steps, 5 complementary Gray frames, no white
+    or black) for a 160x120 projector, and its frames as a camera seeing it pixel for pixel
+    would take them."""
+    folder = tmp_path_factory.mktemp("one_direction")
+    sequence = folder / "seq.json"
+    assert main(["sequence", "complementary-graycode", "--steps", "12", "--gray-images", "5",
+                 "--direction", "vertical", "--width", "160", "--height", "120",
+                 "-o", str(sequence)]) == 0  # fmt: skip
+    from probescan.app.sequence_io import read_sequence
+    from probescan.structured_light.patterns import render_patterns
+
+    frames = render_patterns(read_sequence(sequence))  # 8 bit: grey 20 to 220, no clipping
+    return sequence, [np.rint(20.0 + frame * (200.0 / 255.0)).astype(np.uint8) for frame in frames]
+
+
+def test_decode_refuses_pure_noise(capsys, written, tmp_path):
+    rng = np.random.default_rng(3)
+    noise = [rng.integers(0, 256, (120, 160), dtype=np.uint8) for _ in range(N_FRAMES)]
+    _write_frames(tmp_path / "noise", noise)
+    out_file = tmp_path / "maps.npz"
+    status, out, err = run(
+        capsys, *decode_argv(tmp_path / "noise", written / "sequence.json", out_file)
+    )
+    assert_one_line_error(
+        status, out, err, 1,
+        f"{tmp_path / 'noise' / '*.png'}: the images do not decode as a projection of",
+        "neighbouring decoded pixel pairs",
+    )  # fmt: skip
+    assert not out_file.exists()
+
+
+@pytest.mark.parametrize("order", ["reversed", "gray-first"])
+def test_decode_refuses_frames_in_the_wrong_order(capsys, one_direction, tmp_path, order):
+    sequence, frames = one_direction
+    names = [f"im{i + 1:02d}.png" for i in range(len(frames))]
+    _write_frames(tmp_path, frames, names)
+    listed = names[::-1] if order == "reversed" else names[12:] + names[:12]
+    (tmp_path / "order.txt").write_text("\n".join(listed) + "\n")
+    out_file = tmp_path / "maps.npz"
+    status, out, err = run(
+        capsys, "decode", "--sequence", sequence, "--list", tmp_path / "order.txt",
+        "-o", out_file,
+    )  # fmt: skip
+    assert_one_line_error(
+        status, out, err, 1,
+        f"{tmp_path / 'order.txt'}: the images do not decode as a projection", "phase residual",
+    )  # fmt: skip
+    assert not out_file.exists()
+    # in the right order the same files decode
+    status, out, err = run(capsys, *decode_argv(tmp_path, sequence, out_file))
+    assert status == 0 and err == "" and out_file.exists()
+
+
+def test_decode_refuses_to_overwrite_one_of_its_images(capsys, shots, tmp_path):
+    folder, paths, sequence = shots
+    before = paths[4].read_bytes()
+    (folder / "sub").mkdir()
+    for target in (paths[4], folder / "sub" / ".." / paths[4].name):
+        status, out, err = run(capsys, *decode_argv(folder, sequence, target))
+        assert_one_line_error(status, out, err, 1, f"{target}: is one of the inputs")
+        assert paths[4].read_bytes() == before
+
+
+def test_reconstruct_refuses_to_overwrite_an_input(capsys, projector, tmp_path):
+    argv = stereo_scan(tmp_path, projector)
+    rig = tmp_path / "rig.json"
+    before = rig.read_bytes()
+    argv[argv.index("-o") + 1] = rig
+    status, out, err = run(capsys, *argv)
+    assert_one_line_error(status, out, err, 1, f"{rig}: is one of the inputs")
+    assert rig.read_bytes() == before
+
+
+def test_reconstruct_refuses_one_camera_twice(capsys, projector, tmp_path):
+    argv = stereo_scan(tmp_path, projector)
+    left_glob = argv[argv.index("--left") + 1]
+    same = list(argv)
+    same[same.index("--right") + 1] = left_glob
+    status, out, err = run(capsys, *same)
+    assert_one_line_error(status, out, err, 1, f"{left_glob}: ", "also given for the left camera")
+    # copies of the left images
+    shutil.rmtree(tmp_path / "right")
+    shutil.copytree(tmp_path / "left", tmp_path / "right")
+    status, out, err = run(capsys, *argv)
+    assert_one_line_error(
+        status, out, err, 1, f"{tmp_path / 'right' / '*.png'}: the images are those of the left"
+    )
+    assert not (tmp_path / "cloud.ply").exists()
+
+
+def test_reconstruct_refuses_swapped_cameras(capsys, projector, tmp_path):
+    argv = stereo_scan(tmp_path, projector)
+    i, j = argv.index("--left") + 1, argv.index("--right") + 1
+    argv[i], argv[j] = argv[j], argv[i]
+    status, out, err = run(capsys, *argv)
+    assert_one_line_error(status, out, err, 1, "are left and right swapped?")
+    assert not (tmp_path / "cloud.ply").exists()
+
+
+def test_reconstruct_json_reports_each_removal_step(capsys, projector, tmp_path):
+    status, out, err = run(
+        capsys, *stereo_scan(tmp_path, projector), "--json", "--outlier-filter", "spacing"
+    )
+    assert status == 0, err
+    summary = json.loads(out)
+    assert summary["outlier_filter"] == "spacing"
+    assert list(summary["removed"]) == ["triangulation", "reprojection", "isolated",
+                                        "small_clusters"]  # fmt: skip

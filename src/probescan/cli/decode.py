@@ -40,15 +40,33 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         help="a text file with one image per line, in capture order (relative to its folder)",
     )
     p.add_argument("-o", "--output", required=True, metavar="maps.npz", help="file to write")
+    add_stripe_edges_option(p)
     p.add_argument("--json", action="store_true", help="print a summary as one JSON object")
     add_debug_option(p)
     p.set_defaults(run=run)
 
 
+def add_stripe_edges_option(parser: argparse.ArgumentParser) -> None:
+    """``--stripe-edges`` / ``--no-stripe-edges`` for directions coded by Gray frames alone."""
+    parser.add_argument(
+        "--stripe-edges",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="directions coded by Gray frames alone (OpenCV's sequence): the sub-pixel "
+        "coordinate of the stripe edges each pixel lies between, not the integer stripe "
+        "(default on; --no-stripe-edges gives the integer codes, as OpenCV's getProjPixel)",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     with progress_on_stderr() as progress:
         result = decode_files(
-            args.sequence, args.images, args.output, list_file=args.list, progress=progress
+            args.sequence,
+            args.images,
+            args.output,
+            list_file=args.list,
+            progress=progress,
+            stripe_edges=args.stripe_edges,
         )
     print_warnings(result.warnings)
     summary = result.to_dict()

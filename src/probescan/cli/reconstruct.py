@@ -16,6 +16,8 @@ from probescan.cli.common import (
     progress_on_stderr,
     stdout_console,
 )
+from probescan.cli.decode import add_stripe_edges_option
+from probescan.structured_light.reconstruct import OUTLIER_FILTERS
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -40,7 +42,20 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--left", required=True, nargs="+", metavar="GLOB", help="left images")
     p.add_argument("--right", required=True, nargs="+", metavar="GLOB", help="right images")
     p.add_argument("-o", "--output", required=True, metavar="cloud.ply", help="PLY file to write")
-    p.add_argument("--json", action="store_true", help="print a summary as one JSON object")
+    p.add_argument(
+        "--outlier-filter",
+        choices=OUTLIER_FILTERS,
+        default="auto",
+        help="neighbour filter: grid (neighbours on the left pixel grid), spacing (3-D "
+        "neighbours scaled to the local point spacing, any sampling), off; auto: spacing "
+        "for integer Gray codes, grid otherwise (default auto)",
+    )
+    add_stripe_edges_option(p)
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print a summary as one JSON object (with each removal step's count)",
+    )
     add_debug_option(p)
     p.set_defaults(run=run)
 
@@ -48,7 +63,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     with progress_on_stderr() as progress:
         result = reconstruct_files(
-            args.rig, args.sequence, args.left, args.right, args.output, progress=progress
+            args.rig,
+            args.sequence,
+            args.left,
+            args.right,
+            args.output,
+            progress=progress,
+            outlier_filter=args.outlier_filter,
+            stripe_edges=args.stripe_edges,
         )
     print_warnings(result.warnings)
     summary = {key: _finite(value) for key, value in result.to_dict().items()}
@@ -61,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
     table.add_row("points", str(summary["n_points"]))
     epipolar = summary["median_epipolar_px"]
     table.add_row("median epipolar px", "-" if epipolar is None else f"{epipolar:.3f}")
+    for step, count in summary["removed"].items():
+        table.add_row(f"removed: {step}", str(count))
     for key in ("decode_s", "match_s", "triangulate_s"):
         table.add_row(key.replace("_s", " s"), f"{summary[key]:.2f}")
     console = stdout_console()

@@ -74,7 +74,8 @@ def run_import(args: argparse.Namespace) -> int:
         print_json(summary)
         return 0
     console = stdout_console()
-    console.print(f"wrote {args.output} from {' + '.join(args.files)} ({imported.key_set.name})")
+    read = " + ".join(str(p) for p in imported.files)
+    console.print(f"wrote {args.output} from {read} (keys {' '.join(imported.key_set.required)})")
     print_rig(summary)
     return 0
 
