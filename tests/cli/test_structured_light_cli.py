@@ -503,3 +503,19 @@ def test_reconstruct_json_reports_each_removal_step(capsys, projector, tmp_path)
     assert summary["outlier_filter"] == "spacing"
     assert list(summary["removed"]) == ["triangulation", "reprojection", "isolated",
                                         "small_clusters"]  # fmt: skip
+
+
+def test_rig_import_names_the_file_it_read(capsys, tmp_path):
+    path = tmp_path / "calib.yml"
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
+    for key, value in (("M1", K), ("D1", np.zeros((1, 5))), ("M2", K), ("D2", np.zeros((1, 5))),
+                       ("R", np.eye(3)), ("T", np.array([[-100.0], [0.0], [0.0]]))):  # fmt: skip
+        fs.write(key, value)
+    fs.release()
+    status, out, err = run(
+        capsys, "rig", "import-opencv", path, "--image-size", "640x480", "-o", tmp_path / "r.json"
+    )
+    assert status == 0, err
+    assert f"from {path} (keys M1 D1 M2 D2 R T)" in " ".join(out.split())
+    assert "extrinsics" not in out

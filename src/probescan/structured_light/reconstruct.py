@@ -110,7 +110,8 @@ class Reconstruction:
     warnings : tuple of ReconstructionWarning
     timings_s : dict of str to float
         Seconds spent ``smoothing`` (two-direction mode), ``matching``, ``epipolar``
-        (the check), ``triangulating`` and ``filtering``.
+        (the epipolar check and the swapped-camera test), ``triangulating`` and
+        ``filtering``.
     """
 
     cloud: PointCloud
