@@ -93,7 +93,7 @@ def test_help_lists_the_commands(capsys):
                 "-o",
                 "rig.json",
             ],
-            ["argument --cols: invalid int value: 'nine'"],
+            ["argument --cols: expected a whole number from 2 to 200, got 'nine'"],
         ),
         (
             [
@@ -187,7 +187,7 @@ def test_help_lists_the_commands(capsys):
                 "-o",
                 "rig.json",
             ],
-            ["--board: a chessboard needs at least 2x2"],
+            ["argument --cols: expected a whole number from 2 to 200, got '1'"],
         ),
         (
             ["rig", "import-opencv", "calib.yml", "-o", "rig.json", "--image-size", "640"],

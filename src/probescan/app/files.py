@@ -49,14 +49,66 @@ def read_text(path: str | os.PathLike, *, what: str = "a file") -> str:
         raise InputError(str(path), "not a text file (not UTF-8): binary data?") from None
 
 
+def _file_above(path: Path) -> Path | None:
+    """The nearest existing folder above ``path`` when it is not a folder (a file there)."""
+    for parent in path.parents:
+        if os.path.lexists(parent):
+            return None if parent.is_dir() else parent
+    return None
+
+
+def check_output_file(path: str | os.PathLike) -> Path:
+    """``path`` as a file to write: not a folder, and not under a file.
+
+    A missing parent folder is left to the writer (some make it, the others say so).
+
+    Raises
+    ------
+    InputError
+        ``path`` is a folder, or the nearest existing path above it is a file.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "cannot write: is a directory")
+    above = _file_above(path)
+    if above is not None:
+        raise InputError(str(path), f"cannot write: {above} is a file, not a folder")
+    return path
+
+
+def check_output_folder(path: str | os.PathLike) -> Path:
+    """``path`` as a folder to write into (made when missing): not a file, not under one.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a file, or the nearest existing path above it is one.
+    """
+    path = Path(path)
+    if os.path.lexists(path) and not path.is_dir():
+        raise InputError(str(path), "cannot write into it: is a file, not a folder")
+    above = _file_above(path)
+    if above is not None:
+        raise InputError(str(path), f"cannot make the folder: {above} is a file, not a folder")
+    return path
+
+
+def _discard(tmp: Path) -> None:
+    try:
+        tmp.unlink(missing_ok=True)
+    except OSError:  # under a file, or gone with its folder: nothing was left there
+        pass
+
+
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> None:
     """Write a file through ``write(file)`` into a temporary beside it, then rename.
 
     Raises
     ------
     InputError
-        The folder is missing, the target is a directory, or the write failed (the
-        temporary is removed and an earlier file at ``path`` is left untouched).
+        The folder is missing or is a file, the target is a directory, or the write
+        failed (the temporary is removed and an earlier file at ``path`` is left
+        untouched).
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -65,12 +117,17 @@ def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> 
             write(file)
         os.replace(tmp, path)
     except FileNotFoundError:
+        _discard(tmp)
         raise InputError(str(path), f"cannot write: no folder {path.parent}") from None
     except IsADirectoryError:
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise InputError(str(path), "cannot write: is a directory") from None
+    except NotADirectoryError:
+        _discard(tmp)
+        check_output_file(path)
+        raise InputError(str(path), "cannot write: a path above it is a file") from None
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise InputError(str(path), f"cannot write ({exc.strerror or exc})") from None
 
 

@@ -8,9 +8,11 @@ from rich.table import Table
 
 from probescan.app.acceptance import TARGETS_MM, AcceptanceResult, acceptance_sim
 from probescan.cli.common import (
+    BINNING,
     UsageError,
     add_debug_option,
     add_world_options,
+    int_range,
     print_json,
     progress_on_stderr,
     stdout_console,
@@ -38,10 +40,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     add_world_options(p, seed_help="seeds the sensor noise")
     p.add_argument(
-        "--positions", type=int, default=None, metavar="N", help="positions per body (default all)"
+        "--positions",
+        type=int_range(1),
+        default=None,
+        metavar="N",
+        help="positions per body (default all)",
     )
     p.add_argument(
-        "--binning", type=float, default=None, metavar="B", help="camera binning (default 1)"
+        "--binning", type=BINNING, default=None, metavar="B", help="camera binning (default 1)"
     )
     p.add_argument(
         "--quick",

@@ -7,7 +7,17 @@ import argparse
 from rich.table import Table
 
 from probescan.app.bench_tracking import finite, run_tracking_bench
-from probescan.cli.common import add_debug_option, print_json, progress_on_stderr, stdout_console
+from probescan.cli.common import (
+    BINNING,
+    SEED,
+    add_debug_option,
+    int_range,
+    output_file,
+    output_folder,
+    print_json,
+    progress_on_stderr,
+    stdout_console,
+)
 
 _ROWS = (
     ("usable_rate", "acquisitions with a face accepted in both images", 3),
@@ -44,25 +54,34 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "count false positives."
         ),
     )
-    t.add_argument("--poses", type=int, required=True, metavar="N", help="acquisitions")
-    t.add_argument("--seed", type=int, default=0, help="poses, rooms and noise follow from it")
     t.add_argument(
-        "--binning", type=float, default=1.0, metavar="B", help="camera binning (1: 1600x1200)"
+        "--poses", type=int_range(1, 1_000_000), required=True, metavar="N", help="acquisitions"
+    )
+    t.add_argument("--seed", type=SEED, default=0, help="poses, rooms and noise follow from it")
+    t.add_argument(
+        "--binning", type=BINNING, default=1.0, metavar="B", help="camera binning (1: 1600x1200)"
     )
     t.add_argument(
         "--quick", action="store_true", help="cheaper rendering (no motion blur, fewer rays)"
     )
-    t.add_argument("--workers", type=int, default=1, metavar="W", help="rendering processes")
     t.add_argument(
-        "--failures", metavar="DIR", help="save the images of acquisitions that went wrong"
+        "--workers", type=int_range(1, 256), default=1, metavar="W", help="rendering processes"
+    )
+    t.add_argument(
+        "--failures",
+        type=output_folder,
+        metavar="DIR",
+        help="save the images of acquisitions that went wrong",
     )
     t.add_argument(
         "--checkpoint",
+        type=output_file,
         metavar="FILE",
         help="write the figures so far (JSON) there after each room (for long campaigns)",
     )
     t.add_argument(
         "--renders",
+        type=output_folder,
         metavar="DIR",
         help="keep the renders there and reuse those already there (score a changed "
         "detector on the same images without rendering)",

@@ -11,6 +11,9 @@ from probescan.app.rig import save_rig
 from probescan.cli.common import (
     UsageError,
     add_debug_option,
+    int_range,
+    output_file,
+    positive_float,
     print_json,
     progress_on_stderr,
     stdout_console,
@@ -35,17 +38,25 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--cols",
         required=True,
-        type=int,
+        type=int_range(2, 200),
         help="chessboard: inner corners per row; ChArUco: squares",
     )
     p.add_argument(
         "--rows",
         required=True,
-        type=int,
+        type=int_range(2, 200),
         help="chessboard: inner corners per column; ChArUco: squares",
     )
-    p.add_argument("--square-mm", required=True, type=float, metavar="MM", help="square side, mm")
-    p.add_argument("--marker-mm", type=float, metavar="MM", help="ChArUco: marker side, mm")
+    p.add_argument(
+        "--square-mm",
+        required=True,
+        type=positive_float(1000.0),
+        metavar="MM",
+        help="square side, mm",
+    )
+    p.add_argument(
+        "--marker-mm", type=positive_float(1000.0), metavar="MM", help="ChArUco: marker side, mm"
+    )
     p.add_argument(
         "--dictionary", metavar="DICT", help="ChArUco: OpenCV dictionary (default DICT_5X5_1000)"
     )
@@ -54,7 +65,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--max-view-rms-px",
-        type=float,
+        type=positive_float(1000.0),
         metavar="PX",
         help="reject pairs whose reprojection RMS exceeds this and recalibrate",
     )
@@ -64,7 +75,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         default="standard",
         help="standard: 5 distortion terms (k1 k2 p1 p2 k3); rational: 8, for wide-angle lenses",
     )
-    p.add_argument("-o", "--output", required=True, metavar="rig.json", help="rig file to write")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        type=output_file,
+        metavar="rig.json",
+        help="rig file to write",
+    )
     p.add_argument(
         "--json", action="store_true", help="print the report as one JSON object on stdout"
     )

@@ -9,6 +9,7 @@ from rich.table import Table
 from probescan.app.decode import decode_files
 from probescan.cli.common import (
     add_debug_option,
+    output_file,
     print_json,
     print_warnings,
     progress_on_stderr,
@@ -39,7 +40,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="a text file with one image per line, in capture order (relative to its folder)",
     )
-    p.add_argument("-o", "--output", required=True, metavar="maps.npz", help="file to write")
+    p.add_argument(
+        "-o", "--output", required=True, type=output_file, metavar="maps.npz", help="file to write"
+    )
     add_stripe_edges_option(p)
     p.add_argument("--json", action="store_true", help="print a summary as one JSON object")
     add_debug_option(p)

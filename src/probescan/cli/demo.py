@@ -13,6 +13,8 @@ from probescan.app.demo import QUICK, TARGETS, DemoConfig, DemoResult, run_demo
 from probescan.cli.common import (
     add_debug_option,
     add_world_options,
+    int_range,
+    output_folder,
     print_json,
     progress_on_stderr,
     stdout_console,
@@ -36,10 +38,21 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "Writes rig.json, cloud.ply, probe.json, probe_points.csv and report.html."
         ),
     )
-    p.add_argument("-o", "--output", default=DEFAULT_OUT, metavar="DIR", help="output folder")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=DEFAULT_OUT,
+        type=output_folder,
+        metavar="DIR",
+        help="output folder",
+    )
     add_world_options(p, seed_help="seeds the poses and the noise")
     p.add_argument(
-        "--views", type=int, default=None, metavar="N", help="calibration views (default 18)"
+        "--views",
+        type=int_range(3, 500),
+        default=None,
+        metavar="N",
+        help="calibration views (default 18)",
     )
     p.add_argument(
         "--quick",

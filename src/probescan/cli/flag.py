@@ -13,7 +13,7 @@ from probescan.app.flag import (
     write_artwork_pdf,
     write_overlay,
 )
-from probescan.cli.common import add_debug_option, print_json, stdout_console
+from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -32,7 +32,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "50 mm check bar. Print at 100 % and measure the bar."
         ),
     )
-    art.add_argument("-o", "--output", required=True, metavar="flag.pdf")
+    art.add_argument("-o", "--output", required=True, type=output_file, metavar="flag.pdf")
     art.add_argument("--flag", metavar="flag.json", help="flag model (default: the nominal one)")
     add_debug_option(art)
     art.set_defaults(run=run_artwork)
@@ -41,7 +41,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         "model",
         help="write the nominal flag model (JSON: every corner of every face in the flag frame)",
     )
-    model.add_argument("-o", "--output", required=True, metavar="flag.json")
+    model.add_argument("-o", "--output", required=True, type=output_file, metavar="flag.json")
     model.add_argument("--name", default="probescan flag", help="label stored in the file")
     model.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     add_debug_option(model)
@@ -50,7 +50,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     det = actions.add_parser("detect", help="find the flag's faces in one image")
     det.add_argument("image", metavar="IMAGE")
     det.add_argument("--flag", metavar="flag.json", help="flag model (default: the nominal one)")
-    det.add_argument("--overlay", metavar="out.png", help="write the overlay image here")
+    det.add_argument(
+        "--overlay", type=output_file, metavar="out.png", help="write the overlay image here"
+    )
     det.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     add_debug_option(det)
     det.set_defaults(run=run_detect)

@@ -88,6 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except UsageError as exc:
         return _report(exc, EXIT_USAGE)
+    except ProbescanError as exc:  # an argument's path checked as it is read (cli.common)
+        return _report(exc, EXIT_ERROR)
     except SystemExit as exc:  # --help and --version print and exit
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     debug = bool(getattr(args, "debug", False))

@@ -8,8 +8,12 @@ from probescan.app.images import describe_files
 from probescan.app.patterns import BIT_DEPTHS, write_patterns
 from probescan.app.sequence_io import build_sequence
 from probescan.cli.common import (
+    PHASE_STEPS,
+    PROJECTOR_PX,
     UsageError,
     add_debug_option,
+    float_range,
+    output_folder,
     print_json,
     print_warnings,
     stdout_console,
@@ -32,12 +36,12 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "DIR/sequence.json, which 'probescan decode' and 'probescan reconstruct' read."
         ),
     )
-    p.add_argument("--width", required=True, type=int, help="projector width, pixels")
-    p.add_argument("--height", required=True, type=int, help="projector height, pixels")
-    p.add_argument("--steps", type=int, default=8, help="phase-shift steps (default 8)")
+    p.add_argument("--width", required=True, type=PROJECTOR_PX, help="projector width, pixels")
+    p.add_argument("--height", required=True, type=PROJECTOR_PX, help="projector height, pixels")
+    p.add_argument("--steps", type=PHASE_STEPS, default=8, help="phase-shift steps (default 8)")
     p.add_argument(
         "--period-px",
-        type=float,
+        type=float_range(2.0, 16384.0),
         default=16.0,
         metavar="P",
         help="fringe period in projector pixels (default 16)",
@@ -53,7 +57,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--bit-depth", type=int, choices=BIT_DEPTHS, default=8, help="PNG bit depth (default 8)"
     )
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder to write")
+    p.add_argument(
+        "-o", "--output", required=True, type=output_folder, metavar="DIR", help="folder to write"
+    )
     p.add_argument("--json", action="store_true", help="print a summary as one JSON object")
     add_debug_option(p)
     p.set_defaults(run=run)

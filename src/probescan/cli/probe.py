@@ -16,7 +16,7 @@ from probescan.app.probe_session import (
     parse_trigger,
     probe_session,
 )
-from probescan.cli.common import add_debug_option
+from probescan.cli.common import PRESSES, SECONDS, add_debug_option
 from probescan.errors import InputError
 
 
@@ -38,8 +38,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--cameras", required=True, metavar="SPEC",
                    help="sim | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
     p.add_argument("--trigger", required=True, metavar="SPEC", help="sim | keyboard | serial:PATH")
-    p.add_argument("--count", type=_positive_int, metavar="N", help="stop after N presses")
-    p.add_argument("--timeout", type=float, metavar="S",
+    p.add_argument("--count", type=PRESSES, metavar="N", help="stop after N presses")
+    p.add_argument("--timeout", type=SECONDS, metavar="S",
                    help="stop after S seconds without a press")  # fmt: skip
     p.add_argument("--probe", metavar="probe.json",
                    help="the tip calibration: measure each acquisition (needs --rig)")  # fmt: skip
@@ -110,16 +110,6 @@ def _feedback(a: ProbeAcquisition) -> str:
     if o.status == "ok":
         return tip
     return f"REJECTED: {o.reason}; {tip}; take it again"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive whole number")
-    return n
 
 
 def _line(a: ProbeAcquisition) -> dict:

@@ -11,6 +11,7 @@ from rich.table import Table
 from probescan.app.reconstruct import reconstruct_files
 from probescan.cli.common import (
     add_debug_option,
+    output_file,
     print_json,
     print_warnings,
     progress_on_stderr,
@@ -41,7 +42,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--left", required=True, nargs="+", metavar="GLOB", help="left images")
     p.add_argument("--right", required=True, nargs="+", metavar="GLOB", help="right images")
-    p.add_argument("-o", "--output", required=True, metavar="cloud.ply", help="PLY file to write")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        type=output_file,
+        metavar="cloud.ply",
+        help="PLY file to write",
+    )
     p.add_argument(
         "--outlier-filter",
         choices=OUTLIER_FILTERS,

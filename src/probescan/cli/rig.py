@@ -8,7 +8,7 @@ from typing import Any
 from rich.table import Table
 
 from probescan.app.rig import import_opencv, read_rig, rig_summary, save_rig
-from probescan.cli.common import add_debug_option, print_json, stdout_console
+from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -29,7 +29,14 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         ),
     )
     imp.add_argument("files", nargs="+", metavar="FILE.yml", help="OpenCV FileStorage YAML file(s)")
-    imp.add_argument("-o", "--output", required=True, metavar="rig.json", help="rig file to write")
+    imp.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        type=output_file,
+        metavar="rig.json",
+        help="rig file to write",
+    )
     imp.add_argument(
         "--image-size",
         type=image_size,

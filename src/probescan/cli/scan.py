@@ -10,8 +10,11 @@ from rich.table import Table
 
 from probescan.app.scan import SCAN_OBJECTS, scan_sim
 from probescan.cli.common import (
+    BINNING,
     add_debug_option,
     add_world_options,
+    int_range,
+    output_folder,
     print_json,
     print_warnings,
     progress_on_stderr,
@@ -39,18 +42,20 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         metavar="OBJECT",
         help=f"the object: {', '.join(SCAN_OBJECTS)}",
     )
-    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "-o", "--output", required=True, type=output_folder, metavar="DIR", help="output folder"
+    )
     add_world_options(p, seed_help="seeds the sensor noise")
     p.add_argument(
         "--binning",
-        type=float,
+        type=BINNING,
         default=1.0,
         metavar="B",
         help="camera binning (1: 1600x1200, 4: 400x300 for a quick look)",
     )
     p.add_argument(
         "--compare-points",
-        type=int,
+        type=int_range(0),
         default=50_000,
         metavar="N",
         help="compare an evenly spaced sample of N points with the truth (0: all)",

@@ -7,7 +7,17 @@ import argparse
 from rich.table import Table
 
 from probescan.app.sequence_io import build_sequence, sequence_summary, write_sequence
-from probescan.cli.common import UsageError, add_debug_option, print_json, stdout_console
+from probescan.cli.common import (
+    PHASE_STEPS,
+    PROJECTOR_PX,
+    UsageError,
+    add_debug_option,
+    float_range,
+    int_range,
+    output_file,
+    print_json,
+    stdout_console,
+)
 from probescan.errors import InputError
 
 
@@ -30,8 +40,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "frames)."
         ),
     )
-    opencv.add_argument("--width", required=True, type=int, help="projector width, pixels")
-    opencv.add_argument("--height", required=True, type=int, help="projector height, pixels")
+    opencv.add_argument("--width", required=True, type=PROJECTOR_PX, help="projector width, pixels")
+    opencv.add_argument(
+        "--height", required=True, type=PROJECTOR_PX, help="projector height, pixels"
+    )
     _output_options(opencv)
     opencv.set_defaults(run=run, preset="opencv-graycode")
 
@@ -46,9 +58,13 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "extent divided by 2**(gray-images - 1), integer division."
         ),
     )
-    comp.add_argument("--steps", required=True, type=int, help="phase-shift steps, e.g. 12")
+    comp.add_argument("--steps", required=True, type=PHASE_STEPS, help="phase-shift steps, e.g. 12")
     comp.add_argument(
-        "--gray-images", required=True, type=int, metavar="N", help="Gray images, e.g. 7"
+        "--gray-images",
+        required=True,
+        type=int_range(2, 16),
+        metavar="N",
+        help="Gray images, e.g. 7",
     )
     comp.add_argument(
         "--direction",
@@ -56,17 +72,26 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         choices=("vertical", "horizontal"),
         help="vertical fringes code the projector columns, horizontal ones the rows",
     )
-    comp.add_argument("--width", type=int, default=1280, help="projector width (default 1280)")
-    comp.add_argument("--height", type=int, default=720, help="projector height (default 720)")
     comp.add_argument(
-        "--period-px", type=float, metavar="P", help="fringe period, projector pixels"
+        "--width", type=PROJECTOR_PX, default=1280, help="projector width (default 1280)"
+    )
+    comp.add_argument(
+        "--height", type=PROJECTOR_PX, default=720, help="projector height (default 720)"
+    )
+    comp.add_argument(
+        "--period-px",
+        type=float_range(2.0, 16384.0),
+        metavar="P",
+        help="fringe period, projector pixels",
     )
     _output_options(comp)
     comp.set_defaults(run=run, preset="complementary-graycode")
 
 
 def _output_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--output", required=True, metavar="seq.json", help="file to write")
+    p.add_argument(
+        "-o", "--output", required=True, type=output_file, metavar="seq.json", help="file to write"
+    )
     p.add_argument("--json", action="store_true", help="print a summary as one JSON object")
     add_debug_option(p)
 

@@ -7,7 +7,7 @@ import argparse
 from rich.table import Table
 
 from probescan.app.session_report import export_session_csv, session_summary
-from probescan.cli.common import add_debug_option, print_json, stdout_console
+from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -35,7 +35,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         "point (frame files, trigger number and time, point in mm).",
     )
     export.add_argument("dir", metavar="DIR", help="the session folder")
-    export.add_argument("--csv", required=True, metavar="OUT", help="the CSV file to write")
+    export.add_argument(
+        "--csv", required=True, type=output_file, metavar="OUT", help="the CSV file to write"
+    )
     add_debug_option(export)
     export.set_defaults(run=run_export)
 

@@ -8,7 +8,7 @@ import sys
 from rich.table import Table
 
 from probescan.app.track import track_files
-from probescan.cli.common import add_debug_option, print_json, stdout_console
+from probescan.cli.common import add_debug_option, output_folder, print_json, stdout_console
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -26,7 +26,12 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--flag", required=True, metavar="FLAG", help="flag.json (probescan.flag)")
     p.add_argument("--left", required=True, metavar="IMG", help="left camera's image")
     p.add_argument("--right", required=True, metavar="IMG", help="right camera's image")
-    p.add_argument("--overlay", metavar="DIR", help="write overlay images of the faces found")
+    p.add_argument(
+        "--overlay",
+        type=output_folder,
+        metavar="DIR",
+        help="write overlay images of the faces found",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_debug_option(p)
     p.set_defaults(run=run)

@@ -7,7 +7,7 @@ import json
 import sys
 
 from probescan.app.trigger import event_to_dict, monitor_serial
-from probescan.cli.common import add_debug_option
+from probescan.cli.common import PRESSES, SECONDS, add_debug_option, int_range
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -32,13 +32,19 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     mon.add_argument(
         "--port", required=True, metavar="PATH", help="serial device, e.g. /dev/ttyACM0"
     )
-    mon.add_argument("--baud", type=int, default=115200, metavar="B", help="line speed (115200)")
     mon.add_argument(
-        "--count", type=_positive_int, metavar="N", help="exit after N presses (default: never)"
+        "--baud",
+        type=int_range(50, 4_000_000),
+        default=115200,
+        metavar="B",
+        help="line speed (115200)",
+    )
+    mon.add_argument(
+        "--count", type=PRESSES, metavar="N", help="exit after N presses (default: never)"
     )
     mon.add_argument(
         "--timeout",
-        type=float,
+        type=SECONDS,
         metavar="S",
         help="stop after S seconds; an error (exit 1) if --count presses have not come by then",
     )
@@ -50,13 +56,6 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     add_debug_option(mon)
     mon.set_defaults(run=run_monitor)
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def run_monitor(args: argparse.Namespace) -> int:

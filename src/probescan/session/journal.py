@@ -24,6 +24,7 @@ Readers (:func:`read_summary`, :func:`read_acquisitions`, :func:`verify_session`
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import json
@@ -789,7 +790,10 @@ def export_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
             writer.writerows(rows)
         os.replace(tmp, out)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # none was made where the folder is a file
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, NotADirectoryError):
+            raise InputError(str(out), "cannot write: a path above it is a file") from None
         raise InputError(str(out), f"cannot write ({exc.strerror or exc})") from None
     return len(rows)
 

@@ -1,0 +1,171 @@
+"""Bad input against every command: one line naming the file or option, the exit status,
+nothing written and nothing overwritten."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from probescan.app.files import write_text_atomic
+from probescan.cli.main import main
+from probescan.errors import InputError
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    status = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def one_error_line(status: int, out: str, err: str, expected_status: int, *fragments: str) -> str:
+    assert status == expected_status, err
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("probescan: error: ")
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]
+
+
+def files_under(folder) -> dict[str, bytes]:
+    found = {}
+    for root, _, names in os.walk(folder):
+        for name in names:
+            path = os.path.join(root, name)
+            with open(path, "rb") as f:
+                found[os.path.relpath(path, folder)] = f.read()
+    return found
+
+
+# numbers out of range: usage errors (2) at parse time, before anything is read or written
+SIM = ["--sim", "sphere", "-o", "out"]
+CAL = ["--left", "l*.png", "--right", "r*.png", "--cols", "9", "--rows", "6"]
+PROBE = ["--session", "s", "--cameras", "sim", "--trigger", "sim"]
+COMP = ["sequence", "complementary-graycode", "--gray-images", "7", "--direction", "vertical"]
+# fmt: off
+NUMBERS = [
+    (["scan", *SIM, "--seed", "-1"], "--seed"),
+    (["scan", *SIM, "--binning", "0"], "--binning"),
+    (["scan", *SIM, "--binning", "-1"], "--binning"),
+    (["scan", *SIM, "--noise-scale", "nan"], "--noise-scale"),
+    (["scan", *SIM, "--noise-scale", "-1"], "--noise-scale"),
+    (["scan", *SIM, "--compare-points", "-1"], "--compare-points"),
+    (["acceptance", "--sim", "--seed", "-1"], "--seed"),
+    (["acceptance", "--sim", "--binning", "0"], "--binning"),
+    (["acceptance", "--sim", "--noise-scale", "nan"], "--noise-scale"),
+    (["acceptance", "--sim", "--positions", "0"], "--positions"),
+    (["demo", "-o", "out", "--seed", "-1"], "--seed"),
+    (["demo", "-o", "out", "--noise-scale", "nan"], "--noise-scale"),
+    (["demo", "-o", "out", "--noise-scale", "inf"], "--noise-scale"),
+    (["demo", "-o", "out", "--views", "0"], "--views"),
+    (["bench", "tracking", "--poses", "2", "--seed", "-1"], "--seed"),
+    (["bench", "tracking", "--poses", "2", "--binning", "0"], "--binning"),
+    (["bench", "tracking", "--poses", "2", "--workers", "0"], "--workers"),
+    (["bench", "tracking", "--poses", "0"], "--poses"),
+    (["patterns", "--width", "200000", "--height", "200000", "-o", "out"], "--width"),
+    (["patterns", "--width", "64", "--height", "0", "-o", "out"], "--height"),
+    (["patterns", "--width", "64", "--height", "32", "--steps", "-3", "-o", "out"], "--steps"),
+    (["patterns", "--width", "64", "--height", "32", "--period-px", "1e9", "-o", "out"],
+     "--period-px"),
+    (["patterns", "--width", "64", "--height", "32", "--period-px", "nan", "-o", "out"],
+     "--period-px"),
+    (["sequence", "opencv-graycode", "--width", "0", "--height", "800", "-o", "s.json"],
+     "--width"),
+    ([*COMP, "--steps", "-3", "-o", "s.json"], "--steps"),
+    ([*COMP, "--steps", "12", "--period-px", "inf", "-o", "s.json"], "--period-px"),
+    (["calibrate-cameras", *CAL, "--square-mm", "inf", "-o", "rig.json"], "--square-mm"),
+    (["calibrate-cameras", *CAL, "--square-mm", "0", "-o", "rig.json"], "--square-mm"),
+    (["calibrate-cameras", *CAL, "--square-mm", "25", "--max-view-rms-px", "nan", "-o",
+      "rig.json"], "--max-view-rms-px"),
+    (["calibrate-cameras", "--left", "l", "--right", "r", "--cols", "0", "--rows", "6",
+      "--square-mm", "25", "-o", "rig.json"], "--cols"),
+    (["trigger", "monitor", "--port", "/dev/null", "--baud", "0"], "--baud"),
+    (["trigger", "monitor", "--port", "/dev/null", "--baud", "-1"], "--baud"),
+    (["trigger", "monitor", "--port", "/dev/null", "--timeout", "nan"], "--timeout"),
+    (["trigger", "monitor", "--port", "/dev/null", "--count", "0"], "--count"),
+    (["probe", *PROBE, "--count", "1000000000000"], "--count"),
+    (["probe", *PROBE, "--timeout", "-1"], "--timeout"),
+    (["probe", *PROBE, "--timeout", "nan"], "--timeout"),
+]
+# fmt: on
+
+
+@pytest.mark.parametrize(("argv", "option"), NUMBERS, ids=[" ".join(a) for a, _ in NUMBERS])
+def test_a_number_out_of_range_is_refused_before_anything_runs(
+    capsys, tmp_path, monkeypatch, argv, option
+):
+    monkeypatch.chdir(tmp_path)
+    status, out, err = run(capsys, *argv)
+    one_error_line(status, out, err, 2, f"argument {option}", "expected ", "--help")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    ("argv", "text"),
+    [
+        (["scan", "--help"], "a whole number from 0 to 4294967295"),
+        (["scan", "--help"], "a finite number from 0 to 100"),
+        (["probe", "--help"], "a whole number from 1 to 100000"),
+        (["trigger", "monitor", "--help"], "a finite number > 0"),
+        (["bench", "tracking", "--help"], "a whole number from 1 to 256"),
+        (["patterns", "--help"], "a whole number from 3 to 256"),
+    ],
+)
+def test_help_gives_each_number_its_range(capsys, argv, text):
+    status, out, _ = run(capsys, *argv)
+    assert status == 0
+    assert text in " ".join(out.split())
+
+
+# an output whose folder is a regular file: one line naming it (1), the file untouched
+# fmt: off
+OUTPUTS = [
+    ["rig", "import-opencv", "cal.yml", "-o", "F/rig.json"],
+    ["decode", "--sequence", "seq.json", "--images", "a.png", "-o", "F/maps.npz"],
+    ["reconstruct", "--rig", "r.json", "--sequence", "s.json", "--left", "a", "--right", "b",
+     "-o", "F/cloud.ply"],
+    ["calibrate-cameras", *CAL, "--square-mm", "25", "-o", "F/rig.json"],
+    ["flag", "detect", "image.png", "--overlay", "F/out.png"],
+    ["flag", "artwork", "-o", "F/flag.pdf"],
+    ["flag", "model", "-o", "F/flag.json"],
+    ["session", "export", "s", "--csv", "F/points.csv"],
+    ["bench", "tracking", "--poses", "2", "--checkpoint", "F/c.json"],
+    ["bench", "tracking", "--poses", "2", "--failures", "F/failures"],
+    ["bench", "tracking", "--poses", "2", "--renders", "F/renders"],
+    ["track", "--rig", "r.json", "--flag", "f.json", "--left", "a", "--right", "b",
+     "--overlay", "F/overlays"],
+    ["scan", *SIM[:2], "-o", "F/scan"],
+    ["demo", "-o", "F/demo"],
+    ["patterns", "--width", "64", "--height", "32", "-o", "F/patterns"],
+    ["sequence", "opencv-graycode", "--width", "64", "--height", "32", "-o", "F/seq.json"],
+    ["flag", "model", "-o", "F/deeper/flag.json"],
+]
+# fmt: on
+
+
+@pytest.mark.parametrize("argv", OUTPUTS, ids=[" ".join(a) for a in OUTPUTS])
+def test_an_output_under_a_regular_file_is_named(capsys, tmp_path, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "F").write_bytes(b"the user's file")
+    status, out, err = run(capsys, *argv)
+    target = next(a for a in argv if a.startswith("F/"))
+    one_error_line(status, out, err, 1, f"{target}: cannot ", "F is a file, not a folder")
+    assert files_under(tmp_path) == {"F": b"the user's file"}
+
+
+def test_an_output_folder_that_is_a_file_is_named(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "out").write_bytes(b"kept")
+    status, out, err = run(capsys, "scan", "--sim", "sphere", "-o", "out")
+    one_error_line(status, out, err, 1, "out: cannot write into it: is a file, not a folder")
+    assert files_under(tmp_path) == {"out": b"kept"}
+
+
+def test_the_atomic_writer_names_a_file_in_the_way(tmp_path):
+    (tmp_path / "F").write_bytes(b"kept")
+    with pytest.raises(InputError, match="F/x.json: cannot write: .*F is a file, not a folder"):
+        write_text_atomic(tmp_path / "F" / "x.json", "{}")
+    assert (tmp_path / "F").read_bytes() == b"kept"
