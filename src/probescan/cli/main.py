@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "probe",
     "session",
     "fit",
+    "inspect",
     "flag",
     "track",
     "bench",

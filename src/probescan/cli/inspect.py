@@ -1,0 +1,80 @@
+"""``probescan inspect --session DIR [--scan] [--nominal] [--plan] [--align] -o DIR``."""
+
+from __future__ import annotations
+
+import argparse
+
+from rich.table import Table
+
+from probescan.app.inspect import inspect_session
+from probescan.cli.common import add_debug_option, print_json, print_warnings, stdout_console
+
+
+def register(subcommands: argparse._SubParsersAction) -> None:
+    p = subcommands.add_parser(
+        "inspect",
+        help="inspect a session's probed points: against a scan or a nominal, or by a plan",
+        description=(
+            "Without --plan: every accepted probed point of the session against the scanned "
+            "surface and/or the nominal mesh (--align best-fits the mesh onto the points "
+            "first). With --plan (YAML or JSON): fit its features, align the part (3-2-1), "
+            "measure each characteristic with its uncertainty (Monte-Carlo from the tip "
+            "covariances) and decide it against its tolerance; a nominal mesh is then in "
+            "the part's frame. Writes report.html, inspection.json and characteristics.csv "
+            "(with a plan) or probe_points.csv (without) into the output folder."
+        ),
+    )
+    p.add_argument("--session", required=True, metavar="DIR", help="the measurement session")
+    p.add_argument("--scan", metavar="CLOUD.ply", help="a scanned cloud (mm, world frame)")
+    p.add_argument("--nominal", metavar="PART.stl", help="the nominal mesh (STL, PLY; mm)")
+    p.add_argument("--plan", metavar="PLAN.yaml", help="the inspection plan (YAML or JSON)")
+    p.add_argument(
+        "--align", action="store_true", help="best-fit the nominal mesh onto the points (ICP)"
+    )
+    p.add_argument(
+        "--draws", type=int, default=100, metavar="N",
+        help="Monte-Carlo draws for the uncertainties (default 100; 0 for none)",
+    )  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="the report's folder")
+    p.add_argument("--json", action="store_true", help="print inspection.json on stdout")
+    add_debug_option(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    doc = inspect_session(
+        args.session, args.out, scan=args.scan, nominal=args.nominal, plan=args.plan,
+        align=args.align, n_draws=max(args.draws, 0), seed=args.seed,
+    )  # fmt: skip
+    print_warnings(doc.get("warnings", []))
+    if args.json:
+        print_json(doc)
+        return 0
+    console = stdout_console()
+    if "characteristics" in doc:
+        table = Table(title=f"inspection of {args.session}", title_justify="left")
+        for col in ("characteristic", "nominal", "limits", "measured", "u (k=1)", "status"):
+            table.add_column(col)
+        for c in doc["characteristics"]:
+            nominal = c["nominal"] if not isinstance(c["nominal"], list) else None
+            limits = f"<= {c['upper']:.4f}"
+            if c["type"] in ("size", "distance", "angle"):
+                limits = f"{c['lower']:.4f} .. {c['upper']:.4f}"
+            measured = "-" if c["measured"] is None else f"{c['measured']:.4f} {c['unit']}"
+            u = "-" if c["uncertainty"] is None else f"{c['uncertainty']:.4f}"
+            status = c["status"] + (" (near a limit)" if c["uncertain"] else "")
+            table.add_row(c["name"], "-" if nominal is None else f"{nominal:.4f}", limits,
+                          measured, u, status)  # fmt: skip
+        console.print(table)
+        console.print(f"{doc['n_pass']} pass, {doc['n_fail']} fail; report in {args.out}")
+    else:
+        for what in ("scan", "mesh"):
+            s = doc.get(what)
+            if s:
+                console.print(
+                    f"to the {what}: {s['count']} points, mean {s['mean_mm']:.4f} mm, "
+                    f"std {s['std_mm']:.4f} mm, max |d| {s['max_abs_mm']:.4f} mm"
+                )
+        console.print(f"report in {args.out}")
+    return 0
