@@ -15,9 +15,15 @@ import pytest
 
 from probescan.app.cloud_io import read_ply
 from probescan.app.rig import save_rig
+from probescan.app.sequence_io import read_sequence, write_sequence
 from probescan.camera.model import Camera, StereoRig
 from probescan.cli.main import main
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.objects import default_object
+from probescan.sim.rig import paper_rig
+from probescan.sim.scan import render_scan
+from probescan.structured_light.patterns import render_patterns
+from probescan.structured_light.presets import opencv_graycode
 
 W, H = 48, 32  # projector; 3 column and 2 row periods of 16 px: 23 frames
 N_FRAMES = 23
@@ -403,9 +409,6 @@ def one_direction(tmp_path_factory):
     assert main(["sequence", "complementary-graycode", "--steps", "12", "--gray-images", "5",
                  "--direction", "vertical", "--width", "160", "--height", "120",
                  "-o", str(sequence)]) == 0  # fmt: skip
-    from probescan.app.sequence_io import read_sequence
-    from probescan.structured_light.patterns import render_patterns
-
     frames = render_patterns(read_sequence(sequence))  # 8 bit: grey 20 to 220, no clipping
     return sequence, [np.rint(20.0 + frame * (200.0 / 255.0)).astype(np.uint8) for frame in frames]
 
@@ -519,3 +522,52 @@ def test_rig_import_names_the_file_it_read(capsys, tmp_path):
     assert status == 0, err
     assert f"from {path} (keys M1 D1 M2 D2 R T)" in " ".join(out.split())
     assert "extrinsics" not in out
+
+
+@pytest.fixture(scope="module")
+def gray_capture(tmp_path_factory):
+    """OpenCV's Gray code rendered on the virtual rig at 0.89 camera pixels per projector
+    pixel (the paper's rig binned 2x, a plane), written as files."""
+    folder = tmp_path_factory.mktemp("gray")
+    rig = paper_rig(binning=2)
+    sequence = opencv_graycode(rig.projector.config.width_px, rig.projector.config.height_px)
+    scan = render_scan(rig, [default_object("plane", rig)], sequence, seed=1)
+    for side, images in (("left", scan.left), ("right", scan.right)):
+        _write_frames(folder / side, images)
+    save_rig(folder / "rig.json", rig.stereo)
+    write_sequence(folder / "seq.json", sequence)
+    return folder
+
+
+def _gray_argv(folder, out, *extra):
+    return [
+        "reconstruct", "--rig", folder / "rig.json", "--sequence", folder / "seq.json",
+        "--left", folder / "left" / "*.png", "--right", folder / "right" / "*.png",
+        "-o", out, "--json", *extra,
+    ]  # fmt: skip
+
+
+def test_gray_code_cloud_emptied_by_a_filter_is_an_error(capsys, gray_capture, tmp_path):
+    """The issue's failure: integer codes at about one camera pixel per projector pixel and
+    the grid filter remove every point; that is an error naming the step, nothing written."""
+    out_file = tmp_path / "cloud.ply"
+    argv = _gray_argv(gray_capture, out_file, "--no-stripe-edges", "--outlier-filter", "grid")
+    status, out, err = run(capsys, *argv)
+    assert_one_line_error(
+        status, out, err, 1, "no point left: of", "the small_clusters step removed the last ones"
+    )
+    assert not out_file.exists()
+
+
+@pytest.mark.parametrize("edges", [False, True])
+def test_gray_code_cloud_by_default(capsys, gray_capture, tmp_path, edges):
+    out_file = tmp_path / "cloud.ply"
+    extra = () if edges else ("--no-stripe-edges",)
+    status, out, err = run(capsys, *_gray_argv(gray_capture, out_file, *extra))
+    assert status == 0 and err == "", err
+    summary = json.loads(out)
+    assert summary["mode"] == ("two-direction" if edges else "codes")
+    assert summary["outlier_filter"] == ("grid" if edges else "spacing")
+    assert summary["n_points"] > 0.99 * summary["n_matches"] > 100_000
+    assert sum(summary["removed"].values()) == summary["n_matches"] - summary["n_points"]
+    assert len(read_ply(out_file)) == summary["n_points"]

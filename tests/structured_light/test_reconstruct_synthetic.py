@@ -279,3 +279,20 @@ def test_smoothing_divides_the_point_noise_by_three(sim):
     ratio = np.std(smooth) / np.std(raw)
     assert 0.28 < ratio < 0.4
     assert abs(np.mean(smooth)) < 0.1 * np.std(smooth)
+
+
+def test_a_step_removing_over_a_fifth_of_the_matches_is_a_warning(sim, plane_views):
+    """A third of the left pixels, one by one, off by a period: the neighbour filter takes
+    them out and says how many."""
+    left, right = plane_views
+    u = left.u.copy()
+    rng = np.random.default_rng(5)
+    rows, cols = np.nonzero(left.valid)
+    pick = rng.choice(rows.size, rows.size // 3, replace=False)
+    u[rows[pick], cols[pick]] += 16.0
+    bad = dataclasses.replace(left, u=u)
+    with pytest.warns(UserWarning, match=r"the isolated step \(grid filter\) removed \d+ of \d+"):
+        result = reconstruct(bad, right, sim.stereo, smoothing_window_px=1)
+    (warning,) = [w for w in result.warnings if w.code == "filter_removed"]
+    assert f"removed {result.removed['isolated']} of {result.n_matches} matches" in warning.message
+    assert np.abs(plane_distance_mm(result.cloud.p)).max() < 1e-3
