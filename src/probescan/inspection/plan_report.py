@@ -86,7 +86,7 @@ def part_picture_png(
         for axis, colour in zip(np.eye(3), ("r", "g", "b"), strict=True):
             ax.quiver(0, 0, 0, *(axis * size * 0.2), color=colour, linewidth=1.5)
     if sc is not None:
-        fig.colorbar(sc, ax=ax, shrink=0.6, label="distance to the nominal, mm")
+        fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12, label="distance to the nominal, mm")
     else:
         ax.legend(fontsize=7, loc="upper left")
     frame = "part" if result.T_part_world is not None else "world"
