@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +25,7 @@ from probescan.camera.detection import detect_board
 from probescan.devices import open as devices
 from probescan.devices.spec import parse_cameras, parse_trigger
 from probescan.errors import HardwareError, InputError
-from probescan.hardware.camera import StereoCapture
+from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.trigger import TriggerSource
 
 COVERAGE_CELLS = 32
@@ -140,13 +140,53 @@ def capture_board_pairs(
     digits = max(2, len(str(n_views - 1)))
     kept: list[CapturedPair] = []
     coverage: list[_Coverage] | None = None
+    for pair in pairs_at_presses(stereo, trigger, n_views, idle_timeout_s=idle_timeout_s):
+        k = len(kept)
+        paths = (out / f"left_{k:0{digits}d}.png", out / f"right_{k:0{digits}d}.png")
+        found = []
+        for path, frame in zip(paths, (pair.left, pair.right), strict=True):
+            if not cv2.imwrite(str(path), frame.image):
+                raise InputError(str(path), "cannot write the image")
+        images = (pair.left.image, pair.right.image)
+        if coverage is None:
+            coverage = [_Coverage(im.shape[1::-1]) for im in images]
+        for cov, image in zip(coverage, images, strict=True):
+            det = detect_board(image, spec)
+            found.append(det is not None)
+            if det is not None:
+                cov.add(det.q_px)
+        item = CapturedPair(k, *paths, *found, coverage[0].fraction, coverage[1].fraction)
+        kept.append(item)
+        if on_pair is not None:
+            on_pair(item)
+    return kept
+
+
+def pairs_at_presses(
+    stereo: StereoCapture,
+    trigger: TriggerSource,
+    n: int,
+    *,
+    idle_timeout_s: float | None = None,
+) -> Iterator[StereoFrame]:
+    """The stereo pair of each press, ``n`` presses (or until ``idle_timeout_s`` without
+    one): the ring buffer's pair nearest the press for free-running cameras, the next
+    triggered pair otherwise. Opens the cameras, and closes them and the trigger at the
+    end (also when the caller stops early).
+
+    Raises
+    ------
+    HardwareError
+        A camera failed, or no press came at all.
+    """
+    count = 0
     try:
         stereo.open()
         free_running = stereo.pair_by == "timestamp"
         if free_running:
             stereo.start()
         last = time.monotonic()
-        while len(kept) < n_views:
+        while count < n:
             event = trigger.wait(0.2)
             if event is None:
                 if idle_timeout_s is not None and time.monotonic() - last > idle_timeout_s:
@@ -155,29 +195,12 @@ def capture_board_pairs(
             last = time.monotonic()
             pressed_s = event.time_s - event.latency_s
             pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
-            k = len(kept)
-            paths = (out / f"left_{k:0{digits}d}.png", out / f"right_{k:0{digits}d}.png")
-            found = []
-            for path, frame in zip(paths, (pair.left, pair.right), strict=True):
-                if not cv2.imwrite(str(path), frame.image):
-                    raise InputError(str(path), "cannot write the image")
-            images = (pair.left.image, pair.right.image)
-            if coverage is None:
-                coverage = [_Coverage(im.shape[1::-1]) for im in images]
-            for cov, image in zip(coverage, images, strict=True):
-                det = detect_board(image, spec)
-                found.append(det is not None)
-                if det is not None:
-                    cov.add(det.q_px)
-            item = CapturedPair(k, *paths, *found, coverage[0].fraction, coverage[1].fraction)
-            kept.append(item)
-            if on_pair is not None:
-                on_pair(item)
+            count += 1
+            yield pair
     finally:
         try:
             stereo.close()
         finally:
             trigger.close()
-    if not kept:
+    if count == 0:
         raise HardwareError("no press came: no pair was kept (is the trigger connected?)")
-    return kept

@@ -29,6 +29,7 @@ def make_world(
     board_views: int = 0,
     points: tuple[int, int] = (0, 0),
     poses: int = 0,
+    pivot: int = 0,
     press_interval_s: float | None = None,
     true_rig_out: str | os.PathLike | None = None,
     progress: Progress | None = None,
@@ -44,7 +45,8 @@ def make_world(
     timing = Timing() if press_interval_s is None else Timing(press_interval_s=press_interval_s)
     world = new_world(part, binning=binning, seed=seed, noise_scale=noise_scale,
                       realism=realism, clutter=clutter, board_views=board_views,
-                      points=points, poses=poses, timing=timing, progress=progress)  # fmt: skip
+                      points=points, poses=poses, pivot=pivot, timing=timing,
+                      progress=progress)  # fmt: skip
     write_world(out, world)
     if true_rig_out is not None:
         save_rig(true_rig_out, true_rig(str(out)),
@@ -67,5 +69,7 @@ def show_world(path: str | os.PathLike) -> dict[str, Any]:
     d["board_poses"] = len(world.board_poses)
     d["presses"] = len(world.plan)
     d["presses_hidden"] = sum(p.hidden for p in world.plan)
+    d["pivot_presses"] = len(world.pivot)
     d.pop("plan")
+    d.pop("pivot")
     return d

@@ -12,7 +12,7 @@ from probescan.errors import InputError
 from probescan.flag.model import nominal_flag
 from probescan.sim import flag as sim_flag
 from probescan.sim.boards import PAPER_BOARD, board_poses_handheld
-from probescan.sim.case_study import case_study_part, probing_plan
+from probescan.sim.case_study import case_study_part, pivot_poses, probing_plan
 from probescan.sim.rig import paper_rig
 
 Progress = Callable[[str, int, int], None]
@@ -29,6 +29,7 @@ def new_world(
     board_views: int = 0,
     points: tuple[int, int] = (0, 0),
     poses: int = 0,
+    pivot: int = 0,
     timing: Timing | None = None,
     progress: Progress | None = None,
 ) -> World:
@@ -50,16 +51,20 @@ def new_world(
     poses : int
         Hand-held probe poses across the working volume, not touching anything
         (:func:`~probescan.sim.flag.probe_poses`), after the plan's points.
+    pivot : int
+        Presses of the probe pivoting about its tip seated in a divot of the case study's
+        fixture (:func:`~probescan.sim.case_study.pivot_poses`), one face in view.
 
     Raises
     ------
     InputError
         A bad part or count, or a plan that cannot be placed (the message says why).
     """
-    if min(board_views, poses, *points) < 0:
+    if min(board_views, poses, pivot, *points) < 0:
         raise InputError("world", "counts must be zero or positive")
-    if any(points) and part != "case-study":
-        raise InputError("--points", "the probing plan's points are on the case study's part")
+    if (any(points) or pivot) and part != "case-study":
+        raise InputError("--points", "the probing plan's points and the pivot's divot are on "
+                         "the case study's part")  # fmt: skip
     world = World(part=part, binning=binning, seed=seed, noise_scale=noise_scale,
                   realism=realism, clutter=clutter, timing=timing or Timing())  # fmt: skip
     sim_rig = paper_rig(binning=binning)
@@ -86,7 +91,17 @@ def new_world(
     if poses:
         for pose in sim_flag.probe_poses(sim_rig, flag, poses, seed=seed):
             plan.append(_press(pose))
-    return World(**{**_fields(world), "board_poses": boards, "plan": tuple(plan)})
+    pivots = ()
+    if pivot:
+        part_ = case_study_part(sim_rig)
+        up = -part_.T_world_rig.R[:, 1]
+        try:
+            found = pivot_poses(sim_rig, flag, part_, pivot, seed=seed)
+            pivots = tuple(_press(p, p.p_tip_world, up) for p in found)
+        except ValueError as exc:
+            raise InputError("--pivot", str(exc)) from None
+    fields = {**_fields(world), "board_poses": boards, "plan": tuple(plan), "pivot": pivots}
+    return World(**fields)
 
 
 def _fields(world: World) -> dict:

@@ -12,6 +12,8 @@ What the cameras see is what the command asks the operator to put in front of th
 - ``board``: the calibration board at the world's board pose of each press.
 - ``probe``: the probe in the operator's hand at the plan's pose of each press, over the
   part (the case study) or in a dark room.
+- ``pivot``: the probe pivoting about its tip seated in the fixture's divot, at the
+  world's pivot pose of each press.
 
 The operator holds pose ``k`` from ``k`` to ``k + 1`` press intervals after the cameras
 open and presses the button half way (:class:`WorldTrigger`). Each pose's stereo pair is
@@ -50,7 +52,7 @@ from probescan.sim.scan import render_pattern_images, render_scan
 from probescan.structured_light.decode import decode
 from probescan.structured_light.reconstruct import reconstruct
 
-SCENES = ("part", "board", "probe")
+SCENES = ("part", "board", "probe", "pivot")
 
 _OBJECT_NAMES = {"block": "bore-block"}
 
@@ -161,7 +163,7 @@ class VirtualWorld:
                 if scene == "board":
                     views = self._board_views()
                 else:
-                    views = self._probe_views()
+                    views = self._probe_views(scene)
                 for pair in views:
                     for image in pair:
                         image.flags.writeable = False
@@ -213,25 +215,31 @@ class VirtualWorld:
             realism=self.realism,
         )  # fmt: skip
 
-    def probe_images(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Both cameras' images of press ``k`` of the plan."""
+    def probe_images(self, k: int, scene: str = "probe") -> tuple[np.ndarray, np.ndarray]:
+        """Both cameras' images of press ``k`` of the plan (``probe``) or of the pivot
+        (``pivot``)."""
         w = self.world
         near = self.part_objects if self.case_study is not None else ()
+        presses, offset = (w.plan, 5000) if scene == "probe" else (w.pivot, 9000)
         return sim_flag.render_probe_images(
-            self.sim_rig, self.flag, self.probe_pose(w.plan[k]), self.probe_room,
-            seed=w.seed * 7919 + 5000 + k, realism=self.realism, near=near,
+            self.sim_rig, self.flag, self.probe_pose(presses[k]), self.probe_room,
+            seed=w.seed * 7919 + offset + k, realism=self.realism, near=near,
         )  # fmt: skip
 
-    def _probe_views(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        if not self.world.plan:
-            raise InputError("world", "no probing plan: make the world with --points or --poses")
-        return [self.probe_images(k) for k in range(len(self.world.plan))]
+    def _probe_views(self, scene: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        presses = self.world.plan if scene == "probe" else self.world.pivot
+        if not presses:
+            how = "--points or --poses" if scene == "probe" else "--pivot N"
+            raise InputError("world", f"no {'probing plan' if scene == 'probe' else 'pivot'} "
+                             f"presses: make the world with {how}")  # fmt: skip
+        return [self.probe_images(k, scene) for k in range(len(presses))]
 
     # ----------------------------------------------------------------- the operator
-    def start(self) -> float:
-        """The operator's start on the host's clock (set once, when the cameras open)."""
+    def start(self, *, restart: bool = False) -> float:
+        """The operator's start on the host's clock: set when the cameras open (again at
+        each opening: a later command in the same process starts over)."""
         with self._lock:
-            if self.t0_s is None:
+            if self.t0_s is None or restart:
                 self.t0_s = time.monotonic()
             return self.t0_s
 
@@ -292,7 +300,7 @@ class WorldCamera(VirtualCamera):
     def open(self) -> None:
         if self.scene != "part":
             self.runtime.press_views(self.scene)  # rendered before the operator starts
-            self.runtime.start()
+            self.runtime.start(restart=self.side == 0)  # the left camera opens first
         super().open()
 
     def _press_frame(self, seq: int, time_s: float) -> np.ndarray:

@@ -17,7 +17,8 @@ Format ``probescan.world``, version 1 (docs/formats.md)::
      "board_poses": [{"R": [[..]..], "t": [..]}, ..],
      "plan": [{"R": .., "t": .., "grip": [azimuth_deg, thumb_top_mm, forearm_drop_deg],
                "skin_albedo": .., "tremor_direction": [..], "tremor_axis": [..],
-               "p_contact": [..] | null, "normal": [..] | null, "hidden": false}, ..]}
+               "p_contact": [..] | null, "normal": [..] | null, "hidden": false}, ..],
+     "pivot": [ .. presses of the probe pivoting about its tip in a divot, as "plan" ..]}
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ class World:
     timing: Timing = Timing()
     board_poses: tuple[RigidTransform, ...] = ()
     plan: tuple[PlannedPress, ...] = field(default=())
+    pivot: tuple[PlannedPress, ...] = field(default=())
 
     def __post_init__(self) -> None:
         if self.part not in PARTS:
@@ -151,6 +153,7 @@ class World:
             },
             "board_poses": [_pose_dict(T) for T in self.board_poses],
             "plan": [_press_dict(p) for p in self.plan],
+            "pivot": [_press_dict(p) for p in self.pivot],
         }
 
 
@@ -230,6 +233,7 @@ def read_world(path: str | os.PathLike) -> World:
             timing=Timing(**{k: float(v) for k, v in t.items()}),
             board_poses=tuple(_pose(d, "board") for d in data.get("board_poses", [])),
             plan=tuple(_press(d) for d in data.get("plan", [])),
+            pivot=tuple(_press(d) for d in data.get("pivot", [])),
         )
     except InputError as exc:
         raise InputError(src, exc.problem) from None

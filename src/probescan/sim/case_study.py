@@ -364,13 +364,19 @@ def place_probe(
     *,
     clearance: _Clearance | None = None,
     max_tries: int = 4000,
+    rotations: np.ndarray | None = None,
+    face_index: int | None = None,
 ) -> ProbePose:
     """A hand-held probe pose with its tip at ``p_world`` (module docstring's tests).
+
+    ``rotations`` (K, 3, 3): the flag orientations to try, in order (default
+    ``max_tries`` random ones); ``face_index``: the face (index in ``flag.faces``) that
+    must be the one seen whole (default any).
 
     Raises
     ------
     ValueError
-        No pose found in ``max_tries`` random orientations.
+        No pose found among the orientations tried.
     """
     clearance = clearance or _Clearance(part)
     prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
@@ -378,7 +384,9 @@ def place_probe(
     forward = part.T_world_rig.R[:, 2]
     n = np.asarray(normal_world, float)
     cos_contact = np.cos(np.radians(_MAX_CONTACT_DEG))
-    R_all = Rotation.random(max_tries, random_state=rng).as_matrix()
+    R_all = rotations
+    if R_all is None:
+        R_all = Rotation.random(max_tries, random_state=rng).as_matrix()
     for R in R_all:
         if -(R @ D_TIP_FLAG) @ n < cos_contact:
             continue
@@ -386,6 +394,8 @@ def place_probe(
         if not _inside_both(sim_rig, T.apply(prism), 20.0):
             continue
         faces = _well_seen_faces(sim_rig, flag, T)
+        if face_index is not None:
+            faces = [k for k in faces if k == face_index]
         if not faces:
             continue
         if not clearance.clear(T.apply(_AXIS_PTS), _AXIS_R + 1.0):
@@ -432,6 +442,46 @@ def probing_plan(
         for p, nrm in zip(ps, ns, strict=True):
             pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance)
             out.append(ProbingTarget(len(out), p.copy(), nrm.copy(), hidden, pose))
+    return out
+
+
+PIVOT_POINT_MM = (100.0, 80.0, 40.0)
+"""The divot the tip pivots in: on the base plate's top face (rig axes), clear of the blade."""
+
+
+def pivot_poses(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    part: CaseStudyPart,
+    n: int,
+    *,
+    seed: int = 0,
+    max_tilt_deg: float = 30.0,
+) -> list[ProbePose]:
+    """``n`` hand-held poses of the probe pivoting about its tip seated in the divot
+    (:data:`PIVOT_POINT_MM`): the first pose as :func:`place_probe` finds one, the others
+    turned about the tip by up to ``max_tilt_deg`` with the same face seen whole.
+
+    Raises
+    ------
+    ValueError
+        No such poses (the message says which).
+    """
+    rng = np.random.default_rng(seed + 211)
+    clearance = _Clearance(part)
+    p = part.T_world_rig.apply(np.array(PIVOT_POINT_MM))
+    up = -part.T_world_rig.R[:, 1]
+    first = place_probe(sim_rig, flag, part, p, up, rng, clearance=clearance)
+    R0 = first.T_world_flag.R
+    face = _well_seen_faces(sim_rig, flag, first.T_world_flag)[0]
+    out = [first]
+    while len(out) < n:
+        axes = rng.normal(size=(400, 3))
+        axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+        angles = np.radians(max_tilt_deg) * np.sqrt(rng.uniform(0.05, 1.0, size=400))
+        R = Rotation.from_rotvec(axes * angles[:, None]).as_matrix() @ R0
+        out.append(place_probe(sim_rig, flag, part, p, up, rng, clearance=clearance,
+                               rotations=R, face_index=face))  # fmt: skip
     return out
 
 

@@ -1,0 +1,50 @@
+"""The pivot calibration over the virtual devices: the tip against the truth, a press with
+no flag in view, a rig of other cameras."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from probescan.app.calibrate_probe import calibrate_pivot
+from probescan.app.probe_files import read_probe_calibration
+from probescan.app.rig import save_rig
+from probescan.app.world import make_world
+from probescan.errors import EstimationError, InputError
+from probescan.sim.probe_geometry import P_TIP_FLAG
+from probescan.sim.rig import paper_rig
+
+
+@pytest.fixture(scope="module")
+def pivot_world(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pivot")
+    make_world(d / "w.json", pivot=14, press_interval_s=0.8, true_rig_out=d / "rig.json")
+    return d
+
+
+def test_pivoting_finds_the_tip(pivot_world, tmp_path):
+    w = f"sim:{pivot_world / 'w.json'}"
+    seen = []
+    result = calibrate_pivot(pivot_world / "rig.json", w, w, 14, tmp_path / "probe.json",
+                             on_press=seen.append)  # fmt: skip
+    assert len(seen) == 14
+    # presses where no face is in both cameras are reported, not fatal
+    assert all(r.reason for r in seen if not r.faces)
+    done = [f for f in result.faces if "error" not in f]
+    assert done and all(f["n_poses"] >= 10 for f in done)
+    cal = read_probe_calibration(tmp_path / "probe.json")
+    for face in cal.faces:
+        assert np.linalg.norm(face.p_tip_flag - P_TIP_FLAG) < 0.15  # 0.035 mm at this seed
+        assert face.rms_mm < 0.1
+    # a face seen too seldom is named with its count
+    assert all("needed" in f["error"] for f in result.faces if "error" in f)
+    with pytest.raises(EstimationError, match="needed"):
+        calibrate_pivot(pivot_world / "rig.json", w, w, 14, tmp_path / "p2.json", min_poses=15)
+
+
+def test_a_rig_of_other_cameras_is_refused(pivot_world, tmp_path):
+    save_rig(tmp_path / "small.json", paper_rig(binning=2).stereo)
+    w = f"sim:{pivot_world / 'w.json'}"
+    with pytest.raises(InputError, match="gives 1600x1200 frames, the rig's left camera is 800x600"):
+        calibrate_pivot(tmp_path / "small.json", w, w, 14, tmp_path / "probe.json")
+    assert not (tmp_path / "probe.json").exists()
