@@ -3,13 +3,17 @@ nothing written and nothing overwritten."""
 
 from __future__ import annotations
 
+import json
 import os
 
+import cv2
+import numpy as np
 import pytest
 
 from probescan.app.files import write_text_atomic
 from probescan.cli.main import main
 from probescan.errors import InputError
+from probescan.flag.model import flag_to_dict, nominal_flag
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:
@@ -169,3 +173,119 @@ def test_the_atomic_writer_names_a_file_in_the_way(tmp_path):
     with pytest.raises(InputError, match="F/x.json: cannot write: .*F is a file, not a folder"):
         write_text_atomic(tmp_path / "F" / "x.json", "{}")
     assert (tmp_path / "F").read_bytes() == b"kept"
+
+
+# a fringe period wider than the projector ---------------------------------------------
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["patterns", "--width", "64", "--height", "32", "--period-px", "40", "-o", "out"],
+        [*COMP, "--steps", "12", "--period-px", "5000", "-o", "s.json"],
+    ],
+)
+def test_a_period_wider_than_the_projector_is_refused(capsys, tmp_path, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    status, out, err = run(capsys, *argv)
+    one_error_line(status, out, err, 2, "period_px ", "is wider than the projector's")
+    assert os.listdir(tmp_path) == []
+
+
+# rigs without a baseline: the reader names the file ------------------------------------
+def write_opencv_rig(path, t_mm) -> None:
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    for key, value in {"M1": K, "D1": np.zeros(5), "M2": K, "D2": np.zeros(5), "R": np.eye(3),
+                       "T": np.asarray(t_mm, float)}.items():  # fmt: skip
+        fs.write(key, value)
+    fs.release()
+
+
+@pytest.fixture
+def zero_baseline_rig(capsys, tmp_path):
+    """rig.json of two cameras at one place (imported with a baseline, then zeroed)."""
+    write_opencv_rig(tmp_path / "calib.yml", [-100.0, 0, 0])
+    argv = ["rig", "import-opencv", tmp_path / "calib.yml", "--image-size", "640x480"]
+    assert run(capsys, *argv, "-o", tmp_path / "rig.json")[0] == 0
+    doc = json.loads((tmp_path / "rig.json").read_text())
+    doc["T_right_left"]["t"] = [0.0, 0.0, 0.0]
+    (tmp_path / "zero.json").write_text(json.dumps(doc))
+    return tmp_path / "zero.json"
+
+
+def test_rig_show_of_a_rig_without_a_baseline(capsys, zero_baseline_rig):
+    status, out, err = run(capsys, "rig", "show", zero_baseline_rig)
+    one_error_line(status, out, err, 1, f"{zero_baseline_rig}: the baseline", "is 0 mm")
+
+
+def test_reconstruct_with_a_rig_without_a_baseline_names_the_rig(capsys, zero_baseline_rig):
+    folder = zero_baseline_rig.parent
+    argv = ["patterns", "--width", "64", "--height", "32", "-o", folder / "patterns"]
+    assert run(capsys, *argv)[0] == 0
+    for side, shift in (("left", 0), ("right", 1)):  # the projector's images, as if seen
+        (folder / side).mkdir()
+        for png in sorted((folder / "patterns").glob("*.png")):
+            image = np.roll(cv2.imread(str(png), cv2.IMREAD_GRAYSCALE), shift, axis=1)
+            cv2.imwrite(str(folder / side / png.name), image)
+    status, out, err = run(
+        capsys, "reconstruct", "--rig", zero_baseline_rig, "--sequence",
+        folder / "patterns" / "sequence.json", "--left", folder / "left" / "*.png",
+        "--right", folder / "right" / "*.png", "-o", folder / "c.ply",
+    )  # fmt: skip
+    one_error_line(status, out, err, 1, f"{zero_baseline_rig}: the baseline")
+    assert not (folder / "c.ply").exists()
+
+
+def test_import_of_an_opencv_rig_without_a_baseline(capsys, tmp_path):
+    write_opencv_rig(tmp_path / "calib.yml", [0.0, 0.0, 0.0])
+    argv = ["rig", "import-opencv", tmp_path / "calib.yml", "--image-size", "640x480"]
+    status, out, err = run(capsys, *argv, "-o", tmp_path / "rig.json")
+    one_error_line(status, out, err, 1, f"{tmp_path / 'calib.yml'}: the baseline")
+    assert not (tmp_path / "rig.json").exists()
+
+
+# flag files whose sizes are not a flag's -----------------------------------------------
+def flag_doc() -> dict:
+    return flag_to_dict(nominal_flag())
+
+
+def _set(doc: dict, key: str, value) -> dict:
+    if key.startswith("layout."):
+        doc["layout"][key.removeprefix("layout.")] = value
+    else:
+        doc[key] = value
+    return doc
+
+
+BAD_FLAGS = [
+    ("side_mm", 0.0, "side_mm must be a finite size > 0"),
+    ("side_mm", -30.0, "side_mm must be a finite size > 0"),
+    ("side_mm", float("nan"), "side_mm must be a finite size > 0"),
+    ("side_mm", 25.0, "side_mm 25 differs from layout.width_mm 30"),
+    ("height_mm", float("inf"), "height_mm must be a finite size > 0"),
+    ("layout.square_mm", float("nan"), "layout.square_mm must be a finite size > 0"),
+    ("layout.square_mm", 3.0, "layout.square_mm 3 does not match the corners' spacing"),
+    ("layout.edge_mm", -1.0, "layout.edge_mm must be a finite size >= 0"),
+    ("layout.module_mm", 0.0, "layout.module_mm must be a finite size > 0"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "problem"), BAD_FLAGS)
+@pytest.mark.parametrize("command", ["artwork", "detect"])
+def test_a_flag_file_with_wrong_sizes_is_refused(capsys, tmp_path, key, value, problem, command):
+    flag_file = tmp_path / "flag.json"
+    flag_file.write_text(json.dumps(_set(flag_doc(), key, value)))  # NaN as JSON's NaN
+    if command == "artwork":
+        argv = ["flag", "artwork", "--flag", flag_file, "-o", tmp_path / "flag.pdf"]
+    else:
+        cv2.imwrite(str(tmp_path / "image.png"), np.zeros((48, 64), np.uint8))
+        argv = ["flag", "detect", tmp_path / "image.png", "--flag", flag_file]
+    status, out, err = run(capsys, *argv)
+    one_error_line(status, out, err, 1, f"{flag_file}: ", problem)
+    assert not (tmp_path / "flag.pdf").exists()
+
+
+def test_the_nominal_flag_file_passes_the_size_checks(capsys, tmp_path):
+    assert run(capsys, "flag", "model", "-o", tmp_path / "flag.json")[0] == 0
+    argv = ["flag", "artwork", "--flag", tmp_path / "flag.json", "-o", tmp_path / "flag.pdf"]
+    assert run(capsys, *argv)[0] == 0
+    assert (tmp_path / "flag.pdf").read_bytes().startswith(b"%PDF")

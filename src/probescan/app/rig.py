@@ -94,8 +94,9 @@ def read_rig(path: str | os.PathLike) -> RigFile:
     Raises
     ------
     InputError
-        The file is missing or unreadable, is not UTF-8 JSON (with the line), or not a
-        valid rig (naming the key; see :func:`~probescan.camera.rig_io.rig_from_dict`).
+        The file is missing or unreadable, is not UTF-8 JSON (with the line), not a
+        valid rig (naming the key; see :func:`~probescan.camera.rig_io.rig_from_dict`), or
+        a rig without a baseline (:func:`check_baseline`).
     """
     path = Path(path)
     text = read_text(path)
@@ -106,8 +107,30 @@ def read_rig(path: str | os.PathLike) -> RigFile:
         raise InputError(
             str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}{hint}"
         ) from None
-    rig = rig_from_dict(doc, source=str(path))
+    rig = check_baseline(rig_from_dict(doc, source=str(path)), source=str(path))
     return RigFile(rig, rig_metadata(doc), path)
+
+
+MIN_BASELINE_MM = 1e-3
+"""The shortest distance between the two cameras' centres a rig file may give, mm: below
+it the cameras are at one place and no depth follows from the pair."""
+
+
+def check_baseline(rig: StereoRig, *, source: str) -> StereoRig:
+    """``rig``, refused when its cameras' centres (nearly) coincide.
+
+    Raises
+    ------
+    InputError
+        Naming ``source``: the baseline is below :data:`MIN_BASELINE_MM`.
+    """
+    if not rig.baseline_mm >= MIN_BASELINE_MM:
+        raise InputError(
+            source,
+            f"the baseline (T_right_left's translation) is {rig.baseline_mm:g} mm: the two "
+            "cameras are at one place, so the rig gives no depth (a zeroed or wrong T?)",
+        )
+    return rig
 
 
 def load_rig(path: str | os.PathLike) -> StereoRig:
@@ -166,7 +189,8 @@ def import_opencv(
     ------
     InputError
         A file missing, unreadable or not FileStorage YAML; a key given twice with
-        different values; a key set incomplete or malformed.
+        different values; a key set incomplete or malformed; no baseline
+        (:func:`check_baseline`).
     """
     paths = [Path(p) for p in paths]
     if not paths:
@@ -191,6 +215,7 @@ def import_opencv(
         rt_maps_right_to_left=key_set.rt_maps_right_to_left,
         default_image_sizes=default_image_sizes,
     )
+    check_baseline(rig, source=source)
     in_file = has_image_size(merged, key_set.left_size) and has_image_size(
         merged, key_set.right_size
     )

@@ -14,6 +14,7 @@ from typing import Any
 
 from probescan.app.files import read_text, write_text_atomic
 from probescan.errors import InputError
+from probescan.structured_light.frames import PhaseFrame
 from probescan.structured_light.presets import (
     complementary_graycode,
     opencv_graycode,
@@ -45,15 +46,33 @@ def build_sequence(preset: str, **params: Any) -> PatternSequence:
     Raises
     ------
     InputError
-        An unknown preset, or parameters that do not make a sequence (source
-        ``"pattern sequence"``, the problem names the parameter).
+        An unknown preset, or parameters that do not make a sequence, a fringe period
+        wider than the projector among them (source ``"pattern sequence"``, the problem
+        names the parameter).
     """
     params = {key: value for key, value in params.items() if value is not None}
     if preset not in _BUILDERS:
         raise InputError(
             "preset", f"unknown sequence {preset!r}; expected one of {', '.join(PRESETS)}"
         )
-    return _BUILDERS[preset](**params)
+    sequence = _BUILDERS[preset](**params)
+    _check_periods(sequence)
+    return sequence
+
+
+def _check_periods(sequence: PatternSequence) -> None:
+    """A fringe period wider than the extent it codes leaves less than one fringe across
+    the projector: the phase then measures almost nothing, so such a preset is refused."""
+    width, height = sequence.projector_size
+    for frame in sequence.frames:
+        if isinstance(frame, PhaseFrame):
+            extent = width if frame.direction == "columns" else height
+            if frame.period_px > extent:
+                raise InputError(
+                    "pattern sequence",
+                    f"period_px {frame.period_px:g} is wider than the projector's {extent} px "
+                    f"{frame.direction}: at most {extent}",
+                )
 
 
 def read_sequence(path: str | os.PathLike) -> PatternSequence:
