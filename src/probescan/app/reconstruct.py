@@ -27,10 +27,12 @@ from probescan.app.sequence_io import read_sequence
 from probescan.camera.model import StereoRig
 from probescan.errors import InputError
 from probescan.structured_light.decode import DecodedMaps, decode
-from probescan.structured_light.reconstruct import Reconstruction, reconstruct
+from probescan.structured_light.reconstruct import OUTLIER_FILTERS, Reconstruction, reconstruct
 from probescan.structured_light.sequence import PatternSequence
 
 Progress = Callable[[str, int, int], None]
+OUTLIER_FILTER_CHOICES = OUTLIER_FILTERS
+"""The choices of ``outlier_filter`` (those of the reconstruction), for the CLI."""
 
 
 @dataclass(frozen=True, eq=False)

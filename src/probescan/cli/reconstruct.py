@@ -8,7 +8,7 @@ from typing import Any
 
 from rich.table import Table
 
-from probescan.app.reconstruct import reconstruct_files
+from probescan.app.reconstruct import OUTLIER_FILTER_CHOICES, reconstruct_files
 from probescan.cli.common import (
     add_debug_option,
     output_file,
@@ -18,7 +18,6 @@ from probescan.cli.common import (
     stdout_console,
 )
 from probescan.cli.decode import add_stripe_edges_option
-from probescan.structured_light.reconstruct import OUTLIER_FILTERS
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -52,7 +51,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--outlier-filter",
-        choices=OUTLIER_FILTERS,
+        choices=OUTLIER_FILTER_CHOICES,
         default="auto",
         help="neighbour filter: grid (neighbours on the left pixel grid), spacing (3-D "
         "neighbours scaled to the local point spacing, any sampling), off; auto: spacing "
