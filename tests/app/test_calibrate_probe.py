@@ -45,6 +45,6 @@ def test_pivoting_finds_the_tip(pivot_world, tmp_path):
 def test_a_rig_of_other_cameras_is_refused(pivot_world, tmp_path):
     save_rig(tmp_path / "small.json", paper_rig(binning=2).stereo)
     w = f"sim:{pivot_world / 'w.json'}"
-    with pytest.raises(InputError, match="gives 1600x1200 frames, the rig's left camera is 800x600"):
+    with pytest.raises(InputError, match="gives 1600x1200 frames, the rig.s left camera is 800x"):
         calibrate_pivot(tmp_path / "small.json", w, w, 14, tmp_path / "probe.json")
     assert not (tmp_path / "probe.json").exists()

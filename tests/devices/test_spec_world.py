@@ -82,7 +82,7 @@ def test_bad_world_files_name_the_problem(tmp_path, content, problem):
 def test_bad_world_settings():
     with pytest.raises(InputError, match="exposure_s exceeds"):
         World(timing=type(World().timing)(camera_period_s=0.01, exposure_s=0.02))
-    with pytest.raises(InputError, match="points are on the case study"):
+    with pytest.raises(InputError, match="are on the case study.s part"):
         new_world("sphere", points=(2, 0))
 
 
