@@ -180,3 +180,39 @@ def test_bad_input_is_refused_clearly():
         fit_shape("torus", np.zeros((9, 3)))
     with pytest.raises(InputError, match="non-finite"):
         fit_shape("sphere", np.full((9, 3), np.nan))
+
+
+def _zone_by_construction(kind, rng, delta=0.004):
+    """Points whose minimum zone is known by construction: contacts alternating between the
+    outer and inner surfaces (R + delta, R - delta) symmetrically, so that the optimality
+    conditions hold with equal multipliers, and the other points strictly inside."""
+    R = 10.0
+    if kind == "cylinder":
+        a = np.radians(np.arange(8) * 45.0)
+        z = np.array([-15.0, 15.0])
+        az, zz = np.meshgrid(a, z)
+        r = np.where(np.arange(8) % 2 == 0, R + delta, R - delta)[None].repeat(2, axis=0)
+        pts = [np.column_stack([(r * np.cos(az)).ravel(), (r * np.sin(az)).ravel(), zz.ravel()])]
+        t, h = rng.uniform(0, 2 * np.pi, 30), rng.uniform(-15, 15, 30)
+        rr = R + rng.uniform(-delta / 2, delta / 2, 30)
+        pts.append(np.column_stack([rr * np.cos(t), rr * np.sin(t), h]))
+    else:  # sphere: outer on the octahedron's vertices, inner on the cube's
+        octa = np.vstack([np.eye(3), -np.eye(3)])
+        cube = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) / np.sqrt(3)
+        u = rng.normal(size=(30, 3))
+        u /= np.linalg.norm(u, axis=1)[:, None]
+        pts = [octa * (R + delta), cube * (R - delta),
+               u * (R + rng.uniform(-delta / 2, delta / 2, 30))[:, None]]  # fmt: skip
+    return _place(np.vstack(pts)), R, delta
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "sphere"])
+def test_minimum_zone_and_mating_sizes_by_construction(kind):
+    p, R, delta = _zone_by_construction(kind, np.random.default_rng(6))
+    zone = fit_shape(kind, p, method="minimum-zone")
+    assert zone.form_mm == pytest.approx(2 * delta, abs=1e-6)
+    assert zone.shape.radius_mm == pytest.approx(R, abs=1e-6)
+    out = fit_shape(kind, p, method="min-circumscribed").shape.radius_mm
+    inner = fit_shape(kind, p, method="max-inscribed").shape.radius_mm
+    assert out == pytest.approx(R + delta, abs=1e-6)
+    assert inner == pytest.approx(R - delta, abs=1e-6)

@@ -300,6 +300,10 @@ def fit_feature(
     """
     if kind not in KINDS:
         raise InputError("kind", f"unknown feature kind {kind!r} (one of {', '.join(KINDS)})")
+    if method not in ALLOWED_METHODS[kind]:
+        raise InputError(
+            "method", f"a {kind} is fitted by {', '.join(ALLOWED_METHODS[kind])}, not {method!r}"
+        )
     _check_tip(kind, tip_radius_mm, material)
     p = np.asarray(p, dtype=np.float64)
     fit = fit_shape(kind, p, method="lsq", cov_points=cov_points, axis_hint=axis_hint)
@@ -310,8 +314,6 @@ def fit_feature(
                 f"the points span {_span_deg(fit, p):.0f} deg of the {kind}: a maximum "
                 "inscribed fit needs them all around (its radius grows without bound)"
             )
-        if method not in ALLOWED_METHODS[kind]:
-            fit_shape(kind, p, method=method)  # raises the method's InputError
         fit = fit_shape(kind, p, method=method, cov_points=cov_points, axis_hint=fit.shape.axis)
     fit = _oriented(fit)
     shape, delta = _compensate(fit.shape, tip_radius_mm, material)
