@@ -34,6 +34,25 @@ def session_summary(path: str | os.PathLike, *, verify: bool = False) -> dict[st
     return summary
 
 
+def verify_problem(summary: dict[str, Any]) -> str | None:
+    """The ``verify`` part of a :func:`session_summary` as one line, or None when every
+    file matches: ``"<dir>: 2 of 9 files do not match the journal: missing frames/...;
+    altered or truncated calibrations/..."``."""
+    v = summary.get("verify")
+    if v is None or v["ok"]:
+        return None
+    parts = []
+    if v["missing"]:
+        parts.append("missing " + ", ".join(v["missing"]))
+    if v["mismatched"]:
+        parts.append("altered or truncated " + ", ".join(v["mismatched"]))
+    bad = len(v["missing"]) + len(v["mismatched"])
+    return (
+        f"{summary['path']}: {bad} of {v['n_files']} files do not match the journal: "
+        + "; ".join(parts)
+    )
+
+
 def export_session_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
     """:func:`probescan.session.journal.export_csv`: one row per probed point or acquisition;
     the number of rows."""

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from rich.table import Table
 
-from probescan.app.session_report import export_session_csv, session_summary
+from probescan.app.session_report import export_session_csv, session_summary, verify_problem
 from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
 
 
@@ -44,9 +45,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
 
 def run_show(args: argparse.Namespace) -> int:
     s = session_summary(args.dir, verify=args.verify)
+    problem = verify_problem(s)
     if args.json:
         print_json(s)
-        return 0 if s.get("verify", {}).get("ok", True) else 1
+        return _verified(problem)
     table = Table(title=f"session {s['path']}", title_justify="left")
     table.add_column("")
     table.add_column("value")
@@ -80,7 +82,15 @@ def run_show(args: argparse.Namespace) -> int:
         )
         table.add_row("verify", text)
     stdout_console().print(table)
-    return 0 if ok else 1
+    return _verified(problem)
+
+
+def _verified(problem: str | None) -> int:
+    """Exit status 0, or 1 with the ``probescan: error:`` line of files that do not match."""
+    if problem is None:
+        return 0
+    print(f"probescan: error: {' '.join(problem.split())}", file=sys.stderr)
+    return 1
 
 
 def run_export(args: argparse.Namespace) -> int:

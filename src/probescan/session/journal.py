@@ -404,7 +404,8 @@ class Session:
         Raises
         ------
         InputError
-            No session in ``path``, or one of another format or a newer version.
+            No session in ``path``, one of another format or a newer version, or a
+            damaged journal (never written to then).
         HardwareError
             Another process is writing it, or the folder is not writable.
         """
@@ -413,6 +414,7 @@ class Session:
         lock_fd = _lock(path)
         try:
             conn = _connect(path / JOURNAL, path)
+            _check_integrity(conn, path)
             meta = _check_meta(conn, path)
             recovery = _recover(path, _referenced(conn))
         except BaseException:
@@ -887,8 +889,29 @@ class _sql_errors:
         return False
 
 
+def _check_integrity(conn: sqlite3.Connection, path: Path) -> None:
+    """Refuse a journal SQLite finds damaged (``PRAGMA quick_check``: every page read once).
+
+    Raises
+    ------
+    InputError
+        Naming the journal and SQLite's first finding.
+    """
+    try:
+        findings = [r[0] for r in conn.execute("PRAGMA quick_check(5)")]
+    except sqlite3.DatabaseError as exc:
+        findings = [str(exc)]
+    if findings != ["ok"]:
+        raise InputError(
+            str(path / JOURNAL),
+            f"the journal is damaged (SQLite: {'; '.join(findings)}): nothing read from it can be "
+            "trusted; restore it from a copy",
+        )
+
+
 class _reader:
-    """A read-only connection to a session's journal."""
+    """A read-only connection to a session's journal, checked whole first; any SQLite
+    error while reading is an InputError naming the journal."""
 
     def __init__(self, path: Path):
         _check_session(path)
@@ -900,13 +923,20 @@ class _reader:
             self.conn.execute("PRAGMA busy_timeout = 5000")
         except sqlite3.DatabaseError as exc:
             raise InputError(str(path / JOURNAL), f"cannot be read ({exc})") from None
-        self.meta = _check_meta(self.conn, path)
+        try:
+            _check_integrity(self.conn, path)
+            self.meta = _check_meta(self.conn, path)
+        except BaseException:
+            self.conn.close()
+            raise
 
     def __enter__(self) -> sqlite3.Connection:
         return self.conn
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, kind, exc, tb) -> None:
         self.conn.close()
+        if isinstance(exc, sqlite3.DatabaseError):
+            raise InputError(str(self.path / JOURNAL), f"cannot be read ({exc})") from None
 
 
 def _encode(acq_id: int, f: RawFrame) -> tuple[str, bytes, str, int, int, str]:
