@@ -289,3 +289,25 @@ def test_the_nominal_flag_file_passes_the_size_checks(capsys, tmp_path):
     argv = ["flag", "artwork", "--flag", tmp_path / "flag.json", "-o", tmp_path / "flag.pdf"]
     assert run(capsys, *argv)[0] == 0
     assert (tmp_path / "flag.pdf").read_bytes().startswith(b"%PDF")
+
+
+# devices that are not what they are said to be -----------------------------------------
+@pytest.mark.parametrize("port", ["{tmp}/ttyNONE", "/dev/null"])
+def test_trigger_monitor_names_a_port_it_cannot_open(capsys, tmp_path, port):
+    port = port.format(tmp=tmp_path)
+    argv = ["trigger", "monitor", "--port", port, "--timeout", "0.3"]
+    status, out, err = run(capsys, *argv)
+    assert status == 1 and out == "" and "Traceback" not in err
+    last = err.splitlines()[-1]
+    assert last.startswith(f"probescan: error: trigger {port}: could not be opened ("), last
+
+
+def test_a_file_that_is_no_gentl_producer(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("harvesters")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "camera.cti").write_text("not a shared library\n")
+    argv = ["probe", "--session", "s", "--cameras", "genicam:camera.cti", "--trigger", "sim"]
+    status, out, err = run(capsys, *argv, "--count", "1")
+    line = one_error_line(status, out, err, 1, "camera.cti is not a loadable GenTL producer")
+    assert "camera 'left'" in line
+    assert sorted(os.listdir(tmp_path)) == ["camera.cti"]  # no session folder left behind

@@ -77,9 +77,9 @@ def test_a_missing_port_is_retried_then_times_out_with_a_clear_error(tmp_path, c
     _, err = capsys.readouterr()
     assert status == 1
     assert err.count("cannot open") == 1
-    assert "0 of 1 events within 0.6 s" in err
+    assert f"probescan: error: trigger {port}: could not be opened (" in err
 
 
 def test_a_count_below_one_is_a_usage_error(capsys):
     assert main(["trigger", "monitor", "--port", "/dev/null", "--count", "0"]) == 2
-    assert "at least 1" in capsys.readouterr().err
+    assert "expected a whole number from 1 to 100000" in capsys.readouterr().err

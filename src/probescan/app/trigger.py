@@ -101,11 +101,40 @@ def monitor_serial(
 
     ``on_status`` gets the port's status changes (missing, connected, the receiver's firmware,
     disconnected, lost presses) as one-line messages.
+
+    Raises
+    ------
+    HardwareError
+        Naming ``port``: it could not be opened at all before ``timeout_s`` (missing, not
+        a serial device: with the reason), or ``count`` presses did not come in time.
     """
     start = time.monotonic()
-    trigger = SerialTrigger(port, baud, on_status=on_status)
+    statuses: list[str] = []
+
+    def status(message: str) -> None:
+        statuses.append(message)
+        if on_status is not None:
+            on_status(message)
+
+    trigger = SerialTrigger(port, baud, on_status=status)
     try:
-        events = monitor(trigger, count=count, timeout_s=timeout_s, on_event=on_event)
-    finally:
-        trigger.close()
+        try:
+            events = monitor(trigger, count=count, timeout_s=timeout_s, on_event=on_event)
+        finally:
+            trigger.close()
+    except HardwareError as exc:
+        why = _never_opened(trigger, statuses) or str(exc).removeprefix("trigger: ")
+        raise HardwareError(f"trigger {port}: {why}") from None
+    never = _never_opened(trigger, statuses)
+    if never:
+        raise HardwareError(f"trigger {port}: {never}")
     return MonitorResult(events=events, seconds=time.monotonic() - start, stats=trigger.stats)
+
+
+def _never_opened(trigger: SerialTrigger, statuses: list[str]) -> str:
+    """Why the port was never opened during the run ("" when it was)."""
+    if trigger.stats.connects:
+        return ""
+    reasons = [m.split("cannot open (", 1)[1] for m in statuses if "cannot open (" in m]
+    reason = f" ({reasons[0].removesuffix('; retrying').removesuffix(')')})" if reasons else ""
+    return f"could not be opened{reason}: is it the receiver's serial port, plugged in?"

@@ -79,6 +79,21 @@ def _harvester() -> Any:
     return Harvester()
 
 
+class _quiet_harvesters:
+    """harvesters logs a failed load with its traceback on stderr: silenced meanwhile."""
+
+    _names = ("harvesters", "harvesters.core")
+
+    def __enter__(self) -> None:
+        self._levels = [(lg, lg.level) for lg in map(logging.getLogger, self._names)]
+        for lg, _ in self._levels:
+            lg.setLevel(logging.CRITICAL + 1)
+
+    def __exit__(self, *exc) -> None:
+        for lg, level in self._levels:
+            lg.setLevel(level)
+
+
 class _SharedHarvester:
     """One Harvester per (producer, factory), shared by the cameras that use it."""
 
@@ -96,8 +111,9 @@ class _SharedHarvester:
             if shared is None:
                 h = factory()
                 try:
-                    h.add_file(str(cti), check_existence=True, check_validity=True)
-                    h.update()
+                    with _quiet_harvesters():  # the error is ours to word, in one line
+                        h.add_file(str(cti), check_existence=True, check_validity=True)
+                        h.update()
                 except Exception as exc:  # genicam's own exception types, OSError
                     _reset_quietly(h)
                     raise HardwareError(
