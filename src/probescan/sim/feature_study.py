@@ -1,0 +1,233 @@
+"""A probed block on the virtual rig: datum faces, a bore and a slot measured with a ball tip.
+
+The block (80 x 40 x 20 mm, the part frame's origin at a corner of its top face A, the
+material at z < 0, y > 0, x > 0) stands about 700 mm in front of the paper rig, its top
+turned towards the cameras. Every contact is probed by the tracked probe: the ball's
+centre one radius off the surface, the stylus leaning out of the material, the flag
+turned until a face shows to both cameras; the flag's corners are projected with pixel
+noise and :func:`probescan.probe.measure.measure_tip` gives each centre with its
+covariance, as a real acquisition would. :func:`block_plan` is the inspection plan of the
+drawing (bore diameter, position and perpendicularity to A, flatness of A, B square to A,
+the slot's width and distance from C); :func:`run_block_study` evaluates it with the
+measured points and gives each characteristic beside its truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from probescan.camera.model import StereoRig
+from probescan.flag.model import FlagModel
+from probescan.geometry.transform import RigidTransform
+from probescan.inspection.plan import evaluate_plan, plan_from_dict
+from probescan.probe.measure import measure_tip
+from probescan.probe.synthetic import observe_flag, pose_with_tip_at, visible_faces
+from probescan.probe.tip_calibration import (
+    FaceTipCalibration,
+    ProbeCalibration,
+    TipSpec,
+    calibrate_probe,
+)
+
+TIP_FLAG = np.array([0.0, 0.0, -160.0])
+"""The ball's centre in the flag frame: 160 mm below the top face, on the prism's axis."""
+BALL_RADIUS_MM = 1.5
+BORE = (30.0, 20.0, 10.0)  # centre x, y and radius, part frame
+SLOT = (60.0, 6.0)  # middle x and half width
+TRUTH = {"bore diameter": 20.0, "bore position": 0.0, "bore perpendicular to A": 0.0,
+         "flatness of A": 0.0, "B perpendicular to A": 0.0, "slot width": 12.0,
+         "slot from C": SLOT[0]}  # fmt: skip
+
+
+def block_pose(tilt_deg: float = 35.0) -> RigidTransform:
+    """``T_world_part``: the top face turned up (world -y) and towards the cameras."""
+    z = np.array([0.0, -np.cos(np.radians(tilt_deg)), -np.sin(np.radians(tilt_deg))])
+    x = np.array([1.0, 0.0, 0.0])
+    R = np.column_stack([x, np.cross(z, x), z])
+    return RigidTransform(R, np.array([-40.0, 110.0, 690.0]), "world", "part")
+
+
+def _contacts(rng: np.random.Generator, n_bore: int) -> tuple[dict[str, np.ndarray], dict]:
+    """Contact points and outward normals (part frame) of each probed feature."""
+    xy = rng.uniform([5, 5], [75, 35], (12, 2))
+    xz = rng.uniform([5, -18], [75, -4], (8, 2))
+    yz = rng.uniform([5, -18], [35, -4], (5, 2))
+    t = np.linspace(0, 2 * np.pi, n_bore, endpoint=False) + rng.uniform(0, 0.2)
+    z = np.resize([-4.0, -10.0, -16.0], n_bore)
+    ys, zs = rng.uniform(5, 35, (2, 6)), rng.uniform(-8, -3, (2, 6))
+    out = {
+        "A": (np.column_stack([xy, np.zeros(12)]), np.array([0, 0, 1.0])),
+        "B": (np.column_stack([xz[:, 0], np.zeros(8), xz[:, 1]]), np.array([0, -1.0, 0])),
+        "C": (np.column_stack([np.zeros(5), yz[:, 0], yz[:, 1]]), np.array([-1.0, 0, 0])),
+        "bore": (np.column_stack([BORE[0] + BORE[2] * np.cos(t), BORE[1] + BORE[2] * np.sin(t),
+                                  z]), -np.column_stack([np.cos(t), np.sin(t), 0 * t])),
+        "slot_a": (np.column_stack([np.full(6, SLOT[0] - SLOT[1]), ys[0], zs[0]]),
+                   np.array([1.0, 0, 0])),
+        "slot_b": (np.column_stack([np.full(6, SLOT[0] + SLOT[1]), ys[1], zs[1]]),
+                   np.array([-1.0, 0, 0])),
+    }  # fmt: skip
+    groups, start = {}, 1
+    for name, (p, _) in out.items():
+        groups[name] = list(range(start, start + len(p)))
+        start += len(p)
+    return out, groups
+
+
+def exact_calibration(flag: FlagModel, std_mm: float = 0.002) -> ProbeCalibration:
+    """Every face's ball-tip calibration at the true centre, with ``std_mm`` per axis."""
+    faces = []
+    for face in flag.faces:
+        cov = np.eye(3) * std_mm**2
+        p_face = face.T_flag_face.inverse().apply(TIP_FLAG)
+        faces.append(FaceTipCalibration(face.face_id, "three_planes", p_face, cov,
+                                        TIP_FLAG.copy(), cov, 0.0, (), 60.0, 0))  # fmt: skip
+    return calibrate_probe(faces, flag, tip=TipSpec("ball", BALL_RADIUS_MM))
+
+
+def _stylus(normal_world: np.ndarray, up_world: np.ndarray, rng) -> np.ndarray:
+    """A stylus direction out of the material: between the surface normal and the part's up,
+    within 20 deg of random."""
+    d = normal_world + 1.5 * up_world
+    d /= np.linalg.norm(d)
+    tilt = Rotation.from_rotvec(rng.normal(0, np.radians(8.0), 3)).as_matrix()
+    return tilt @ d
+
+
+def probe_block(
+    rig: StereoRig,
+    flag: FlagModel,
+    calibration: ProbeCalibration,
+    rng: np.random.Generator,
+    *,
+    sigma_px: float = 0.1,
+    n_bore: int = 24,
+) -> tuple[np.ndarray, np.ndarray, list[int], dict[str, list[int]], RigidTransform]:
+    """The measured ball centres (N, 3), their covariances (N, 3, 3), ids, groups, pose."""
+    T = block_pose()
+    contacts, groups = _contacts(rng, n_bore)
+    up = T.rotate([0.0, 0.0, 1.0])
+    p_out, cov_out = [], []
+    for name, (p_part, n_part) in contacts.items():
+        n_part = np.broadcast_to(n_part, p_part.shape)
+        for q, n in zip(p_part, n_part, strict=True):
+            n_world = T.rotate(n)
+            centre = T.apply(q) + BALL_RADIUS_MM * n_world
+            for _ in range(200):
+                pose = pose_with_tip_at(centre, TIP_FLAG, _stylus(n_world, up, rng),
+                                        rng.uniform(0, 2 * np.pi))  # fmt: skip
+                if len(visible_faces(rig, flag, pose)) >= 2:
+                    break
+            else:
+                raise RuntimeError(f"no flag pose shows two faces for a point of {name}")
+            obs = observe_flag(rig, flag, pose, sigma_px=sigma_px, rng=rng)
+            m = measure_tip(obs, rig, flag, calibration, sigma_px=sigma_px)
+            p_out.append(m.p_world)
+            cov_out.append(m.cov)
+    n = len(p_out)
+    return np.array(p_out), np.array(cov_out), list(range(1, n + 1)), groups, T
+
+
+def block_plan(groups: dict[str, list[int]], T_world_part: RigidTransform) -> dict[str, Any]:
+    """The block's inspection plan (the dict of a YAML plan file)."""
+    out = {k: T_world_part.rotate(v).tolist()
+           for k, v in (("A", [0, 0, 1.0]), ("B", [0, -1.0, 0]), ("C", [-1.0, 0, 0]))}  # fmt: skip
+    return {
+        "features": [
+            {"name": "A", "kind": "plane", "points": groups["A"], "outward": out["A"]},
+            {"name": "B", "kind": "plane", "points": groups["B"], "outward": out["B"]},
+            {"name": "C", "kind": "plane", "points": groups["C"], "outward": out["C"]},
+            {"name": "bore", "kind": "cylinder", "points": groups["bore"], "material": "outside"},
+            {
+                "name": "slot",
+                "kind": "slot",
+                "points_a": groups["slot_a"],
+                "points_b": groups["slot_b"],
+                "material": "outside",
+            },
+        ],  # fmt: skip
+        "alignment": {"primary": "A", "secondary": "B", "tertiary": "C"},
+        "characteristics": [
+            {
+                "name": "bore diameter",
+                "type": "size",
+                "feature": "bore",
+                "nominal": 20.0,
+                "tolerance": 0.05,
+            },
+            {
+                "name": "bore position",
+                "type": "position",
+                "feature": "bore",
+                "nominal": [BORE[0], BORE[1], 0.0],
+                "tolerance": 0.1,
+            },
+            {
+                "name": "bore perpendicular to A",
+                "type": "perpendicularity",
+                "feature": "bore",
+                "datum": "A",
+                "tolerance": 0.05,
+            },
+            {"name": "flatness of A", "type": "flatness", "feature": "A", "tolerance": 0.05},
+            {
+                "name": "B perpendicular to A",
+                "type": "perpendicularity",
+                "feature": "B",
+                "datum": "A",
+                "tolerance": 0.05,
+            },
+            {
+                "name": "slot width",
+                "type": "size",
+                "feature": "slot",
+                "nominal": 12.0,
+                "tolerance": 0.05,
+            },
+            {
+                "name": "slot from C",
+                "type": "distance",
+                "features": ["C", "slot"],
+                "nominal": SLOT[0],
+                "tolerance": 0.1,
+            },
+        ],  # fmt: skip
+    }
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    """One characteristic of one seed: measured, its uncertainty (k = 1), the truth."""
+
+    seed: int
+    name: str
+    measured: float
+    uncertainty: float
+    truth: float
+    point_std_mm: float
+
+    @property
+    def error(self) -> float:
+        return self.measured - self.truth
+
+
+def run_block_study(
+    rig: StereoRig, flag: FlagModel, seeds, *, sigma_px: float = 0.1, n_draws: int = 60
+) -> list[StudyRow]:
+    """Probe the block and evaluate its plan at each seed; the rows of every characteristic."""
+    cal = exact_calibration(flag)
+    rows = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        p, cov, ids, groups, T = probe_block(rig, flag, cal, rng, sigma_px=sigma_px)
+        result = evaluate_plan(plan_from_dict(block_plan(groups, T), "block plan"), p, ids=ids,
+                               cov=cov, tip_radius_mm=BALL_RADIUS_MM, n_draws=n_draws,
+                               rng=seed)  # fmt: skip
+        std = float(np.mean(np.sqrt(np.einsum("nii->n", cov))))
+        for c in result.characteristics:
+            rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
+                                 TRUTH[c.spec.name], std))  # fmt: skip
+    return rows
