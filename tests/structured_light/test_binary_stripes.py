@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probescan.errors import EstimationError
 from probescan.sim.objects import default_object
 from probescan.sim.rig import paper_rig
 from probescan.sim.scan import render_scan
@@ -40,10 +39,14 @@ def _truth_error(maps, truth):
 
 def test_the_grid_filter_empties_such_a_cloud_and_says_which_step(capture):
     """The issue's failure: on a sparse projector grid the grid filter removes every point;
-    that is an error naming the step, never an empty cloud."""
+    the result says so, naming the step (the files' workflow refuses to write it)."""
     rig, _, codes, _ = capture
-    with pytest.raises(EstimationError, match=r"small_clusters step removed the last ones"):
-        reconstruct(*codes, rig.stereo, outlier_filter="grid")
+    with pytest.warns(UserWarning) as caught:  # and the filter_removed warnings
+        result = reconstruct(*codes, rig.stereo, outlier_filter="grid")
+    assert any("small_clusters step removed the last ones" in str(w.message) for w in caught)
+    assert len(result.cloud) == 0
+    assert "empty" in [w.code for w in result.warnings]
+    assert sum(result.removed.values()) == result.n_matches > 100_000
 
 
 def test_the_spacing_filter_keeps_the_codes(capture):

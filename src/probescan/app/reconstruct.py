@@ -25,7 +25,7 @@ from probescan.app.images import describe_files, refuse_output_among_inputs
 from probescan.app.rig import import_opencv, read_rig
 from probescan.app.sequence_io import read_sequence
 from probescan.camera.model import StereoRig
-from probescan.errors import InputError
+from probescan.errors import EstimationError, InputError
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.reconstruct import OUTLIER_FILTERS, Reconstruction, reconstruct
 from probescan.structured_light.sequence import PatternSequence
@@ -239,6 +239,9 @@ def reconstruct_files(
     seconds["triangulate"] = t["triangulating"]
     seconds["filter"] = t["filtering"]
 
+    empty = [w.message for w in result.warnings if w.code == "empty"]
+    if empty:  # never an empty cloud written
+        raise EstimationError(empty[0])
     start = time.perf_counter()
     if progress is not None:
         progress("writing", 0, 1)

@@ -74,8 +74,10 @@ class ReconstructionWarning:
     ----------
     code : str
         ``"calibration_mismatch"`` (median epipolar error above the limit),
-        ``"few_matches"`` (most decoded left pixels found no match) or
-        ``"filter_removed"`` (one removal step took more than a fifth of the matches).
+        ``"few_matches"`` (most decoded left pixels found no match),
+        ``"filter_removed"`` (one removal step took more than a fifth of the matches) or
+        ``"empty"`` (no match, or the filters left no point: the message names the step
+        that removed the last ones; a cloud so made must not be written).
     message : str
         One line for the user, with the figures.
     """
@@ -182,8 +184,9 @@ def reconstruct(
     InputError
         The maps' sizes differ from the rig's cameras.
     EstimationError
-        Nothing is decoded, ``mode`` does not fit the maps, no match is found, or the
-        filters leave no point (the message names the step that removed the last ones).
+        Nothing is decoded, ``mode`` does not fit the maps, or the cameras are swapped or
+        one camera's maps are given twice. No match, or no point left after the filters,
+        gives an empty cloud with an ``"empty"`` warning.
     """
     if outlier_filter not in OUTLIER_FILTERS:
         raise ValueError(f"outlier_filter must be one of {OUTLIER_FILTERS}, not {outlier_filter!r}")
@@ -210,12 +213,6 @@ def reconstruct(
     else:
         raise ValueError(f"unknown mode {mode!r}")
     timings["matching"] = time.perf_counter() - start
-    if len(matches) == 0:
-        raise EstimationError(
-            f"no match: none of the {matches.n_candidates} decoded left "
-            f"{'codes' if chosen == 'codes' else 'pixels'} has its projector coordinates in "
-            "the right camera (do both cameras see the projection, are they the rig's?)"
-        )
 
     start = time.perf_counter()
     if chosen == "two-direction":  # whole left pixels: their rays without interpolation
@@ -241,14 +238,6 @@ def reconstruct(
     keep, removed = _filter(
         tri, residual, matches, max_reprojection_px, outlier_filter, min_cluster_points
     )
-    if keep.size == 0:
-        last = [step for step in FILTER_STEPS if removed[step]][-1]
-        raise EstimationError(
-            f"no point left: of {len(matches)} matches "
-            + ", ".join(f"{removed[step]} removed by {step}" for step in FILTER_STEPS)
-            + f"; the {last} step removed the last ones"
-            + _BLAME.get(last, "").format(outlier_filter)
-        )
     quality = _quality(
         matches.modulation_left[keep],
         matches.modulation_right[keep],
@@ -264,7 +253,7 @@ def reconstruct(
     )
     timings["filtering"] = time.perf_counter() - start
 
-    found = _warnings(matches, median_epipolar, max_epipolar_px, removed, outlier_filter)
+    found = _warnings(matches, median_epipolar, max_epipolar_px, removed, outlier_filter, chosen)
     return Reconstruction(
         cloud, median_epipolar, chosen, len(matches), removed, found, outlier_filter, timings
     )
@@ -466,9 +455,30 @@ def _warnings(
     max_epipolar_px: float,
     removed: dict[str, int],
     outlier_filter: str,
+    mode: str,
 ) -> tuple[ReconstructionWarning, ...]:
     found = []
     n = len(matches)
+    if n == 0:
+        found.append(
+            ReconstructionWarning(
+                "empty",
+                f"no match: none of the {matches.n_candidates} decoded left "
+                f"{'codes' if mode == 'codes' else 'pixels'} has its projector coordinates in "
+                "the right camera (do both cameras see the projection, are they the rig's?)",
+            )
+        )
+    elif sum(removed.values()) == n:
+        last = [step for step in FILTER_STEPS if removed[step]][-1]
+        found.append(
+            ReconstructionWarning(
+                "empty",
+                f"no point left: of {n} matches "
+                + ", ".join(f"{removed[step]} removed by {step}" for step in FILTER_STEPS)
+                + f"; the {last} step removed the last ones"
+                + _BLAME.get(last, "").format(outlier_filter),
+            )
+        )
     for step in FILTER_STEPS:
         if removed[step] > LARGE_REMOVAL_FRACTION * n:
             how = {
