@@ -447,8 +447,10 @@ def test_decode_refuses_frames_in_the_wrong_order(capsys, one_direction, tmp_pat
     )  # fmt: skip
     assert not out_file.exists()
     # in the right order the same files decode
-    status, out, err = run(capsys, *decode_argv(tmp_path, sequence, out_file))
+    status, out, err = run(capsys, *decode_argv(tmp_path, sequence, out_file), "--json")
     assert status == 0 and err == "" and out_file.exists()
+    summary = json.loads(out)
+    assert summary["plausibility"] > 0.99 and summary["phase_residual"] < 0.05
 
 
 def test_decode_refuses_to_overwrite_one_of_its_images(capsys, shots, tmp_path):
