@@ -31,3 +31,10 @@ def test_form_and_orientation_near_their_true_zero(rows):
     assert all(r.measured < 0.05 for r in _of(rows, "bore perpendicular to A"))
     widths = _of(rows, "slot width")
     assert np.sqrt(np.mean([r.error**2 for r in widths])) < 0.04
+
+
+def test_noise_zones_are_recognised_by_their_floor(rows):
+    # A perfect block: the perpendicularity of B read from noisy tips is the noise's own zone,
+    # and the noise floor says so (within a factor 2 of the reading).
+    for r in _of(rows, "B perpendicular to A"):
+        assert 0.5 < r.measured / r.noise_floor < 2.0

@@ -52,7 +52,7 @@ REPORT_FORMAT = "probescan.inspection_report"
 REPORT_VERSION = 1
 CHARACTERISTIC_COLUMNS = (
     "name", "type", "features", "datum", "unit", "nominal", "lower", "upper", "measured",
-    "deviation", "uncertainty", "status", "uncertain",
+    "deviation", "uncertainty", "noise_floor", "status", "uncertain",
 )  # fmt: skip
 
 
@@ -166,7 +166,9 @@ def _characteristics_csv(result: PlanResult) -> str:
             d["nominal"], list) else f"{d['nominal']:.6f}"  # fmt: skip
         w.writerow([d["name"], d["type"], ";".join(d["features"]), d["datum"] or "", d["unit"],
                     nominal, f"{d['lower']:.6f}", f"{d['upper']:.6f}", f"{d['measured']:.6f}",
-                    f"{d['deviation']:.6f}", f"{d['uncertainty']:.6f}", d["status"],
+                    f"{d['deviation']:.6f}", f"{d['uncertainty']:.6f}",
+                    "" if not math.isfinite(d["noise_floor"]) else f"{d['noise_floor']:.6f}",
+                    d["status"],
                     "yes" if d["uncertain"] else "no"])  # fmt: skip
     return buf.getvalue()
 

@@ -25,7 +25,12 @@ from probescan.errors import EstimationError, InputError
 from probescan.geometry.features import ALLOWED_METHODS, KINDS
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.alignment import align_321, material_normal
-from probescan.inspection.characteristics import CharacteristicSpec, measure, spec_from_dict
+from probescan.inspection.characteristics import (
+    LIMITED,
+    CharacteristicSpec,
+    measure,
+    spec_from_dict,
+)
 from probescan.inspection.features import (
     FEATURE_KINDS,
     MATERIAL_SIDES,
@@ -38,6 +43,10 @@ from probescan.inspection.features import (
 PLAN_FORMAT = "probescan.inspection_plan"
 PLAN_VERSION = 1
 N_DRAWS = 100
+N_FLOOR_DRAWS = 30
+"""Draws of the idealised points that estimate a form or orientation's noise floor."""
+NOISE_FLOOR_FACTOR = 1.5
+"""A one-sided value below this many times its noise floor is warned unresolved."""
 COVERAGE = 2.0
 """The coverage factor of the decision's guard band (about 95 %)."""
 
@@ -222,6 +231,9 @@ class CharacteristicResult:
         The value lies within ``COVERAGE`` uncertainties of a limit.
     error : str
         Why it could not be measured ("" when it was).
+    noise_floor : float
+        For form, orientation and position: the mean value a perfect part (the points
+        moved onto their fitted surfaces) reads with the points' noise; NaN otherwise.
     """
 
     spec: CharacteristicSpec
@@ -230,6 +242,7 @@ class CharacteristicResult:
     passed: bool
     uncertain: bool
     error: str = ""
+    noise_floor: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         s = self.spec
@@ -241,7 +254,7 @@ class CharacteristicResult:
             "deviation": self.measured - s.nominal if not isinstance(s.nominal, tuple)
             else self.measured,
             "status": "pass" if self.passed else "fail", "uncertain": self.uncertain,
-            "error": self.error,
+            "error": self.error, "noise_floor": self.noise_floor,
         }  # fmt: skip
 
 
@@ -305,6 +318,50 @@ def _plane_material(p: np.ndarray, outward: Sequence[float]) -> str:
     _, _, vt = np.linalg.svd(p - c, full_matrices=False)
     n = vt[2] if float(c @ vt[2]) >= 0 else -vt[2]
     return "outside" if float(n @ np.asarray(outward, dtype=np.float64)) > 0 else "inside"
+
+
+def _draws(plan: Plan, sets, features, tip_radius_mm: float, gen, n: int) -> list[list[float]]:
+    """The characteristics of ``n`` evaluations with the points redrawn from their noise."""
+    out = []
+    for _ in range(n):
+        redrawn = {}
+        for name, groups in sets.items():
+            sigma = features[name].rms_mm if features[name].n_points > 1 else 0.0
+            new = []
+            for pts, c in groups:
+                z = gen.normal(size=pts.shape)
+                if c is not None:
+                    z = np.einsum("nij,nj->ni", np.linalg.cholesky(c + 1e-15 * np.eye(3)), z)
+                else:
+                    z = z * sigma
+                new.append((pts + z, c))
+            redrawn[name] = new
+        try:
+            _, v, _ = _measure_all(plan, _fit_all(plan, redrawn, tip_radius_mm))
+        except (InputError, EstimationError):
+            continue
+        out.append(v)
+    return out
+
+
+def _idealised(sets, features: Mapping[str, Feature]):
+    """The point sets moved onto their fitted surfaces (a perfect part, measured)."""
+    out = {}
+    for name, groups in sets.items():
+        f = features[name]
+        new = []
+        for k, (pts, c) in enumerate(groups):
+            if f.kind == "line":
+                u, o = f.shape.axis, f.shape.point
+                pts = o + np.outer((pts - o) @ u, u)
+            elif f.kind == "slot":
+                n = f.shape.axis
+                pts = pts - np.outer((pts - pts.mean(axis=0)) @ n, n)
+            elif f.fit is not None and k == 0:
+                pts = pts - f.fit.residuals_mm[:, None] * f.fit.normals
+            new.append((pts, c))
+        out[name] = new
+    return out
 
 
 def _fit_all(plan: Plan, sets, tip_radius_mm: float) -> dict[str, Feature]:
@@ -399,37 +456,36 @@ def evaluate_plan(
     features = _fit_all(plan, sets, tip_radius_mm)
     T, values, errors = _measure_all(plan, features)
     gen = np.random.default_rng(rng)
-    draws = []
-    for _ in range(n_draws):
-        redrawn = {}
-        for name, groups in sets.items():
-            sigma = features[name].rms_mm if features[name].n_points > 1 else 0.0
-            new = []
-            for pts, c in groups:
-                z = gen.normal(size=pts.shape)
-                if c is not None:
-                    z = np.einsum("nij,nj->ni", np.linalg.cholesky(c + 1e-15 * np.eye(3)), z)
-                else:
-                    z = z * sigma
-                new.append((pts + z, c))
-            redrawn[name] = new
-        try:
-            _, v, _ = _measure_all(plan, _fit_all(plan, redrawn, tip_radius_mm))
-        except (InputError, EstimationError):
-            continue
-        draws.append(v)
+    draws = _draws(plan, sets, features, tip_radius_mm, gen, n_draws)
+    one_sided = [spec.type not in LIMITED for spec in plan.characteristics]
+    floor = np.full(len(values), np.nan)
+    if n_draws and any(one_sided):
+        ideal = _draws(plan, _idealised(sets, features), features, tip_radius_mm, gen,
+                       min(n_draws, N_FLOOR_DRAWS))  # fmt: skip
+        if len(ideal):
+            floor = np.where(one_sided, np.nanmean(np.array(ideal), axis=0), np.nan)
     warnings = [f"{n}: {w}" for n, f in features.items() for w in f.warnings]
     if n_draws and len(draws) < 0.9 * n_draws:
         warnings.append(f"only {len(draws)} of {n_draws} Monte-Carlo draws could be evaluated")
+    for spec, value, fl in zip(plan.characteristics, values, floor, strict=True):
+        if np.isfinite(fl) and value < NOISE_FLOOR_FACTOR * fl:
+            warnings.append(
+                f"{spec.name}: {value:.4f} mm is within the probing noise's own reading (a "
+                f"perfect part reads {fl:.4f} mm): the measurement cannot resolve it"
+            )
     u = (
         np.nanstd(np.array(draws), axis=0, ddof=1)
         if len(draws) > 1
         else np.full(len(values), np.nan)
     )
     results = []
-    for spec, value, err, ui in zip(plan.characteristics, values, errors, u, strict=True):
+    for spec, value, err, ui, fl in zip(
+        plan.characteristics, values, errors, u, floor, strict=True
+    ):
         ok = bool(np.isfinite(value) and spec.lower <= value <= spec.upper)
         lower = abs(value - spec.lower) if spec.type in ("size", "distance", "angle") else np.inf
         near = bool(np.isfinite(ui) and min(lower, abs(value - spec.upper)) < COVERAGE * ui)
-        results.append(CharacteristicResult(spec, float(value), float(ui), ok, near, err))
+        results.append(
+            CharacteristicResult(spec, float(value), float(ui), ok, near, err, float(fl))
+        )
     return PlanResult(features, T, tuple(results), tuple(warnings), len(draws))

@@ -119,6 +119,7 @@ def _characteristic_rows(result: PlanResult) -> str:
             f"{' | ' + html.escape(d['datum']) if d['datum'] else ''}</td>"
             f"<td>{nominal}</td><td>{lower}</td><td>{_f(d['upper'])}</td>"
             f"<td>{_f(d['measured'])}</td><td class='{unc}'>{_f(d['uncertainty'])}</td>"
+            f"<td>{_f(d['noise_floor'])}</td>"
             f"<td class='text'>{d['unit']}</td><td class='text status'>{status}</td></tr>"
         )
     return "".join(rows)
@@ -195,10 +196,12 @@ def render_plan_report(
 <table>{info_rows}</table>
 <p><b>{len(result.characteristics) - n_fail} of {len(result.characteristics)} characteristics
 within tolerance.</b> Uncertainties are standard (k = 1), by Monte-Carlo over
-{result.n_draws} draws of the points from their covariances.</p>
+{result.n_draws} draws of the points from their covariances; a form, orientation or
+position's noise floor is what a perfect part reads with the same probing noise.</p>
 <h2>Characteristics</h2>
 <table><tr><th>characteristic</th><th>type</th><th>features | datum</th><th>nominal</th>
-<th>lower</th><th>upper</th><th>measured</th><th>uncertainty</th><th>unit</th>
+<th>lower</th><th>upper</th><th>measured</th><th>uncertainty</th><th>noise floor</th>
+<th>unit</th>
 <th>status</th></tr>
 {_characteristic_rows(result)}</table>
 {"<h2>Warnings</h2><ul>" + warn_html + "</ul>" if warnings else ""}

@@ -200,7 +200,8 @@ def block_plan(groups: dict[str, list[int]], T_world_part: RigidTransform) -> di
 
 @dataclass(frozen=True)
 class StudyRow:
-    """One characteristic of one seed: measured, its uncertainty (k = 1), the truth."""
+    """One characteristic of one seed: measured, its uncertainty (k = 1), the truth, the
+    noise floor (what a perfect part reads, for form, orientation and position)."""
 
     seed: int
     name: str
@@ -208,6 +209,7 @@ class StudyRow:
     uncertainty: float
     truth: float
     point_std_mm: float
+    noise_floor: float
 
     @property
     def error(self) -> float:
@@ -229,5 +231,5 @@ def run_block_study(
         std = float(np.mean(np.sqrt(np.einsum("nii->n", cov))))
         for c in result.characteristics:
             rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
-                                 TRUTH[c.spec.name], std))  # fmt: skip
+                                 TRUTH[c.spec.name], std, c.noise_floor))  # fmt: skip
     return rows
