@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from plan_scene import BORE, T_WORLD_PART, plan_dict, probed_block
 
-from probescan.errors import InputError
+from probescan.errors import IllConditionedError, InputError
 from probescan.inspection.plan import evaluate_plan, plan_from_dict
 
 
@@ -82,3 +82,34 @@ def test_missing_point_id_is_named():
         d = plan_dict(groups)
         d["features"][0]["points"] = [999, *groups["A"]]
         evaluate_plan(plan_from_dict(d), p, ids=ids, tip_radius_mm=1.5, n_draws=0)
+
+
+NOMINALS = {
+    "A": ([0, 0, 0], [0, 0, 1]), "B": ([0, 0, 0], [0, 1, 0]), "C": ([0, 0, 0], [1, 0, 0]),
+    "bore": ([BORE[0], BORE[1], 0.0], [0, 0, 1]), "slot": ([60.0, 20.0, -5.0], [1, 0, 0]),
+}  # fmt: skip
+
+
+def _best_fit_plan(groups, names, with_321=False):
+    d = plan_dict(groups)
+    for f in d["features"]:
+        point, axis = NOMINALS[f["name"]]
+        f["nominal"] = {"point": point, "axis": axis}
+    d["alignment"] = {"best_fit": names} | (
+        {"primary": "A", "secondary": "B", "tertiary": "C"} if with_321 else {}
+    )
+    return plan_from_dict(d)
+
+
+def test_iterative_alignment_to_nominal_features():
+    p, ids, groups = probed_block()
+    plan = _best_fit_plan(groups, ["A", "B", "C", "bore", "slot"])
+    result = evaluate_plan(plan, p, ids=ids, tip_radius_mm=1.5, n_draws=0)
+    T = result.T_part_world @ T_WORLD_PART
+    assert T.R == pytest.approx(np.eye(3), abs=1e-9)
+    assert T.t == pytest.approx(np.zeros(3), abs=1e-8)
+    assert _by_name(result)["bore position"].measured == pytest.approx(0.0, abs=1e-7)
+    # A plane and an axis square to it leave the part free to turn about the axis: refused.
+    with pytest.raises(IllConditionedError, match="degrees of freedom"):
+        evaluate_plan(_best_fit_plan(groups, ["A", "bore"], with_321=True), p, ids=ids,
+                      tip_radius_mm=1.5, n_draws=0)  # fmt: skip

@@ -11,9 +11,12 @@ it from); a line's direction runs from its first probed point towards its last.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from probescan.errors import IllConditionedError, InputError
+from probescan.geometry.registration import register_rigid
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.features import Feature
 
@@ -92,3 +95,104 @@ def align_321(primary: Feature, secondary: Feature, tertiary: Feature) -> RigidT
     origin = o + x * float((p3 - o) @ x) + y * float((s0 - o) @ y)
     R = np.stack([x, y, z])  # rows: the part's axes in the world
     return RigidTransform(R, -R @ origin, "part", "world")
+
+
+MIN_DIRECTION_SCALE_MM = 10.0
+"""A feature's direction mismatch counts as if over at least this length (mm per rad)."""
+_MAX_ITERATIONS = 50
+
+
+def _nominal_residuals(
+    T: RigidTransform, features: Sequence[Feature], nominals: Sequence[tuple]
+) -> np.ndarray:
+    """Deviations (M,) of the features, mapped by ``T_part_world``, from their nominals."""
+    r = []
+    for f, (pn, un) in zip(features, nominals, strict=True):
+        loc = T.apply(feature_location(f))
+        d = loc - pn
+        if un is None or f.kind in ("sphere", "point"):
+            r.extend(d)
+            continue
+        u = T.rotate(f.shape.axis)
+        s = 1.0 if u @ un >= 0 else -1.0
+        scale = max(MIN_DIRECTION_SCALE_MM, _extent(f))
+        r.extend(scale * (s * u - un))
+        if f.kind in ("plane", "slot"):
+            r.append(d @ un)
+        elif f.kind in ("circle",):
+            r.extend(d)
+        else:  # an axis: its position across itself
+            r.extend(d - un * (d @ un))
+    return np.array(r)
+
+
+def _extent(f: Feature) -> float:
+    p = f.contact_points
+    return float(np.linalg.norm(p - p.mean(axis=0), axis=1).max()) if len(p) > 1 else 0.0
+
+
+def align_to_nominals(
+    features: Sequence[Feature],
+    nominals: Sequence[tuple[np.ndarray, np.ndarray | None]],
+    *,
+    T_init: RigidTransform | None = None,
+) -> tuple[RigidTransform, float]:
+    """``T_part_world`` that best fits features onto their nominals (iterative alignment).
+
+    Minimises, by Gauss-Newton over the part's six degrees of freedom, the squared
+    deviations of each feature from its nominal in the part frame: a plane's or slot's
+    offset along its nominal normal, an axis' position across it, a circle's, sphere's or
+    point's centre, and every direction's mismatch times the feature's extent (at least
+    :data:`MIN_DIRECTION_SCALE_MM`). Planes and axes constrain only what they fix, as a
+    coordinate-measuring machine's iterative alignment does.
+
+    Parameters
+    ----------
+    features : sequence of Feature
+        Fitted in the world frame.
+    nominals : sequence of (ndarray (3,), ndarray (3,) or None)
+        Each feature's nominal location (mm) and direction (unit) in the part frame.
+    T_init : RigidTransform, optional
+        A start (a 3-2-1 alignment); otherwise the rigid registration of the features'
+        locations onto the nominal locations.
+
+    Returns
+    -------
+    RigidTransform, float
+        ``T_part_world`` and the residuals' RMS (mm).
+
+    Raises
+    ------
+    IllConditionedError
+        Features that do not fix all six degrees of freedom (the rank is given).
+    """
+    nominals = [(np.asarray(pn, float), None if un is None else np.asarray(un, float) /
+                 np.linalg.norm(un)) for pn, un in nominals]  # fmt: skip
+    if T_init is None:
+        if len(features) < 3:
+            raise IllConditionedError("a best fit to nominals needs 3 or more features or a start")
+        loc = np.stack([feature_location(f) for f in features])
+        T_init = register_rigid(loc, np.stack([pn for pn, _ in nominals]), src="world",
+                                dst="part").T  # fmt: skip
+    T = T_init
+    step = np.full(6, np.inf)
+    for _ in range(_MAX_ITERATIONS):
+        r = _nominal_residuals(T, features, nominals)
+        J = np.empty((len(r), 6))
+        h = 1e-7
+        for k in range(6):
+            dT = RigidTransform.from_rt(np.eye(6)[k] * h, "part", "part")
+            J[:, k] = (_nominal_residuals(dT @ T, features, nominals) - r) / h
+        sv = np.linalg.svd(J, compute_uv=False)
+        rank = int(np.sum(sv > 1e-9 * sv[0]))
+        if rank < 6:
+            raise IllConditionedError(
+                f"the nominal features fix {rank} of the part's 6 degrees of freedom: add a "
+                "feature that constrains the rest"
+            )
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        T = RigidTransform.from_rt(step, "part", "part") @ T
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    r = _nominal_residuals(T, features, nominals)
+    return T, float(np.sqrt(np.mean(r**2)))

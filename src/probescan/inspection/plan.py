@@ -24,7 +24,7 @@ import numpy as np
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.features import ALLOWED_METHODS, KINDS
 from probescan.geometry.transform import RigidTransform
-from probescan.inspection.alignment import align_321, material_normal
+from probescan.inspection.alignment import align_321, align_to_nominals, material_normal
 from probescan.inspection.characteristics import (
     LIMITED,
     CharacteristicSpec,
@@ -73,6 +73,8 @@ class FeatureSpec:
     outward : tuple of float or None
         A plane's approximate direction out of its material (world frame): its material
         side, which otherwise ``material`` gives (module :mod:`~probescan.inspection.features`).
+    nominal : tuple of (tuple, tuple or None) or None
+        The feature's nominal location and direction in the part frame (for a best fit).
     """
 
     name: str
@@ -85,13 +87,18 @@ class FeatureSpec:
     tip_radius_mm: float | None = None
     normal_of: str | None = None
     outward: tuple[float, float, float] | None = None
+    nominal: tuple[tuple[float, ...], tuple[float, ...] | None] | None = None
 
 
 @dataclass(frozen=True)
 class Plan:
+    """A checked plan: its features, its 3-2-1 datums (or None), the features best-fitted
+    onto their nominals (after the 3-2-1 where both are given), its characteristics."""
+
     features: tuple[FeatureSpec, ...]
     alignment: tuple[str, str, str] | None
     characteristics: tuple[CharacteristicSpec, ...]
+    best_fit: tuple[str, ...] = ()
 
     def feature(self, name: str) -> FeatureSpec:
         return next(f for f in self.features if f.name == name)
@@ -154,9 +161,21 @@ def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
             assert len(outward) == 3 and any(outward)
         except (TypeError, ValueError, AssertionError):
             raise InputError(source, f"{where}: outward is a direction [x, y, z]") from None
+    nominal = None
+    if d.get("nominal") is not None:
+        try:
+            nd = d["nominal"]
+            point = tuple(float(v) for v in nd["point"])
+            axis = None if nd.get("axis") is None else tuple(float(v) for v in nd["axis"])
+            assert len(point) == 3 and (axis is None or (len(axis) == 3 and any(axis)))
+        except (KeyError, TypeError, ValueError, AssertionError, AttributeError):
+            raise InputError(
+                source, f"{where}: nominal is {{point: [x, y, z], axis: [x, y, z]}} (part frame)"
+            ) from None
+        nominal = (point, axis)
     return FeatureSpec(name, kind, pa, pb, region, method, material,
                        None if tip is None else float(tip), d.get("normal_of"),
-                       outward)  # fmt: skip
+                       outward, nominal)  # fmt: skip
 
 
 def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
@@ -199,20 +218,32 @@ def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
     for f in features:
         if f.normal_of is not None:
             known(f.normal_of, f"feature {f.name}'s normal_of")
-    alignment = None
+    alignment, best_fit = None, ()
     if d.get("alignment") is not None:
         a = d["alignment"]
         if not isinstance(a, Mapping):
-            raise InputError(source, "alignment is {primary: A, secondary: B, tertiary: C}")
-        alignment = tuple(known(a.get(k), f"the alignment's {k}")
-                          for k in ("primary", "secondary", "tertiary"))  # fmt: skip
+            raise InputError(source, "alignment is {primary: A, secondary: B, tertiary: C} "
+                             "and/or {best_fit: [features]}")  # fmt: skip
+        if any(k in a for k in ("primary", "secondary", "tertiary")) or "best_fit" not in a:
+            alignment = tuple(known(a.get(k), f"the alignment's {k}")
+                              for k in ("primary", "secondary", "tertiary"))  # fmt: skip
+        if "best_fit" in a:
+            names_fit = a["best_fit"] if isinstance(a["best_fit"], list) else []
+            best_fit = tuple(known(n, "the alignment's best_fit") for n in names_fit)
+            lacking = [n for n in best_fit if next(f for f in features if f.name == n).nominal
+                       is None]  # fmt: skip
+            if not best_fit or lacking:
+                which = f": not {', '.join(lacking)}" if lacking else ""
+                raise InputError(
+                    source, f"the alignment's best_fit needs features with a nominal{which}"
+                )
     chars = []
     for c in d.get("characteristics") or []:
         spec = spec_from_dict(c if isinstance(c, Mapping) else {}, source)
         for n in spec.features + ((spec.datum,) if spec.datum else ()):
             known(n, f"characteristic {spec.name}")
         chars.append(spec)
-    return Plan(features, alignment, tuple(chars))
+    return Plan(features, alignment, tuple(chars), best_fit)
 
 
 @dataclass(frozen=True, eq=False)
@@ -399,6 +430,10 @@ def _measure_all(plan: Plan, features) -> tuple[RigidTransform | None, list[floa
     if plan.alignment is not None:
         primary = features[plan.alignment[0]]
         T = align_321(*(features[n] for n in plan.alignment))
+    if plan.best_fit:
+        specs = [plan.feature(n) for n in plan.best_fit]
+        T, _ = align_to_nominals([features[n] for n in plan.best_fit],
+                                 [f.nominal for f in specs], T_init=T)  # fmt: skip
     values, errors = [], []
     for spec in plan.characteristics:
         try:
