@@ -113,3 +113,30 @@ def test_iterative_alignment_to_nominal_features():
     with pytest.raises(IllConditionedError, match="degrees of freedom"):
         evaluate_plan(_best_fit_plan(groups, ["A", "bore"], with_321=True), p, ids=ids,
                       tip_radius_mm=1.5, n_draws=0)  # fmt: skip
+
+
+def test_a_scan_region_is_a_feature():
+    p, ids, groups = probed_block()
+    rng = np.random.default_rng(9)
+    top = np.column_stack([rng.uniform(0, 80, 4000), rng.uniform(0, 40, 4000),
+                           rng.normal(0, 0.01, 4000)])  # fmt: skip
+    cloud = T_WORLD_PART.apply(top)
+    d = plan_dict(groups)
+    centre = T_WORLD_PART.apply([40.0, 20.0, 0.0]).tolist()
+    region = {"centre": centre, "radius_mm": 10.0}
+    d["features"].append({"name": "top", "kind": "plane", "region": region})
+    d["characteristics"] = [
+        {"name": "top flatness", "type": "flatness", "feature": "top", "tolerance": 0.1},
+        {"name": "top to A", "type": "parallelism", "feature": "top", "datum": "A",
+         "tolerance": 0.1},
+    ]  # fmt: skip
+    result = evaluate_plan(plan_from_dict(d), p, ids=ids, cloud=cloud, tip_radius_mm=1.5,
+                           n_draws=10)  # fmt: skip
+    top_fit = result.features["top"]
+    assert 200 < top_fit.n_points < 600  # the points within 10 mm of the centre
+    assert top_fit.tip_radius_mm == 0.0  # scanned points: no ball
+    c = _by_name(result)
+    assert 0.04 < c["top flatness"].measured < 0.09  # 10 um noise over ~300 points
+    assert c["top flatness"].noise_floor == pytest.approx(c["top flatness"].measured, rel=0.3)
+    with pytest.raises(InputError, match="needs a scan"):
+        evaluate_plan(plan_from_dict(d), p, ids=ids, tip_radius_mm=1.5, n_draws=0)
