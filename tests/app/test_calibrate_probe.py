@@ -48,3 +48,23 @@ def test_a_rig_of_other_cameras_is_refused(pivot_world, tmp_path):
     with pytest.raises(InputError, match="gives 1600x1200 frames, the rig.s left camera is 800x"):
         calibrate_pivot(tmp_path / "small.json", w, w, 14, tmp_path / "probe.json")
     assert not (tmp_path / "probe.json").exists()
+
+
+def test_three_planes_find_the_tip_face_by_face(tmp_path):
+    from probescan.app.calibrate_probe import calibrate_planes
+
+    make_world(tmp_path / "w.json", true_rig_out=tmp_path / "rig.json")
+    w = f"sim:{tmp_path / 'w.json'}"
+    steps = []
+    result = calibrate_planes(tmp_path / "rig.json", w, w, w, tmp_path / "probe.json",
+                              faces=(7,), on_step=steps.append)  # fmt: skip
+    assert sum("put the plate" in s for s in steps) == 3
+    (face,) = result.faces
+    assert min(face["plane_points"]) > 20_000  # 300 x 320 px regions of interest
+    assert max(face["plane_rms_mm"]) < 0.01 and face["angle_deg"] > 40
+    (cal,) = read_probe_calibration(tmp_path / "probe.json").faces
+    assert np.linalg.norm(cal.p_tip_flag - P_TIP_FLAG) < 0.05  # 0.010 mm at seed 0
+    with pytest.raises(InputError, match="no face \\[9\\]"):
+        calibrate_planes(tmp_path / "rig.json", w, w, w, tmp_path / "p.json", faces=(9,))
+    with pytest.raises(InputError, match="see only the virtual projector"):
+        calibrate_planes(tmp_path / "rig.json", w, "sdl:0", w, tmp_path / "p.json", faces=(7,))

@@ -71,7 +71,7 @@ def test_help_lists_the_commands(capsys):
         (
             ["calibrate-cameras", "--right", "r*.png", *CHESS, "-o", "rig.json"],
             [
-                "calibrate-cameras: the following arguments are required: --left",
+                "calibrate-cameras: needs --left and --right (or --cameras, --trigger and --views",
                 "see 'probescan calibrate-cameras --help'",
             ],
         ),

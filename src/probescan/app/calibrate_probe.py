@@ -1,5 +1,12 @@
 """The probe's tip calibration over the devices.
 
+``planes`` (:func:`calibrate_planes`), the paper's §3.2, face by face: the probe is
+clamped with the face turned to the cameras and a stereo pair of it gives the face's pose
+(detected, matched, fitted); a reference plate is put against the tip in three
+orientations and each is scanned, through a region of interest of each camera around where
+the tracked flag and the probe's drawing put the tip; the planes, fitted robustly near the
+tip, meet in it (:func:`probescan.probe.tip_calibration.calibrate_face_three_planes`).
+
 ``pivot`` (:func:`calibrate_pivot`): the tip seated in a divot, the probe turned about it
 while the button is pressed; at each press the faces seen in both cameras are detected and
 each one's pose fitted from its own corners; per face, the poses' common fixed point is the
@@ -22,18 +29,36 @@ from probescan.app.capture import pairs_at_presses
 from probescan.app.flag import load_flag_model
 from probescan.app.probe_files import write_probe_calibration
 from probescan.app.rig import load_rig
+from probescan.app.scan import capture_cloud, scanner_sequence
+from probescan.camera.model import Camera, StereoRig
 from probescan.devices import open as devices
-from probescan.devices.spec import parse_cameras, parse_trigger
+from probescan.devices.spec import parse_cameras, parse_projector, parse_trigger
 from probescan.errors import EstimationError, InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.pivot import MIN_POSES
+from probescan.geometry.transform import RigidTransform
 from probescan.probe.pose import estimate_static_pose, match_detections
 from probescan.probe.tip_calibration import (
     ProbeCalibration,
     calibrate_face_pivot,
+    calibrate_face_three_planes,
     calibrate_probe,
 )
+
+NOMINAL_TIP_FLAG_MM = np.array([14.0 * np.sin(np.radians(35.0)), 0.0,
+                                -138.0 - 14.0 * np.cos(np.radians(35.0))])  # fmt: skip
+"""Where the probe's drawing puts the tip in the flag frame, mm (the stylus ends 138 mm
+below the top face, bent 35 deg over its last 14 mm): the centre of the regions of
+interest of the plate scans, never the calibration's answer."""
+NOMINAL_TIP_FLAG_MM.setflags(write=False)
+
+ROI_RADIUS_MM = 28.0
+"""Half-size of the region of interest read out around the tip in a plate scan."""
+
+PLATES = 3
+
+Step = Callable[[str], None]
 
 
 @dataclass(frozen=True)
@@ -63,9 +88,11 @@ class TipCalibrationResult:
     faces: list[dict[str, Any]]
     presses: list[PressReport] = field(default_factory=list)
 
+    method: str = "pivot"
+
     def to_dict(self) -> dict[str, Any]:
         return {
-            "method": "pivot",
+            "method": self.method,
             "faces_calibrated": list(self.calibration.face_ids),
             "faces": self.faces,
             "presses": [{"press": p.index + 1, "faces": list(p.faces), "reason": p.reason}
@@ -166,3 +193,141 @@ def calibrate_pivot(
     calibration = calibrate_probe(faces, flag)
     write_probe_calibration(Path(out), calibration)
     return TipCalibrationResult(calibration, infos, reports)
+
+
+def _roi(camera: Camera, T_cam_world: RigidTransform, p_world: np.ndarray, radius: float):
+    """Pixel window (x0, y0, x1, y1) of a ball of ``radius`` around a point."""
+    d = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3, indexing="ij")).reshape(3, -1).T * radius
+    q = camera.project(T_cam_world.apply(p_world + d))
+    w, h = camera.image_size
+    lo = np.clip(np.floor(q.min(axis=0)) - 4, 0, [w - 1, h - 1]).astype(int)
+    hi = np.clip(np.ceil(q.max(axis=0)) + 5, 1, [w, h]).astype(int)
+    return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+
+def regions_of_interest(rig: StereoRig, p_world: np.ndarray, radius_mm: float = ROI_RADIUS_MM):
+    """Both cameras' windows (x0, y0, x1, y1) around a point of the rig's world."""
+    T = (RigidTransform.identity("cam_left", "world"),
+         rig.T_right_left.relabel("cam_right", "world"))  # fmt: skip
+    return tuple(_roi(c, t, p_world, radius_mm)
+                 for c, t in zip((rig.left, rig.right), T, strict=True))  # fmt: skip
+
+
+def calibrate_planes(
+    rig_path: str | os.PathLike,
+    cameras: str,
+    projector: str,
+    trigger: str,
+    out: str | os.PathLike,
+    *,
+    faces: tuple[int, ...] | None = None,
+    flag_path: str | os.PathLike | None = None,
+    roi_radius_mm: float | None = ROI_RADIUS_MM,
+    latency_s: float | None = None,
+    exposure_s: float | None = None,
+    on_step: Step | None = None,
+    timeout_s: float | None = None,
+) -> TipCalibrationResult:
+    """The three-plane tip calibration, face by face; writes ``out`` (probe.json).
+
+    Parameters
+    ----------
+    rig_path : path
+    cameras, projector, trigger : str
+        ``--cameras``, ``--projector`` and ``--trigger`` specs. Before each step the
+        operator is told what to do (``on_step``) and presses the trigger when done (the
+        virtual world's operator does it at once).
+    out : path
+    faces : tuple of int, optional
+        The faces to calibrate (default every face of the flag).
+    flag_path : path, optional
+    roi_radius_mm : float or None
+        Half-size of the regions of interest of the plate scans (None: whole frames).
+    latency_s, exposure_s : float, optional
+        As :func:`probescan.app.scan.scan`.
+    on_step : callable, optional
+        ``on_step(text)``: the step the operator is asked to do, or what it gave.
+
+    Raises
+    ------
+    InputError
+        A bad file or spec, frames of another size than the rig's cameras.
+    HardwareError
+        A device failed.
+    EstimationError
+        No face could be calibrated (each face's reason in the message).
+    """
+    rig = load_rig(rig_path)
+    flag: FlagModel = nominal_flag() if flag_path is None else load_flag_model(flag_path)
+    faces = tuple(f.face_id for f in flag.faces) if faces is None else tuple(faces)
+    unknown = sorted(set(faces) - {f.face_id for f in flag.faces})
+    if unknown:
+        raise InputError("--faces", f"the flag has no face {unknown}")
+    cam_spec, proj_spec = parse_cameras(cameras), parse_projector(projector)
+    confirm = devices.open_confirm(parse_trigger(trigger), timeout_s=timeout_s)
+    tell = on_step or (lambda text: None)
+    sequence = scanner_sequence(*_projector_geometry(cam_spec, proj_spec))
+    calibrated, infos = [], []
+    for face_id in faces:
+        info: dict[str, Any] = {"face": face_id}
+        infos.append(info)
+        tell(f"face {face_id}: clamp the probe with face {face_id} towards the cameras")
+        confirm()
+        stereo = devices.open_cameras(cam_spec, scene=f"tip:{face_id}")
+        try:
+            stereo.open()
+            pair = stereo.grab_latest()
+        finally:
+            stereo.close()
+        _check_size(pair.left.image, rig.left, "left", rig_path)
+        _check_size(pair.right.image, rig.right, "right", rig_path)
+        obs = [o for o in match_detections(detect_faces(pair.left.image, flag),
+                                           detect_faces(pair.right.image, flag))
+               if o.face_id == face_id]  # fmt: skip
+        if not obs:
+            info["error"] = f"face {face_id} not found in both cameras"
+            tell(f"face {face_id}: FAILED: {info['error']}")
+            continue
+        est = estimate_static_pose([obs], rig, flag)
+        guess = est.T.apply(NOMINAL_TIP_FLAG_MM)
+        windows = None if roi_radius_mm is None else regions_of_interest(rig, guess, roi_radius_mm)
+        rig_scan = rig if windows is None else rig.cropped(windows)
+        clouds = []
+        for i in range(1, PLATES + 1):
+            tell(f"face {face_id}: put the plate against the tip, orientation {i} of {PLATES}")
+            confirm()
+            scanner = devices.open_scanner(cam_spec, proj_spec, scene=f"plate:{face_id}:{i}",
+                                           windows=windows)  # fmt: skip
+            rec = capture_cloud(rig_scan, scanner, sequence, latency_s=latency_s,
+                                exposure_s=exposure_s, source=str(rig_path))  # fmt: skip
+            clouds.append(rec.cloud.p)
+        info["plane_points"] = [len(c) for c in clouds]
+        if windows is not None:
+            info["roi_px"] = [list(w) for w in windows]
+        try:
+            cal = calibrate_face_three_planes(clouds, est, face_id=face_id, flag=flag)
+        except ProbescanError as exc:
+            info["error"] = str(exc)
+            tell(f"face {face_id}: FAILED: {exc}")
+            continue
+        calibrated.append(cal)
+        info.update(rms_mm=cal.rms_mm, std_mm=cal.std_mm, angle_deg=cal.angle_deg,
+                    plane_rms_mm=[pl.rms_mm for pl in cal.planes],
+                    p_tip_flag_mm=[float(v) for v in cal.p_tip_flag])  # fmt: skip
+        tell(f"face {face_id}: planes RMS {', '.join(f'{r:.4f}' for r in info['plane_rms_mm'])} "
+             f"mm, tip std {cal.std_mm:.4f} mm")  # fmt: skip
+    if not calibrated:
+        why = "; ".join(f"face {i['face']}: {i['error']}" for i in infos)
+        raise EstimationError(f"no face could be calibrated by three planes: {why}")
+    calibration = calibrate_probe(calibrated, flag)
+    write_probe_calibration(Path(out), calibration)
+    return TipCalibrationResult(calibration, infos, [], "three_planes")
+
+
+def _projector_geometry(cameras, projector) -> tuple[tuple[int, int], float | None]:
+    """The projector's size and the camera pixels a projector pixel spans (when known)."""
+    scanner = devices.open_scanner(cameras, projector)
+    try:
+        return scanner.projector.size, scanner.camera_px_per_projector_px
+    finally:
+        scanner.projector.close()

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +30,15 @@ from probescan.app.acquire import capture_sequence
 from probescan.app.reconstruct import load_any_rig, reconstruct_files
 from probescan.app.rig import save_rig
 from probescan.app.sequence_io import read_sequence, write_sequence
+from probescan.camera.model import StereoRig
 from probescan.devices import open as devices
 from probescan.devices.spec import parse_cameras, parse_projector
 from probescan.devices.world import PARTS, World
 from probescan.errors import InputError
+from probescan.structured_light.decode import decode
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode
-from probescan.structured_light.reconstruct import Reconstruction
+from probescan.structured_light.reconstruct import Reconstruction, reconstruct
 from probescan.structured_light.sequence import PatternSequence
 
 Progress = Callable[[str, int, int], None]
@@ -301,13 +304,7 @@ def scan(
     finally:
         scanner.close()
     seconds["capture"] = time.perf_counter() - t0
-    for side, cam in (("left", rig.left), ("right", rig.right)):
-        h, w = getattr(pairs[0], side).image.shape[:2]
-        if (w, h) != tuple(cam.image_size):
-            cw, ch = cam.image_size
-            raise InputError(str(rig_path), f"the {side} camera gives {w}x{h} frames, the rig's "
-                             f"{side} camera is {cw}x{ch}: not this rig's cameras (or "
-                             "another binning)")  # fmt: skip
+    _check_sizes(pairs[0], rig, str(rig_path))
 
     t0 = time.perf_counter()
     n = len(pairs)
@@ -345,6 +342,51 @@ def scan(
     text = json.dumps(result.to_dict(), indent=2, allow_nan=False)
     _write(out / "scan.json", (text + "\n").encode("utf-8"))
     return result
+
+
+def capture_cloud(
+    rig: StereoRig,
+    scanner: devices.Scanner,
+    sequence: PatternSequence,
+    *,
+    latency_s: float | None = None,
+    exposure_s: float | None = None,
+    source: str = "rig",
+) -> Reconstruction:
+    """Show ``sequence``, capture it and reconstruct it with ``rig`` in memory (nothing
+    written): the scans of a tip calibration's plates.
+
+    Raises
+    ------
+    InputError
+        Frames of another size than the rig's cameras (``source`` names the rig).
+    HardwareError, EstimationError
+        As :func:`scan`.
+    """
+    latency = _first(latency_s, scanner.latency_s, DEFAULT_LATENCY_S)
+    exposure = _first(exposure_s, scanner.exposure_s, DEFAULT_EXPOSURE_S)
+    try:
+        scanner.stereo.open()
+        pairs = capture_sequence(scanner.projector, scanner.stereo, render_patterns(sequence),
+                                 latency, exposure, clock=scanner.clock,
+                                 sleep=scanner.sleep)  # fmt: skip
+    finally:
+        scanner.close()
+    _check_sizes(pairs[0], rig, source)
+    maps = [decode([getattr(p, side).image for p in pairs], sequence) for side in ("left", "right")]
+    with warnings.catch_warnings():  # they come back in the result
+        warnings.simplefilter("ignore")
+        return reconstruct(maps[0], maps[1], rig)
+
+
+def _check_sizes(pair, rig: StereoRig, source: str) -> None:
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        h, w = getattr(pair, side).image.shape[:2]
+        if (w, h) != tuple(cam.image_size):
+            cw, ch = cam.image_size
+            raise InputError(source, f"the {side} camera gives {w}x{h} frames, the rig's "
+                             f"{side} camera is {cw}x{ch}: not this rig's cameras (or "
+                             "another binning)")  # fmt: skip
 
 
 def scan_sim(

@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 from rich.table import Table
 
 from probescan.app.calibrate import BOARDS, board_spec, calibrate_cameras
+from probescan.app.capture import CapturedPair, capture_board_pairs, open_board_devices
 from probescan.app.rig import save_rig
 from probescan.cli.common import (
     UsageError,
     add_debug_option,
     int_range,
     output_file,
+    output_folder,
     positive_float,
     print_json,
     progress_on_stderr,
@@ -29,11 +33,25 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "Find the board in every left/right image pair, calibrate both cameras and their "
             "relative pose, and write the rig with its calibration report. Chessboard "
             "--cols/--rows count inner corners; ChArUco --cols/--rows count squares. Quote the "
-            "globs ('left*.png') or let the shell expand them."
+            "globs ('left*.png') or let the shell expand them. Or capture the pairs: with "
+            "--cameras, --trigger and --views N a pair is kept at each press (written to "
+            "--save DIR), the board looked for and the image coverage so far printed, then "
+            "the pairs are calibrated."
         ),
     )
-    p.add_argument("--left", required=True, nargs="+", metavar="GLOB", help="left images")
-    p.add_argument("--right", required=True, nargs="+", metavar="GLOB", help="right images")
+    p.add_argument("--left", nargs="+", metavar="GLOB", help="left images")
+    p.add_argument("--right", nargs="+", metavar="GLOB", help="right images")
+    p.add_argument("--cameras", metavar="SPEC",
+                   help="capture: sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+    p.add_argument("--trigger", metavar="SPEC",
+                   help="capture: sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
+    p.add_argument("--views", type=int_range(3, 500), metavar="N",
+                   help="capture: pairs to keep (one per press)")  # fmt: skip
+    p.add_argument("--save", type=output_folder, metavar="DIR",
+                   help="capture: the folder the pairs are written to (default: beside the "
+                   "rig file, <rig>-views/)")  # fmt: skip
+    p.add_argument("--timeout", type=positive_float(1e6), metavar="S",
+                   help="capture: stop after S seconds without a press")  # fmt: skip
     p.add_argument("--board", choices=BOARDS, default="chessboard", help="board kind")
     p.add_argument(
         "--cols",
@@ -108,10 +126,22 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(
             f"calibrate-cameras: {option.get(exc.source, exc.source)}: {exc.problem}"
         ) from None
+    left, right = args.left, args.right
+    capture = (args.cameras, args.trigger, args.views)
+    if any(v is not None for v in capture):
+        if left is not None or right is not None or any(v is None for v in capture):
+            raise UsageError("calibrate-cameras: either --left and --right, or --cameras, "
+                             "--trigger and --views (capture) (see 'probescan "
+                             "calibrate-cameras --help')")  # fmt: skip
+        left, right = _capture(args, spec)
+    elif left is None or right is None:
+        raise UsageError("calibrate-cameras: needs --left and --right (or --cameras, --trigger "
+                         "and --views to capture the pairs) (see 'probescan calibrate-cameras "
+                         "--help')")  # fmt: skip
     with progress_on_stderr() as progress:
         result = calibrate_cameras(
-            args.left,
-            args.right,
+            left,
+            right,
             spec,
             max_view_rms_px=args.max_view_rms_px,
             distortion_model=args.distortion_model,
@@ -124,6 +154,28 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_report(result, report, args.output)
     return 0
+
+
+def _capture(args: argparse.Namespace, spec) -> tuple[str, str]:
+    """Keep a pair per press, print each with the coverage so far; the pairs' globs."""
+    out = Path(args.save) if args.save else Path(args.output).with_suffix("")
+    if not args.save:
+        out = out.with_name(out.name + "-views")
+    stereo, trigger = open_board_devices(args.cameras, args.trigger, count=args.views)
+
+    def on_pair(c: CapturedPair) -> None:
+        found = {(True, True): "board in both", (True, False): "board in the left only",
+                 (False, True): "board in the right only"}.get(  # fmt: skip
+            (c.found_left, c.found_right), "NO BOARD: take it again"
+        )
+        line = (f"pair {c.index + 1} of {args.views}: {found}; coverage left "
+                f"{c.coverage_left:.0%}, right {c.coverage_right:.0%}")  # fmt: skip
+        print(line, file=sys.stderr if args.json else sys.stdout, flush=True)
+
+    pairs = capture_board_pairs(stereo, trigger, spec, args.views, out,
+                                idle_timeout_s=args.timeout, on_pair=on_pair)  # fmt: skip
+    print(f"probescan: {len(pairs)} pair(s) kept in {out}", file=sys.stderr)
+    return str(out / "left_*.png"), str(out / "right_*.png")
 
 
 def print_report(result, report: dict, output: str) -> None:

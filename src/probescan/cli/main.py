@@ -23,7 +23,9 @@ from probescan.errors import ProbescanError
 
 COMMAND_MODULES = (
     "demo",
+    "world",
     "calibrate",
+    "calibrate_probe",
     "rig",
     "patterns",
     "sequence",

@@ -35,9 +35,9 @@ from probescan.devices.virtual import (
     world_runtime,
 )
 from probescan.devices.world import World
-from probescan.errors import InputError
+from probescan.errors import HardwareError, InputError
 from probescan.flag.model import nominal_flag
-from probescan.hardware.camera import StereoCapture
+from probescan.hardware.camera import Frame, StereoCapture
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
 from probescan.hardware.camera_virtual import VirtualCamera
@@ -119,9 +119,11 @@ def open_cameras(
     Parameters
     ----------
     spec : CameraSpec
-    scene : {"board", "probe", "part"}
+    scene : str
         What the workflow asks the operator to put in front of the cameras (the virtual
-        world's operator does it; real cameras see what is there).
+        world's operator does it; real cameras see what is there): ``board``, ``probe``,
+        ``pivot``, ``tip:F`` (the probe clamped for face F's tip calibration), or for a scan
+        ``part`` or ``plate:F:I`` (plate I of face F's tip calibration).
     projector : Projector, optional
         The projector a scan shows its patterns with (virtual cameras see what a
         virtual projector of the same world shows).
@@ -131,9 +133,9 @@ def open_cameras(
     poses), by virtual cameras on the host clock. ``sim:WORLD``: the world's cameras
     (:func:`~probescan.devices.virtual.world_cameras`).
     """
-    if scene not in SCENES:
+    if scene.split(":")[0] not in SCENES:
         raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
-    if spec.kind == "sim" and (spec.world is not None or scene == "part"):
+    if spec.kind == "sim" and (spec.world is not None or scene not in ("board", "probe")):
         runtime = world_runtime(spec.world)
         if isinstance(projector, WorldProjector) and projector.runtime is not runtime:
             raise InputError("--projector", "the virtual projector is of another world than "
@@ -239,8 +241,17 @@ class Scanner:
             self.projector.close()
 
 
-def open_scanner(cameras: CameraSpec, projector: ProjectorSpec) -> Scanner:
-    """The projector and cameras of a scan.
+def open_scanner(
+    cameras: CameraSpec,
+    projector: ProjectorSpec,
+    *,
+    scene: str = "part",
+    windows: tuple | None = None,
+) -> Scanner:
+    """The projector and cameras of a scan of ``scene`` (see :func:`open_cameras`).
+
+    ``windows``: each camera reads out only its window (x0, y0, x1, y1), end exclusive,
+    left then right (a region of interest; real frames are cropped as they arrive).
 
     Raises
     ------
@@ -261,29 +272,81 @@ def open_scanner(cameras: CameraSpec, projector: ProjectorSpec) -> Scanner:
         runtime = world_runtime(cameras.world)
         if world_runtime(projector.world) is not runtime:
             raise InputError("--projector", "the projector's world is not the cameras'")
-        return _world_scanner(runtime)
+        return _world_scanner(runtime, scene, windows)
     proj = open_projector(projector)
     try:
-        stereo = open_cameras(cameras, scene="part", projector=proj)
+        stereo = open_cameras(cameras, scene=scene, projector=proj)
     except BaseException:
         proj.close()
         raise
+    if windows is not None:
+        sides = (stereo.left, stereo.right)
+        cams = [CroppedCamera(c, w) for c, w in zip(sides, windows, strict=True)]
+        stereo = StereoCapture(*cams, pair_by=stereo.pair_by, tolerance_s=stereo.tolerance_s,
+                               timeout_s=stereo.timeout_s)  # fmt: skip
     return Scanner(proj, stereo)
+
+
+class CroppedCamera:
+    """A camera's frames cropped to a window (x0, y0, x1, y1), end exclusive: a region of
+    interest for a back-end that reads out whole frames."""
+
+    def __init__(self, source, window: tuple[int, int, int, int]):
+        self.source, self.window = source, tuple(int(v) for v in window)
+        self.name = source.name
+
+    def open(self) -> None:
+        self.source.open()
+
+    def grab(self, timeout_s: float) -> Frame:
+        f = self.source.grab(timeout_s)
+        x0, y0, x1, y1 = self.window
+        h, w = f.image.shape[:2]
+        if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+            raise HardwareError(f"camera {self.name!r}: the window {self.window} is not inside "
+                                f"its {w}x{h} frames")  # fmt: skip
+        return Frame(f.image[y0:y1, x0:x1], f.timestamp_s, f.seq, f.camera)
+
+    def close(self) -> None:
+        self.source.close()
 
 
 def virtual_scanner(world: World) -> Scanner:
     """The projector and cameras of a world held in memory (not read from a file)."""
-    return _world_scanner(VirtualWorld(world))
+    return _world_scanner(VirtualWorld(world), "part", None)
 
 
-def _world_scanner(runtime: VirtualWorld) -> Scanner:
+def _world_scanner(runtime: VirtualWorld, scene: str, windows) -> Scanner:
     proj = WorldProjector(runtime)
-    stereo = world_cameras(runtime, "part", proj)
+    stereo = world_cameras(runtime, scene, proj, windows)
     sim_rig = runtime.sim_rig
     ratio = float(sim_rig.left.camera.K[0, 0] / sim_rig.projector.camera.K[0, 0])
     t = runtime.world.timing
     return Scanner(proj, stereo, runtime.clock.now, runtime.clock.sleep,
                    t.projector_latency_s, t.exposure_s, ratio, runtime)  # fmt: skip
+
+
+def open_confirm(spec: TriggerSpec, *, timeout_s: float | None = None) -> Callable[[], None]:
+    """``confirm()``: wait until the operator has done the step asked and pressed the
+    trigger (keyboard: Enter; serial: the probe's button). The virtual world's operator is
+    always ready: it returns at once.
+
+    Raises
+    ------
+    HardwareError
+        (from ``confirm``) No press within ``timeout_s``.
+    """
+    if spec.kind == "sim":
+        return lambda: None
+    trigger = open_trigger(spec)
+
+    def confirm() -> None:
+        start = time.monotonic()
+        while trigger.wait(0.2) is None:
+            if timeout_s is not None and time.monotonic() - start > timeout_s:
+                raise HardwareError(f"no press within {timeout_s:g} s")
+
+    return confirm
 
 
 def true_rig(world: str | None) -> StereoRig:

@@ -44,7 +44,13 @@ from probescan.hardware.trigger import TriggerEvent
 from probescan.hardware.virtual_clock import VirtualClock
 from probescan.sim import flag as sim_flag
 from probescan.sim.boards import PAPER_BOARD, board_room, render_board_view
-from probescan.sim.case_study import case_study_part, case_study_room
+from probescan.sim.case_study import (
+    calibration_probe,
+    calibration_setups,
+    case_study_part,
+    case_study_room,
+    windowed_rig,
+)
 from probescan.sim.objects import default_object
 from probescan.sim.probe_geometry import Grip
 from probescan.sim.rig import SimRig, paper_rig
@@ -52,7 +58,7 @@ from probescan.sim.scan import render_pattern_images, render_scan
 from probescan.structured_light.decode import decode
 from probescan.structured_light.reconstruct import reconstruct
 
-SCENES = ("part", "board", "probe", "pivot")
+SCENES = ("part", "board", "probe", "pivot", "tip", "plate")
 
 _OBJECT_NAMES = {"block": "bore-block"}
 
@@ -72,7 +78,7 @@ class VirtualWorld:
         self.flag: FlagModel = nominal_flag()
         self.clock = VirtualClock()
         self._lock = threading.RLock()
-        self._scan_views: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._scan_scenes: dict[tuple, ScanScene] = {}
         self._press_views: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self.t0_s: float | None = None
 
@@ -115,39 +121,74 @@ class VirtualWorld:
         return self.test_object.truth.distance_mm(p_world)
 
     # ----------------------------------------------------------------- renders
-    def scan_views(self, patterns: Sequence[np.ndarray]) -> None:
-        """Render both cameras' views of the part under each pattern not yet rendered."""
+    def scan_scene(self, scene: str, windows=None) -> ScanScene:
+        """What a scan of ``scene`` sees: ``part`` (the world's part) or ``plate:F:I``
+        (the tip calibration's plate ``I`` (1 to 3) against the tip of the probe clamped
+        for face ``F``), through the cameras' ``windows`` (x0, y0, x1, y1) or whole."""
+        key = (scene, None if windows is None else tuple(map(tuple, windows)))
         with self._lock:
-            todo, keys = [], set()
-            for p in patterns:
-                key = np.ascontiguousarray(p).tobytes()
-                if key not in self._scan_views and key not in keys:
-                    todo.append(np.asarray(p))
-                    keys.add(key)
-            if not todo:
-                return
-            w = self.world
-            try:
-                left, right = render_pattern_images(
-                    self.sim_rig, self.part_objects, todo, seed=w.seed, noise_scale=w.noise_scale
-                )
-            except ValueError as exc:
-                raise HardwareError(f"virtual projector: {exc}") from None
-            for p, a, b in zip(todo, left, right, strict=True):
-                a.flags.writeable = False
-                b.flags.writeable = False
-                self._scan_views[np.ascontiguousarray(p).tobytes()] = (a, b)
+            if key not in self._scan_scenes:
+                sim = self.sim_rig if windows is None else windowed_rig(self.sim_rig, windows)
+                if scene == "part":
+                    objects, seed = self.part_objects, self.world.seed
+                else:
+                    k, i = self._plate(scene)
+                    setup = self.tip_setups[k]
+                    probe = calibration_probe(self.flag, setup, self.static_realism)
+                    objects = (*setup.planes[i].scene_objects, *probe)
+                    seed = self.world.seed * 7919 + 1000 + 10 * k + i
+                self._scan_scenes[key] = ScanScene(sim, objects, seed, self.world.noise_scale)
+            return self._scan_scenes[key]
 
-    def scan_view(self, pattern: np.ndarray, side: int) -> np.ndarray:
-        key = np.ascontiguousarray(pattern).tobytes()
-        if key not in self._scan_views:
-            self.scan_views([pattern])
-        return self._scan_views[key][side]
+    def _plate(self, scene: str) -> tuple[int, int]:
+        """(setup index, plate index) of ``plate:F:I``."""
+        try:
+            _, face, plate = scene.split(":")
+            k = self.tip_faces.index(int(face))
+            i = int(plate) - 1
+        except ValueError:
+            raise ValueError(f"not a plate scene: {scene!r} (plate:FACE:1..3)") from None
+        if not 0 <= i < 3:
+            raise ValueError(f"plate {i + 1}: the tip calibration has plates 1 to 3")
+        return k, i
 
-    def dark_view(self, side: int) -> np.ndarray:
-        """The part under the room's light only (the projector dark)."""
-        c = self.sim_rig.projector.config
-        return self.scan_view(np.zeros((c.height_px, c.width_px), np.uint8), side)
+    @functools.cached_property
+    def tip_setups(self):
+        """The probe clamped for each face's tip calibration and its three plates."""
+        return calibration_setups(self.sim_rig, self.flag, seed=self.world.seed)
+
+    @property
+    def tip_faces(self) -> list[int]:
+        return [s.face_id for s in self.tip_setups]
+
+    @property
+    def static_realism(self) -> sim_flag.FlagRealism:
+        """The clamped probe's renders: no hand, no tremor; quick's sampling when quick."""
+        r = sim_flag.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1, hand=False,
+                                 noise_scale=self.world.noise_scale)  # fmt: skip
+        if self.world.realism == "quick":
+            q = sim_flag.QUICK
+            r = dataclasses.replace(r, samples_per_side=q.samples_per_side,
+                                    refine_samples_per_side=q.refine_samples_per_side)  # fmt: skip
+        return r
+
+    @functools.cached_property
+    def _static_room(self) -> sim_flag.FlagRoom:
+        static = sim_flag.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1,
+                                      hand=False)  # fmt: skip
+        return sim_flag.flag_room(self.sim_rig, self.flag, self.world.seed + 17, clutter=False,
+                                  decoys=False, realism=static)  # fmt: skip
+
+    def clamped_pair(self, face: int) -> tuple[np.ndarray, np.ndarray]:
+        """The stereo pair of the probe clamped for ``face``'s tip calibration."""
+        k = self.tip_faces.index(face)
+        setup = self.tip_setups[k]
+        pose = sim_flag.ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
+        return sim_flag.render_probe_images(
+            self.sim_rig, self.flag, pose, self._static_room,
+            seed=self.world.seed * 7919 + 100 + k, realism=self.static_realism, hand=False,
+            threads=False,
+        )  # fmt: skip
 
     def press_views(self, scene: str) -> list[tuple[np.ndarray, np.ndarray]]:
         """The stereo pair of each press of ``scene`` (``board`` or ``probe``), rendered
@@ -162,6 +203,13 @@ class VirtualWorld:
             if scene not in self._press_views:
                 if scene == "board":
                     views = self._board_views()
+                elif scene.startswith("tip:"):
+                    try:
+                        face = int(scene.split(":")[1])
+                        views = [self.clamped_pair(face)]
+                    except ValueError:
+                        raise InputError("world", f"no tip calibration setup for {scene!r} "
+                                         f"(faces {self.tip_faces})") from None  # fmt: skip
                 else:
                     views = self._probe_views(scene)
                 for pair in views:
@@ -250,6 +298,51 @@ class VirtualWorld:
         return min(max(k, 0), n - 1)
 
 
+class ScanScene:
+    """Both cameras' views of a scene under each pattern, rendered once per pattern
+    (:func:`~probescan.sim.scan.render_pattern_images`, all the patterns asked for at
+    once in one pass)."""
+
+    def __init__(self, sim_rig: SimRig, objects, seed: int, noise_scale: float):
+        self.sim_rig, self.objects = sim_rig, objects
+        self.seed, self.noise_scale = seed, noise_scale
+        self._views: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def render(self, patterns: Sequence[np.ndarray]) -> None:
+        """Render the views of each pattern not yet rendered."""
+        with self._lock:
+            todo, keys = [], set()
+            for p in patterns:
+                key = np.ascontiguousarray(p).tobytes()
+                if key not in self._views and key not in keys:
+                    todo.append(np.asarray(p))
+                    keys.add(key)
+            if not todo:
+                return
+            try:
+                left, right = render_pattern_images(
+                    self.sim_rig, self.objects, todo, seed=self.seed, noise_scale=self.noise_scale
+                )
+            except ValueError as exc:
+                raise HardwareError(f"virtual projector: {exc}") from None
+            for p, a, b in zip(todo, left, right, strict=True):
+                a.flags.writeable = False
+                b.flags.writeable = False
+                self._views[np.ascontiguousarray(p).tobytes()] = (a, b)
+
+    def view(self, pattern: np.ndarray, side: int) -> np.ndarray:
+        key = np.ascontiguousarray(pattern).tobytes()
+        if key not in self._views:
+            self.render([pattern])
+        return self._views[key][side]
+
+    def dark(self, side: int) -> np.ndarray:
+        """The scene under the room's light only (the projector dark)."""
+        c = self.sim_rig.projector.config
+        return self.view(np.zeros((c.height_px, c.width_px), np.uint8), side)
+
+
 @functools.lru_cache(maxsize=4)
 def _runtime(path: str, mtime_ns: int) -> VirtualWorld:
     return VirtualWorld(read_world(path))
@@ -282,13 +375,21 @@ def _default_runtime() -> VirtualWorld:
 
 
 class WorldCamera(VirtualCamera):
-    """A virtual camera of a world: renders what ``scene`` puts in front of it."""
+    """A virtual camera of a world: renders what ``scene`` puts in front of it (a scan
+    scene, ``part`` or ``plate:F:I``, lit by ``projector`` on the world's clock; else the
+    press views of ``board``, ``probe``, ``pivot`` or ``tip:F`` on the host's clock)."""
 
-    def __init__(self, runtime: VirtualWorld, side: int, scene: str, projector=None):
+    def __init__(self, runtime: VirtualWorld, side: int, scene: str, projector=None,
+                 windows=None):  # fmt: skip
         self.runtime, self.side, self.scene = runtime, side, scene
         t = runtime.world.timing
         name = ("left", "right")[side]
-        if scene == "part":
+        self.scan = None
+        if scene == "part" or scene.startswith("plate:"):
+            try:
+                self.scan = runtime.scan_scene(scene, windows)
+            except (ValueError, IndexError) as exc:
+                raise InputError("world", str(exc)) from None
             super().__init__(
                 self._scan_frame, name=name, period_s=t.camera_period_s,
                 clock=runtime.clock.now, sleep=runtime.clock.sleep,
@@ -298,7 +399,7 @@ class WorldCamera(VirtualCamera):
         self.projector = projector
 
     def open(self) -> None:
-        if self.scene != "part":
+        if self.scan is None:
             self.runtime.press_views(self.scene)  # rendered before the operator starts
             self.runtime.start(restart=self.side == 0)  # the left camera opens first
         super().open()
@@ -312,13 +413,13 @@ class WorldCamera(VirtualCamera):
         parts = [] if self.projector is None else self.projector.on_during(
             time_s - exposure, time_s
         )  # fmt: skip
-        dark = self.runtime.dark_view(self.side)
         covered = sum(w for _, w in parts)
         if len(parts) == 1 and covered == 1.0:
-            return self.runtime.scan_view(parts[0][0], self.side)
+            return self.scan.view(parts[0][0], self.side)
+        dark = self.scan.dark(self.side)
         total = dark.astype(np.float64) * (1.0 - covered)
         for pattern, weight in parts:
-            total = total + weight * self.runtime.scan_view(pattern, self.side)
+            total = total + weight * self.scan.view(pattern, self.side)
         return np.clip(np.rint(total), 0, np.iinfo(dark.dtype).max).astype(dark.dtype)
 
 
@@ -333,6 +434,7 @@ class WorldProjector(VirtualProjector):
             latency_s=runtime.world.timing.projector_latency_s,
         )  # fmt: skip
         self.runtime = runtime
+        self.cameras: list[WorldCamera] = []
 
     def preload(self, patterns: Sequence[np.ndarray]) -> None:
         """Take the images about to be shown (the virtual rig renders its views of them).
@@ -349,7 +451,8 @@ class WorldProjector(VirtualProjector):
                     f"projector virtual: shows {self.size[0]}x{self.size[1]} images, got "
                     f"{image.shape[1]}x{image.shape[0]}"
                 )
-        self.runtime.scan_views(patterns)
+        for scan in {id(c.scan): c.scan for c in self.cameras if c.scan is not None}.values():
+            scan.render(patterns)
 
 
 class WorldTrigger:
@@ -387,13 +490,18 @@ class WorldTrigger:
         self._closed.set()
 
 
-def world_cameras(runtime: VirtualWorld, scene: str, projector=None) -> StereoCapture:
-    """The world's stereo capture for ``scene`` (not opened)."""
-    if scene not in SCENES:
-        raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
-    cams = [WorldCamera(runtime, side, scene, projector) for side in (0, 1)]
+def world_cameras(
+    runtime: VirtualWorld, scene: str, projector=None, windows=None
+) -> StereoCapture:
+    """The world's stereo capture for ``scene`` (not opened); a scan scene's cameras read
+    out ``windows`` (x0, y0, x1, y1), left then right, or whole."""
+    base = scene.split(":")[0]
+    if base not in SCENES:
+        raise ValueError(f"scene must be one of {SCENES} (tip:F, plate:F:I), got {scene!r}")
+    cams = [WorldCamera(runtime, side, scene, projector, windows) for side in (0, 1)]
+    if isinstance(projector, WorldProjector):
+        projector.cameras.extend(cams)
     return StereoCapture(*cams, tolerance_s=0.002)
-
 
 
 def scan_reconstruct(

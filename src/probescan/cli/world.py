@@ -1,0 +1,110 @@
+"""``probescan world``: the virtual world that the virtual devices share (world.json)."""
+
+from __future__ import annotations
+
+import argparse
+
+from probescan.app.world import PARTS, REALISMS, make_world, show_world
+from probescan.cli.common import (
+    BINNING,
+    add_debug_option,
+    add_world_options,
+    int_range,
+    output_file,
+    positive_float,
+    print_json,
+    progress_on_stderr,
+    stdout_console,
+)
+
+
+def register(subcommands: argparse._SubParsersAction) -> None:
+    p = subcommands.add_parser(
+        "world",
+        help="make or show a virtual world (world.json) for the virtual devices",
+        description=(
+            "A virtual world is what the virtual cameras, projector and trigger share: the "
+            "virtual paper rig (its truth), the room, the part on its fixture, the board's "
+            "pose at each press of a camera calibration, the operator's hand and probe at "
+            "each press of the probing plan, the devices' timing and the seeds. Name it "
+            "with --cameras sim:WORLD, --projector sim:WORLD, --trigger sim:WORLD."
+        ),
+    )
+    sub = p.add_subparsers(dest="world_command", metavar="COMMAND", required=True)
+    new = sub.add_parser("new", help="make a world and write it", description=(
+        "Draw the board's poses and the probing plan once and write them with the rest "
+        "of the world, so that every later command sees the same ones."))  # fmt: skip
+    new.add_argument("--part", choices=PARTS, default="case-study",
+                     help="what stands in front of the rig (default: the case study's "
+                     "propeller blade on its fixture)")  # fmt: skip
+    new.add_argument("--binning", type=BINNING, default=1.0, metavar="B",
+                     help="camera binning of the paper rig (1: 1600x1200)")  # fmt: skip
+    add_world_options(new, seed_help="seeds the poses, the plan and the noise")
+    new.add_argument("--realism", choices=REALISMS, default="quick",
+                     help="the probe's and board's renders (quick: 1 ray a pixel, 3x3 on "
+                     "edges, no tremor blur)")  # fmt: skip
+    new.add_argument("--clutter", action="store_true", help="a cluttered room (posters, tools)")
+    new.add_argument("--board-views", type=int_range(0, 500), default=0, metavar="N",
+                     help="board poses for a camera calibration's presses")  # fmt: skip
+    new.add_argument("--points", type=_points, default=(0, 0), metavar="V,H",
+                     help="the case study's probing plan: points on the seen blade and on "
+                     "the undercut")  # fmt: skip
+    new.add_argument("--poses", type=int_range(0, 1000), default=0, metavar="N",
+                     help="probe poses in free space, after the plan's points")  # fmt: skip
+    new.add_argument("--pivot", type=int_range(0, 1000), default=0, metavar="N",
+                     help="presses of the probe pivoting about its tip in a divot")  # fmt: skip
+    new.add_argument("--press-interval", type=positive_float(60.0), metavar="S",
+                     help="the virtual operator's seconds per press (default 1)")  # fmt: skip
+    new.add_argument("--true-rig", type=output_file, metavar="rig.json",
+                     help="also write the rig the world renders with (its truth)")  # fmt: skip
+    new.add_argument("-o", "--output", required=True, type=output_file, metavar="world.json")
+    new.add_argument("--json", action="store_true", help="print the world's summary as JSON")
+    add_debug_option(new)
+    new.set_defaults(run=run_new)
+    show = sub.add_parser("show", help="the world's settings and counts")
+    show.add_argument("world", metavar="world.json")
+    show.add_argument("--json", action="store_true", help="one JSON object")
+    add_debug_option(show)
+    show.set_defaults(run=run_show)
+
+
+def _points(text: str) -> tuple[int, int]:
+    try:
+        n_visible, n_hidden = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two counts V,H, got {text!r}") from None
+    if not (0 <= n_visible <= 500 and 0 <= n_hidden <= 500):
+        raise argparse.ArgumentTypeError(f"both counts must be from 0 to 500, got {text!r}")
+    return n_visible, n_hidden
+
+
+def run_new(args: argparse.Namespace) -> int:
+    with progress_on_stderr() as progress:
+        make_world(args.output, part=args.part, binning=args.binning, seed=args.seed,
+                   noise_scale=args.noise_scale, realism=args.realism, clutter=args.clutter,
+                   board_views=args.board_views, points=args.points, poses=args.poses,
+                   pivot=args.pivot,
+                   press_interval_s=args.press_interval, true_rig_out=args.true_rig,
+                   progress=progress)  # fmt: skip
+    return _print(show_world(args.output), args.json, f"wrote {args.output}")
+
+
+def run_show(args: argparse.Namespace) -> int:
+    return _print(show_world(args.world), args.json, "")
+
+
+def _print(summary: dict, as_json: bool, tail: str) -> int:
+    if as_json:
+        print_json(summary)
+        return 0
+    console = stdout_console()
+    w, h = summary["image_size"]
+    console.print(f"part {summary['part']} on the paper rig ({w}x{h} cameras), seed "
+                  f"{summary['seed']}, noise x{summary['noise_scale']:g}, {summary['realism']} "
+                  f"renders{', cluttered room' if summary['clutter'] else ''}")  # fmt: skip
+    console.print(f"{summary['board_poses']} board pose(s); probing plan of "
+                  f"{summary['presses']} press(es), {summary['presses_hidden']} on hidden "
+                  f"surfaces; {summary['pivot_presses']} pivot press(es)")  # fmt: skip
+    if tail:
+        console.print(tail)
+    return 0
