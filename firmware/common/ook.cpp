@@ -46,7 +46,39 @@ void OokDecoder::reset() {
   raw_ = 0;
   level_ = 0;
   run_ = 0;
+  prev_run_ = 0;
+  prev_level_ = 0;
+  avg16_ = 0;
+  streak_ = 0;
+  diff_ = 0;
   hunt();
+}
+
+void OokDecoder::measure_stretch(uint8_t run, uint8_t value) {
+  // A preamble period: a high and a low run of two half-bits each, 3.4 to 4.6 half-bits
+  // together (clock error, jitter), each 1 to 3 half-bits whatever the stretch.
+  const uint16_t s = kSamplesPerHalfBit;
+  uint16_t sum = static_cast<uint16_t>(run + prev_run_);
+  bool period = prev_level_ != value && 5 * sum >= 17 * s && 5 * sum <= 23 * s && run >= s &&
+                run <= 3 * s && prev_run_ >= s && prev_run_ <= 3 * s;
+  // high minus low, x16; averaged over the periods (edge jitter makes each one noisy)
+  int16_t d16 = static_cast<int16_t>(16 * (value ? run - prev_run_ : prev_run_ - run));
+  if (period && streak_ >= 4 && (d16 - avg16_ > 80 || avg16_ - d16 > 80)) {
+    period = false;  // not like the periods before it: the preamble's end, or noise
+  }
+  if (!period) {
+    streak_ = 0;
+    return;
+  }
+  // shifts, not divisions: this runs in the sampling interrupt (arithmetic shift on AVR)
+  avg16_ = streak_ == 0 ? d16 : static_cast<int16_t>(avg16_ + ((d16 - avg16_) >> 2));
+  if (streak_ < 255) ++streak_;
+  // 8 periods in a row: only a preamble has that many (its 16 bits give 14, a sync word 4)
+  if (streak_ < kStretchPeriods) return;
+  const int16_t lim = 16 * 2 * kMaxStretchSamples;
+  if (avg16_ >= -lim && avg16_ <= lim) {
+    diff_ = static_cast<int8_t>((avg16_ + 8) >> 4);  // rounded to the nearest sample
+  }
 }
 
 void OokDecoder::hunt() {
@@ -66,17 +98,22 @@ bool OokDecoder::feed(uint8_t sample) {
     if (in_data_ && data_half_bits_ == kDataHalfBits - 1 && run_ == kShortMin) {
       return half_bit(level_);
     }
-    if (run_ > kLongMax && in_data_) hunt();
+    if (in_data_ && 2 * run_ + (level_ ? -diff_ : diff_) > 2 * kLongMax) hunt();
     return false;
   }
   uint8_t run = run_;
   uint8_t value = level_;
   level_ = level;
   run_ = 1;
+  if (!in_data_) measure_stretch(run, value);
+  prev_run_ = run;
+  prev_level_ = value;
+  // twice the run, corrected by the stretch: highs shortened, lows lengthened by it
+  int16_t twice = static_cast<int16_t>(2 * run + (value ? -diff_ : diff_));
   uint8_t count;
-  if (run >= kShortMin && run <= kShortMax) {
+  if (twice >= 2 * kShortMin && twice < 2 * kLongMin) {
     count = 1;
-  } else if (run >= kLongMin && run <= kLongMax) {
+  } else if (twice >= 2 * kLongMin && twice <= 2 * kLongMax) {
     count = 2;
   } else {
     hunt();

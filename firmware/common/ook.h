@@ -31,12 +31,20 @@ class ManchesterEncoder {
   uint16_t index_;
 };
 
-// Receiver timing: the RF data pin is sampled every kSampleUs, 5 samples per half-bit.
+// Receiver timing: the RF data pin is sampled every kSampleUs, 10 samples per half-bit.
 const uint16_t kSampleUs = 50;
 const uint8_t kSamplesPerHalfBit = kHalfBitUs / kSampleUs;
-// A run of equal samples (after the 3-sample majority filter) is one half-bit if it lasts
-// 3-7 samples (150-350 us) and two if 8-13 (400-650 us); anything else breaks the frame.
-const uint8_t kShortMin = 3, kShortMax = 7, kLongMin = 8, kLongMax = 13;
+// A run of equal samples (after the 3-sample majority filter, and corrected for the
+// module's pulse stretching) is one half-bit if it lasts 6 to 14.5 samples (300-725 us) and
+// two if 15-26 (750-1300 us); anything else breaks the frame.
+const uint8_t kShortMin = 6, kLongMin = 15, kLongMax = 26;
+// Stretching: cheap (superregenerative) receiver modules lengthen every carrier pulse and
+// shorten every gap by the same time, up to about 150 us at a few metres. In the preamble
+// every run is two half-bits, so a high run minus the low run beside it is twice that
+// stretch; the decoder averages it there (from the kStretchPeriods-th period in a row on,
+// within kMaxStretchSamples) and corrects each run by it until the next preamble.
+const uint8_t kMaxStretchSamples = 5;  // 250 us
+const uint8_t kStretchPeriods = 8;
 
 // Decodes frames from samples of the receiver module's data pin, one sample per call.
 // Noise between frames (the module's AGC turns it up with no carrier) is rejected by the
@@ -52,8 +60,14 @@ class OokDecoder {
  private:
   bool half_bit(uint8_t value);  // true when it completes a frame
   void hunt();
+  void measure_stretch(uint8_t run, uint8_t value);
 
   uint8_t raw_;      // last three raw samples, for the majority filter
+  uint8_t prev_run_;    // the run before the one that just ended, and its level
+  uint8_t prev_level_;
+  int16_t avg16_;       // high minus low run over the recent preamble periods, 1/16 sample
+  uint8_t streak_;      // preamble-like periods in a row
+  int8_t diff_;         // the measured high-minus-low difference (2 x stretch), samples
   uint8_t level_;    // filtered level of the current run
   uint8_t run_;      // samples in the current run
   uint32_t shift_;   // last 32 half-bits while hunting for the sync pattern

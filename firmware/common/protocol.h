@@ -13,16 +13,19 @@ namespace trig {
 const uint8_t kProtocolVersion = 1;
 const char kFirmwareVersion[] = "1.0.0";
 
-// Radio: Manchester-coded OOK at 2000 bit/s, so one half-bit lasts 250 us.
-const uint16_t kHalfBitUs = 250;
-const uint8_t kPreambleBits = 16;   // 1010... (carrier square wave at 1 kHz, trains the AGC)
+// Radio: Manchester-coded OOK at 1000 bit/s, so one half-bit lasts 500 us: cheap receiver
+// modules stretch pulses by up to about 150 us, which a half-bit of 250 us would not survive.
+const uint16_t kHalfBitUs = 500;
+// 1010...: a 500 Hz carrier square wave, 16 ms, that settles the receiver module's gain and
+// data slicer and from which the decoder measures the module's pulse stretching.
+const uint8_t kPreambleBits = 16;
 const uint16_t kSyncWord = 0x2DD4;  // 16 bits, MSB first, right after the preamble
 const uint8_t kFrameBytes = 6;      // version/type, handle, seq hi, seq lo, copy, CRC-8
 const uint8_t kCopies = 3;          // each press is sent this many times
 const uint8_t kCopyGapMs = 8;       // carrier off between two copies
 const uint8_t kTypePress = 1;
 
-// Receiver: duplicates of one press arrive within kCopies * 48 ms; a seq seen again from the
+// Receiver: duplicates of one press arrive within kCopies * 88 ms; a seq seen again from the
 // same handle within this window is a repeat, later it is a new press (a rebooted handle).
 const uint16_t kDuplicateWindowMs = 500;
 

@@ -20,11 +20,11 @@ volatile uint8_t* g_tx_port;
 uint8_t g_tx_mask;
 volatile bool g_copy_done = false;
 
-// Timer 2 in CTC mode, prescaler 32: 16 MHz / 32 / 125 = 4 kHz, one half-bit per interrupt.
+// Timer 2 in CTC mode, prescaler 32: 16 MHz / 32 / 250 = 2 kHz, one half-bit per interrupt.
 void start_timer() {
   TCCR2A = _BV(WGM21);
   TCCR2B = _BV(CS21) | _BV(CS20);
-  OCR2A = 124;
+  OCR2A = 249;
   TCNT2 = 0;
   TIFR2 = _BV(OCF2A);
   TIMSK2 = _BV(OCIE2A);

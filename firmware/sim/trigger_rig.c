@@ -3,7 +3,8 @@
  *
  * Loads the handle's and the receiver's compiled firmware (ATmega328P, 16 MHz) into two
  * simulated AVRs stepped in lockstep by cycle count, wires the handle's transmitter pin (D12)
- * to the receiver's RF input pin (D11) through a channel that can add noise and destroy chosen
+ * to the receiver's RF input pin (D11) through a channel that can add noise, stretch and jitter
+ * the pulses as a cheap receiver module does, hit copies with noise bursts and destroy chosen
  * copies, presses the handle's button (D2, with contact bounce) on a schedule, and bridges the
  * receiver's UART to a pseudo-terminal whose path it prints as the first stdout line:
  *
@@ -12,13 +13,19 @@
  * Read it with `probescan trigger monitor --port /dev/pts/N`.
  *
  * Usage: trigger_rig HANDLE.elf RECEIVER.elf [--presses N] [--interval-ms MS] [--hold-ms MS]
- *        [--noise P] [--drop-copy K]... [--seed S] [--fast] [--wait-stdin] [--verbose]
+ *        [--noise P] [--stretch-us US] [--jitter-us US] [--burst-copy K]... [--drop-copy K]...
+ *        [--seed S] [--fast] [--wait-stdin] [--verbose]
  *
  *   --presses N      button presses (default 5), the first 300 ms after the start
- *   --interval-ms    time between presses (default 250)
+ *   --interval-ms    time between presses (default 400)
  *   --hold-ms        how long each press holds the button (default 60)
  *   --noise P        probability per 50 us that the idle channel shows a random pulse
  *                    (a receiver module's AGC noise; default 0)
+ *   --stretch-us US  every carrier pulse arrives US longer (its falling edge later), as a
+ *                    superregenerative module's output does (default 0)
+ *   --jitter-us US   every edge arrives a random 0..US later (default 0)
+ *   --burst-copy K   a burst of noise (random pulses of 50-300 us, 1-3 ms long) at a random
+ *                    moment of radio copy K of every press (repeatable)
  *   --drop-copy K    replace radio copy K (0, 1, ...) of every press by noise (repeatable)
  *   --seed S         noise seed (default 1)
  *   --fast           run as fast as possible instead of paced to the wall clock
@@ -54,8 +61,20 @@ static struct {
   int presses, interval_ms, hold_ms, fast, wait_stdin, verbose;
   double noise;
   unsigned seed;
-  uint32_t drop_mask;
-} opt = {5, 250, 60, 0, 0, 0, 0.0, 1, 0};
+  uint32_t drop_mask, burst_mask;
+  int stretch_us, jitter_us;
+} opt = {5, 400, 60, 0, 0, 0, 0.0, 1, 0, 0, 0, 0};
+
+/* The receiver module's output: the transmitter's edges, each delayed (stretch, jitter), in
+   order. */
+#define EDGE_QUEUE 64
+static struct {
+  uint64_t at_us;
+  int level;
+} g_edges[EDGE_QUEUE];
+static int g_edge_head, g_edge_count, g_module_level;
+static uint64_t g_last_edge_at_us;
+static uint64_t g_burst_from_us, g_burst_to_us; /* a noise burst in the current copy */
 
 static int g_pty_master = -1;
 static int g_tx_level = 0;          /* the handle's transmitter pin */
@@ -102,6 +121,19 @@ static avr_t* load(const char* path) {
 
 static avr_t* g_handle_avr;
 
+static void queue_edge(uint64_t t, int level) {
+  uint64_t at = t + (uint64_t)(level ? 0 : opt.stretch_us) +
+                (opt.jitter_us > 0 ? (uint64_t)(rnd() * (opt.jitter_us + 1)) : 0);
+  if (at < g_last_edge_at_us) at = g_last_edge_at_us; /* edges keep their order */
+  g_last_edge_at_us = at;
+  if (g_edge_count < EDGE_QUEUE) {
+    int k = (g_edge_head + g_edge_count) % EDGE_QUEUE;
+    g_edges[k].at_us = at;
+    g_edges[k].level = level;
+    ++g_edge_count;
+  }
+}
+
 static void on_tx_pin(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   (void)param;
@@ -110,13 +142,19 @@ static void on_tx_pin(struct avr_irq_t* irq, uint32_t value, void* param) {
   if (value == (uint32_t)g_tx_level) return;
   if (value && !g_in_copy) {  /* a rising edge after a quiet spell starts a copy */
     /* every press is sent as 3 copies: count them modulo 3 (bursts may follow back to back) */
-    g_copy_index = (t - g_copy_start_us > 60000 || g_copy_index < 0) ? 0 : (g_copy_index + 1) % 3;
+    g_copy_index = (t - g_copy_start_us > 100000 || g_copy_index < 0) ? 0 : (g_copy_index + 1) % 3;
     g_copy_start_us = t;
     g_in_copy = 1;
+    g_burst_from_us = g_burst_to_us = 0;
+    if ((opt.burst_mask >> g_copy_index) & 1) { /* somewhere in the copy's 80 ms */
+      g_burst_from_us = t + (uint64_t)(rnd() * 76000);
+      g_burst_to_us = g_burst_from_us + 1000 + (uint64_t)(rnd() * 2000);
+    }
     if (opt.verbose) fprintf(stderr, "trigger_rig: %.3f s copy %d on air\n", t / 1e6, g_copy_index);
   }
   g_tx_level = (int)value;
   g_tx_last_edge_us = t;
+  queue_edge(t, (int)value);
 }
 
 static void on_led(struct avr_irq_t* irq, uint32_t value, void* param) {
@@ -164,8 +202,8 @@ static void sleep_until_wall(uint64_t sim_us, const struct timespec* t0) {
 static int usage(void) {
   fprintf(stderr,
           "usage: trigger_rig HANDLE.elf RECEIVER.elf [--presses N] [--interval-ms MS] "
-          "[--hold-ms MS] [--noise P] [--drop-copy K]... [--seed S] [--fast] [--wait-stdin] "
-          "[--verbose]\n");
+          "[--hold-ms MS] [--noise P] [--stretch-us US] [--jitter-us US] [--burst-copy K]... "
+          "[--drop-copy K]... [--seed S] [--fast] [--wait-stdin] [--verbose]\n");
   return 1;
 }
 
@@ -183,10 +221,15 @@ int main(int argc, char** argv) {
     else if (v && !strcmp(a, "--noise")) opt.noise = atof(argv[++i]);
     else if (v && !strcmp(a, "--seed")) opt.seed = (unsigned)atoi(argv[++i]);
     else if (v && !strcmp(a, "--drop-copy")) opt.drop_mask |= 1u << (atoi(argv[++i]) & 31);
+    else if (v && !strcmp(a, "--burst-copy")) opt.burst_mask |= 1u << (atoi(argv[++i]) & 31);
+    else if (v && !strcmp(a, "--stretch-us")) opt.stretch_us = atoi(argv[++i]);
+    else if (v && !strcmp(a, "--jitter-us")) opt.jitter_us = atoi(argv[++i]);
     else return usage();
   }
-  if (opt.presses < 0 || opt.interval_ms < opt.hold_ms + 40 || opt.hold_ms < 30) {
-    fprintf(stderr, "trigger_rig: need presses >= 0, hold-ms >= 30, interval-ms >= hold-ms + 40\n");
+  if (opt.presses < 0 || opt.interval_ms < opt.hold_ms + 40 || opt.hold_ms < 30 ||
+      opt.stretch_us < 0 || opt.stretch_us > 400 || opt.jitter_us < 0 || opt.jitter_us > 200) {
+    fprintf(stderr, "trigger_rig: need presses >= 0, hold-ms >= 30, interval-ms >= hold-ms + 40, "
+                    "stretch-us 0-400, jitter-us 0-200\n");
     return 1;
   }
   rng_state = 0x9E3779B97F4A7C15ULL ^ opt.seed;
@@ -225,6 +268,7 @@ int main(int argc, char** argv) {
   struct timespec t0;
   clock_gettime(CLOCK_MONOTONIC, &t0);
   int button_level = 1, rx_level = 0, noise_left = 0, noise_level = 0;
+  int burst_left = 0, burst_level = 0;
   uint64_t next_sample_us = 0, next_pace_us = 0;
   avr_cycle_count_t irq_off[2] = {0, 0}, irq_off_max[2] = {0, 0};
   int irq_seen[2] = {0, 0};
@@ -275,7 +319,12 @@ int main(int argc, char** argv) {
 
     /* The channel, updated every 50 us of the slower AVR and at every transmitter edge. */
     if (g_in_copy && !g_tx_level && t - g_tx_last_edge_us > 4000) g_in_copy = 0;
-    int out = g_tx_level;
+    while (g_edge_count > 0 && g_edges[g_edge_head].at_us <= t) {
+      g_module_level = g_edges[g_edge_head].level;
+      g_edge_head = (g_edge_head + 1) % EDGE_QUEUE;
+      --g_edge_count;
+    }
+    int out = g_module_level;
     if (t >= next_sample_us) {
       next_sample_us = t + 50;
       if (noise_left > 0) {
@@ -290,8 +339,17 @@ int main(int argc, char** argv) {
         noise_level = rnd() < 0.5; /* a destroyed copy: random half-bits */
         noise_left = 0;
       }
+      if (t >= g_burst_from_us && t < g_burst_to_us) {
+        if (burst_left > 0) {
+          --burst_left;
+        } else {
+          burst_level = !burst_level; /* pulses of 1-6 samples: 50-300 us */
+          burst_left = (int)(rnd() * 6);
+        }
+      }
     }
     if (g_in_copy && g_copy_index >= 0 && (opt.drop_mask >> g_copy_index) & 1) out = noise_level;
+    else if (t >= g_burst_from_us && t < g_burst_to_us) out = burst_level;
     else out = out | noise_level;
     if (out != rx_level) {
       rx_level = out;
@@ -302,10 +360,10 @@ int main(int argc, char** argv) {
       sleep_until_wall(t, &t0);
     }
   }
-  /* Budgets: one timer period, 4000 cycles (handle, 4 kHz) and 800 (receiver, 20 kHz). */
+  /* Budgets: one timer period, 8000 cycles (handle, 2 kHz) and 800 (receiver, 20 kHz). */
   fprintf(stderr,
           "trigger_rig: done, %d presses; longest interrupts-off stretch: handle %llu cycles "
-          "(budget 4000), receiver %llu cycles (budget 800)\n",
+          "(budget 8000), receiver %llu cycles (budget 800)\n",
           opt.presses, (unsigned long long)irq_off_max[0], (unsigned long long)irq_off_max[1]);
   if (opt.wait_stdin) {
     char line[64];

@@ -221,7 +221,7 @@ TEST(the_decoder_reads_a_clean_frame) {
 
 TEST(the_decoder_tolerates_slow_fast_and_distorted_timing) {
   auto bytes = frame_bytes(1, 77, 0);
-  for (int per_half : {4, 5, 6}) {  // -20 %, 0, +20 % clock error
+  for (int per_half : {8, 10, 12}) {  // -20 %, 0, +20 % clock error
     std::vector<uint8_t> samples(50, 0);
     append_frame_samples(bytes.data(), &samples, per_half);
     samples.insert(samples.end(), 50, 0);
@@ -239,6 +239,123 @@ TEST(the_decoder_tolerates_slow_fast_and_distorted_timing) {
   auto frames = decode_all(stretched);
   CHECK_EQ(frames.size(), static_cast<size_t>(1));
   if (!frames.empty()) CHECK(frames[0] == bytes);
+}
+
+// A cheap receiver module's output: every carrier pulse `stretch` samples longer (its gaps
+// as much shorter), each edge moved by a random -jitter..+jitter samples, as superregenerative
+// modules do at a few metres.
+std::vector<uint8_t> distort(const std::vector<uint8_t>& clean, int stretch, int jitter,
+                             std::mt19937* rng) {
+  std::vector<int> edges;  // sample index of each level change, rising and falling in turn
+  for (size_t i = 1; i < clean.size(); ++i) {
+    if (clean[i] != clean[i - 1]) {
+      int move = clean[i] ? 0 : stretch;  // a falling edge comes later
+      if (jitter) move += static_cast<int>((*rng)() % (2 * jitter + 1)) - jitter;
+      edges.push_back(static_cast<int>(i) + move);
+    }
+  }
+  std::vector<uint8_t> out(clean.size(), clean.empty() ? 0 : clean[0]);
+  uint8_t level = out.empty() ? 0 : out[0];
+  size_t e = 0, last = 0;
+  for (size_t i = 0; i < out.size(); ++i) {
+    while (e < edges.size() && edges[e] <= static_cast<int>(i)) {
+      level ^= 1;
+      ++e;
+    }
+    out[i] = level;
+    last = i;
+  }
+  (void)last;
+  return out;
+}
+
+// Bursts of receiver noise (random pulses of 1-6 samples) of 1-3 ms.
+void add_burst(std::vector<uint8_t>* samples, size_t at, std::mt19937* rng) {
+  size_t len = 20 + (*rng)() % 41;
+  uint8_t level = 1;
+  for (size_t i = at; i < at + len && i < samples->size();) {
+    size_t run = 1 + (*rng)() % 6;
+    for (size_t k = 0; k < run && i < samples->size(); ++k, ++i) (*samples)[i] = level;
+    level ^= 1;
+  }
+}
+
+TEST(the_decoder_measures_and_corrects_pulse_stretching) {
+  std::mt19937 rng(5);
+  // (stretch in samples of 50 us, samples per half-bit, jitter) -> frames read of 10:
+  // up to 150 us either way with 50 us of jitter on every edge, all; 200 us, 9 in 10 (a press
+  // is sent 3 times); 100 us with the clock 10 % slow or fast, all
+  struct Case {
+    int stretch, per_half, jitter, at_least;
+  };
+  std::vector<Case> cases;
+  for (int stretch = -3; stretch <= 3; ++stretch) cases.push_back({stretch, 10, 1, 10});
+  for (int stretch : {-4, 4}) cases.push_back({stretch, 10, 1, 9});
+  for (int stretch : {-2, 2}) {
+    for (int per_half : {9, 11}) cases.push_back({stretch, per_half, 0, 10});
+  }
+  for (const Case& c : cases) {
+    int read = 0;
+    for (int trial = 0; trial < 10; ++trial) {
+      auto bytes = frame_bytes(1, static_cast<uint16_t>(100 + trial), 0);
+      std::vector<uint8_t> clean(60, 0);
+      append_frame_samples(bytes.data(), &clean, c.per_half);
+      clean.insert(clean.end(), 60, 0);
+      auto frames = decode_all(distort(clean, c.stretch, c.jitter, &rng));
+      read += frames.size() == 1 && frames[0] == bytes;
+    }
+    CHECK(read >= c.at_least);
+  }
+  // the stretch is measured afresh at each preamble: a stretched frame, then a clean one
+  auto a = frame_bytes(1, 1, 0), b = frame_bytes(1, 2, 0);
+  std::vector<uint8_t> first(60, 0), second;
+  append_frame_samples(a.data(), &first);
+  first.insert(first.end(), 160, 0);
+  first = distort(first, 3, 0, &rng);
+  append_frame_samples(b.data(), &second);
+  second.insert(second.end(), 60, 0);
+  first.insert(first.end(), second.begin(), second.end());
+  auto frames = decode_all(first);
+  CHECK_EQ(frames.size(), static_cast<size_t>(2));
+}
+
+TEST(noise_bursts_cost_at_most_the_copy_they_hit) {
+  std::mt19937 rng(13);
+  int heard = 0, wrong = 0;
+  const int kPresses = 30;
+  for (int k = 0; k < kPresses; ++k) {
+    // three copies 8 ms apart, stretched by 150 us with 50 us of jitter; a 1-3 ms burst
+    // lands in the noise before, in a gap, or inside one copy
+    std::vector<uint8_t> samples(100, 0);
+    std::vector<size_t> starts;
+    for (uint8_t copy = 0; copy < trig::kCopies; ++copy) {
+      auto bytes = frame_bytes(2, static_cast<uint16_t>(k + 1), copy);
+      starts.push_back(samples.size());
+      append_frame_samples(bytes.data(), &samples);
+      samples.insert(samples.end(), 160, 0);
+    }
+    samples = distort(samples, 3, 1, &rng);
+    int hit = static_cast<int>(rng() % 4);  // copy 0-2, or 3: the gap before copy 0
+    size_t at = hit < 3 ? starts[hit] + 200 + rng() % 1200 : 10;
+    add_burst(&samples, at, &rng);
+    trig::ReceiverController rx;
+    trig::OokDecoder dec;
+    char line[trig::kMaxLine + 1];
+    int lines = 0;
+    for (size_t i = 0; i < samples.size(); ++i) {
+      if (dec.feed(samples[i])) {
+        size_t n = rx.on_frame(dec.bytes(), static_cast<uint32_t>(i / 20), line, sizeof line);
+        if (n) {
+          ++lines;
+          std::string prefix = "$TRG," + std::to_string(k + 1) + ",2,";
+          if (std::string(line, n).rfind(prefix, 0) != 0) ++wrong;
+        }
+      }
+    }
+    heard += lines == 1;
+  }
+  CHECK_EQ(heard, kPresses);
+  CHECK_EQ(wrong, 0);
 }
 
 TEST(the_decoder_ignores_one_sample_spikes) {

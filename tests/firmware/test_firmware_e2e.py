@@ -127,22 +127,27 @@ def _run_chain(rig_args: list[str], count: int) -> tuple[list[dict], str, str]:
         # The first copy of every press destroyed and AGC noise between frames: the receiver
         # decodes a later copy and suppresses the one after it.
         pytest.param(["--drop-copy", "0", "--noise", "0.01", "--seed", "3"], 5, id="lossy-link"),
+        # A cheap receiver module at a few metres: every pulse 150 us longer, every edge up to
+        # 60 us late, AGC noise between frames, a 1-3 ms burst in each press's first copy.
+        pytest.param(["--stretch-us", "150", "--jitter-us", "60", "--noise", "0.01",
+                      "--burst-copy", "0", "--seed", "5"], None, id="cheap-receiver"),  # fmt: skip
     ],
 )
 def test_every_press_arrives_once_in_order(built, rig_args, from_repeats):
     events, err, rig_err = _run_chain(
-        [*rig_args, "--presses", "5", "--interval-ms", "200", "--fast"], count=5
+        [*rig_args, "--presses", "5", "--interval-ms", "400", "--fast"], count=5
     )
     assert [e["seq"] for e in events] == [1, 2, 3, 4, 5]
     times = [e["time"] for e in events]
     assert times == sorted(times)
     assert "receiver probescan-rx 1.0.0, protocol 1" in err
-    assert "dropped 0 duplicate(s), 0 lost, 0 bad line(s)" in err
-    assert f"{from_repeats} heard from a repeat copy only" in err
+    assert "dropped 0 duplicate(s), 0 lost, 0 handle restart(s), 0 bad line(s)" in err
+    if from_repeats is not None:
+        assert f"{from_repeats} heard from a repeat copy only" in err
     # No timer tick is lost: interrupts are never off for a whole sampling period.
-    found = re.search(r"handle (\d+) cycles \(budget 4000\), receiver (\d+) cycles", rig_err)
+    found = re.search(r"handle (\d+) cycles \(budget 8000\), receiver (\d+) cycles", rig_err)
     assert found, rig_err
-    assert int(found.group(1)) < 4000 and int(found.group(2)) < 800
+    assert int(found.group(1)) < 8000 and int(found.group(2)) < 800
 
 
 @pytest.mark.parametrize(
@@ -153,7 +158,7 @@ def test_the_firmware_timing_matches_the_latency_model(built, dropped):
     what press_latency_s predicts, for presses heard from their first and from a later copy."""
     import serial
 
-    first_press_ms, interval_ms, bounce_ms = 300, 200, 2  # trigger_rig's schedule
+    first_press_ms, interval_ms, bounce_ms = 300, 400, 2  # trigger_rig's schedule
     rig = subprocess.Popen(
         [str(BUILD / "trigger_rig"), str(BUILD / "handle" / "handle.elf"),
          str(BUILD / "receiver" / "receiver.elf"), "--wait-stdin", "--fast", "--presses", "4",

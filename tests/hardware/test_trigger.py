@@ -144,8 +144,8 @@ def test_serial_trigger_reads_presses_and_the_hello(serial_rig):
     assert (first.seq, second.seq) == (1, 2)
     assert first.source.startswith("serial:")
     # The press happened before the line: debounce, air time (one more copy for the second).
-    assert first.latency_s == pytest.approx(0.020 + 0.040 + len(trg(1)) * 10 / 115200)
-    assert second.latency_s - first.latency_s == pytest.approx(0.048)
+    assert first.latency_s == pytest.approx(0.020 + 0.080 + len(trg(1)) * 10 / 115200)
+    assert second.latency_s - first.latency_s == pytest.approx(0.088)
     assert before <= first.time_s <= time.monotonic()
     assert trigger.stats.hello.firmware_version == "1.0.0"
     assert trigger.stats.late_copies == 1

@@ -9,6 +9,7 @@ import pytest
 
 from probescan.errors import InputError
 from probescan.hardware.trigger_protocol import (
+    FRAME_S,
     PROTOCOL_VERSION,
     HelloLine,
     TriggerLine,
@@ -107,9 +108,12 @@ def test_seq_steps_wrap_at_16_bits():
 
 def test_press_latency_adds_debounce_air_time_gaps_and_the_line():
     line_bytes = len(LINES[0]["line"])  # 20 bytes: 1.74 ms at 115200 baud
-    assert press_latency_s(0, line_bytes, 115200) == pytest.approx(0.020 + 0.040 + 0.001736, 1e-3)
-    # Each lost copy costs its 40 ms of air time and the 8 ms gap after it.
+    assert press_latency_s(0, line_bytes, 115200) == pytest.approx(0.020 + 0.080 + 0.001736, 1e-3)
+    # Each lost copy costs its 80 ms of air time and the 8 ms gap after it.
     assert press_latency_s(2, line_bytes, 115200) - press_latency_s(0, line_bytes, 115200) == (
-        pytest.approx(2 * 0.048)
+        pytest.approx(2 * 0.088)
     )
+    radio = VECTORS["radio"]
+    bits = radio["preamble_bits"] + 16 + 8 * radio["frame_bytes"]
+    assert bits / radio["bit_rate_bps"] == pytest.approx(FRAME_S)  # the vectors' air time
     assert press_latency_s(0, line_bytes, 9600) > press_latency_s(0, line_bytes, 115200)

@@ -32,8 +32,9 @@ MAX_LINE_LENGTH = 82
 DEBOUNCE_S = 0.020
 """The handle sends a press once the button has held still this long."""
 
-FRAME_S = 0.040
-"""Air time of one radio copy (80 bits at 2000 bit/s)."""
+FRAME_S = 0.080
+"""Air time of one radio copy (80 bits at 1000 bit/s: the 16-bit preamble and sync word,
+6 bytes)."""
 
 COPY_GAP_S = 0.008
 """Carrier-off time between two copies of a press."""
