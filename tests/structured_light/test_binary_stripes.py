@@ -17,8 +17,11 @@ from probescan.sim.rig import paper_rig
 from probescan.sim.scan import render_scan
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import decode
+from probescan.structured_light.frames import BlackFrame, GrayFrame, WhiteFrame
+from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import opencv_graycode
 from probescan.structured_light.reconstruct import reconstruct
+from probescan.structured_light.sequence import PatternSequence
 
 
 @pytest.fixture(scope="module")
@@ -99,3 +102,31 @@ def test_stripe_edges_give_a_cloud_not_quantised(capture):
     v = np.rint(edges[0].v.ravel()[index]).astype(np.int64)
     kept = set((v * width + u).tolist()) & both
     assert len(kept) >= 0.93 * len(both)
+
+
+def _thresholded_gray(width: int, height: int, stripe_px: float) -> PatternSequence:
+    """Gray codes of both directions without inverse frames (thresholded at the midpoint of
+    white and black)."""
+    frames = []
+    for direction, extent in (("columns", width), ("rows", height)):
+        bits = max(1, (int(np.ceil(extent / stripe_px)) - 1).bit_length())
+        frames += [GrayFrame(direction, bit, bits, stripe_px) for bit in range(bits)]
+    return PatternSequence((width, height), (*frames, WhiteFrame(), BlackFrame()))
+
+
+@pytest.mark.parametrize(
+    "sequence",
+    [opencv_graycode(64, 48), _thresholded_gray(64, 48, 1.0), _thresholded_gray(64, 48, 4.0)],
+    ids=["pairs", "thresholded", "thresholded 4 px stripes"],
+)
+def test_stripe_edges_of_the_projector_images_themselves(sequence):
+    """A camera that sees the projector's images pixel for pixel: every edge lies half way
+    between two pixels, and each pixel between two edges gets its own column and row."""
+    maps = decode(render_patterns(sequence), sequence, stripe_edges=True)
+    rows, cols = np.mgrid[0:48, 0:64]
+    # the first and last stripe of each line have an edge on one side only
+    s = int(sequence.code("columns").stripe_px)
+    inner = (cols >= s) & (cols < 64 - s) & (rows >= s) & (rows < 48 - s)
+    assert maps.valid[inner].all()
+    np.testing.assert_allclose(maps.u[maps.valid], cols[maps.valid], atol=1e-4)
+    np.testing.assert_allclose(maps.v[maps.valid], rows[maps.valid], atol=1e-4)

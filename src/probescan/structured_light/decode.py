@@ -31,7 +31,7 @@ from probescan.structured_light.fringes import (
     weakest_bit,
     wrapped_phase,
 )
-from probescan.structured_light.sequence import PatternSequence
+from probescan.structured_light.sequence import DirectionCode, PatternSequence
 from probescan.structured_light.stripes import edge_coordinates
 
 
@@ -177,7 +177,9 @@ def decode(
             if stripes < 2**code.bits:
                 valid &= stripe < stripes
         if stripe_edges and wrapped is None:
-            coord = edge_coordinates(images, code, threshold, stripe, valid)
+            # the edges interpolate D = I - threshold: the exact threshold, not its floor
+            exact = None if threshold is None else _exact_threshold(images, sequence, code)
+            coord = edge_coordinates(images, code, exact, stripe, valid)
             valid &= np.isfinite(coord)
         else:
             coord = unwrap(code, stripe, wrapped)
@@ -254,6 +256,19 @@ def _checked_images(
             )
     # OpenCV's kernels want C-contiguous arrays; views of other layouts are copied once.
     return [np.ascontiguousarray(image) for image in images]
+
+
+def _exact_threshold(
+    images: list[np.ndarray], sequence: PatternSequence, code: DirectionCode
+) -> np.ndarray:
+    """The bits' threshold as a float32 image: (white + black) / 2 where the sequence has
+    both, else the mean of the phase frames (this direction's, else all), as decoding
+    thresholds them before taking the floor."""
+    white, black = sequence.index_of("white"), sequence.index_of("black")
+    if white is not None and black is not None:
+        return cv2.add(images[white], images[black], dtype=cv2.CV_32F) * np.float32(0.5)
+    indices = list(code.phase) or [i for d in sequence.directions for i in sequence.code(d).phase]
+    return _mean([images[i] for i in indices])
 
 
 def _bit_contrast(pair_min: np.ndarray | None, thr_min: np.ndarray | None) -> np.ndarray | None:
