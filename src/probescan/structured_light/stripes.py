@@ -48,8 +48,9 @@ def edge_coordinates(
         All the captures; ``code.gray[k]`` and ``code.gray_inverse[k]`` index bit ``k``.
     code : DirectionCode
         A direction with Gray frames and no phase frames.
-    threshold : ndarray (H, W) or None
-        The bits' threshold where a bit has no inverse frame (as for decoding).
+    threshold : ndarray (H, W), float32, or None
+        The bits' threshold where a bit has no inverse frame, exact (not the integer
+        floor that decides the bits): the edge is where ``I`` crosses it.
     stripe : ndarray (H, W), unsigned int
         The decoded stripe index of every pixel (:func:`~.fringes.gray_stripes`), its
         bits decided whatever their contrast.
