@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from probescan.errors import IllConditionedError, InputError
-from probescan.inspection.features import fit_feature, fit_point, fit_slot
+from probescan.inspection.features import fit_feature, fit_point, fit_slot, fit_slot_arcs
 
 BALL = 1.5
 
@@ -95,3 +95,28 @@ def test_json_keys_of_a_cone():
             "form_mm", "std"} <= set(d)  # fmt: skip
     assert d["half_angle_deg"] == pytest.approx(30.0, abs=1e-8)
     assert d["apex"] == pytest.approx([0, 0, 0], abs=1e-8)
+
+
+def test_slot_with_round_ends():
+    from probescan.geometry.features.shape import basis
+
+    R = basis(np.array([0.2, 0.1, 1.0]))
+    o = np.array([300.0, -150.0, 700.0])
+    t = np.radians(np.linspace(100, 260, 7))
+    centre_r = 6.0 - BALL  # the ball's centres inside the 12 mm groove
+    a = np.column_stack([-15 + centre_r * np.cos(t), centre_r * np.sin(t), np.zeros(7)])
+    b = np.column_stack([15 - centre_r * np.cos(t), centre_r * np.sin(t), np.zeros(7)])
+    slot = fit_slot_arcs(a @ R.T + o, b @ R.T + o, tip_radius_mm=BALL, material="outside")
+    assert slot.size_mm == pytest.approx(12.0, abs=1e-9)
+    assert slot.length_mm == pytest.approx(42.0, abs=1e-9)
+    assert slot.shape.point == pytest.approx(o, abs=1e-9)
+    assert abs(slot.shape.axis @ R[:, 1]) == pytest.approx(1.0, abs=1e-12)  # across the slot
+    assert slot.to_dict()["length_mm"] == pytest.approx(42.0, abs=1e-9)
+    rng = np.random.default_rng(4)
+    noisy = fit_slot_arcs(a @ R.T + o + rng.normal(0, 0.005, (7, 3)),
+                          b @ R.T + o + rng.normal(0, 0.005, (7, 3)),
+                          cov_a=np.broadcast_to(0.005**2 * np.eye(3), (7, 3, 3)),
+                          cov_b=np.broadcast_to(0.005**2 * np.eye(3), (7, 3, 3)),
+                          tip_radius_mm=BALL, material="outside")  # fmt: skip
+    assert abs(noisy.size_mm - 12.0) < 4 * noisy.std["width_mm"]
+    assert 0.001 < noisy.std["width_mm"] < 0.02

@@ -66,6 +66,7 @@ def test_uncertainty_by_monte_carlo_covers_the_error():
         (lambda d: d["features"].append(dict(d["features"][0])), "defined twice"),
         (lambda d: d["features"][0].update(kind="torus"), "kind 'torus'"),
         (lambda d: d["characteristics"][0].pop("tolerance"), "tolerance"),
+        (lambda d: d["features"][4].update(ends="round"), "faces or arcs"),
     ],
 )  # fmt: skip
 def test_bad_plans_are_refused_with_their_problem(change, fragment):

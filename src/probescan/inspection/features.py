@@ -24,6 +24,8 @@ import numpy as np
 from probescan.errors import IllConditionedError, InputError
 from probescan.geometry.features import ALLOWED_METHODS, KINDS, ShapeFit, fit_shape
 from probescan.geometry.features.shape import Shape, basis
+from probescan.geometry.features.slot import fit_two_arcs
+from probescan.geometry.features.solve import propagate
 
 FEATURE_KINDS = (*KINDS, "point", "slot")
 MATERIAL_SIDES = ("inside", "outside")
@@ -69,6 +71,11 @@ class Feature:
         ``inside`` or ``outside`` (where the tip was compensated).
     warnings : tuple of str
         Ill-conditioning and partial-coverage warnings, with their figures.
+    length_mm : float
+        A slot with round ends: its overall length (NaN otherwise).
+    normals : ndarray of shape (N, 3) or None
+        A slot's surface normal at each point, in the direction of a positive residual
+        (a fit's are in ``fit.normals``).
     """
 
     name: str
@@ -83,6 +90,8 @@ class Feature:
     tip_radius_mm: float = 0.0
     material: str | None = None
     warnings: tuple[str, ...] = ()
+    length_mm: float = float("nan")
+    normals: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:
@@ -131,6 +140,8 @@ class Feature:
             d["radius_mm"] = s.radius_mm
         if self.kind == "slot":
             d["width_mm"] = self.size_mm
+            if np.isfinite(self.length_mm):
+                d["length_mm"] = self.length_mm
         if self.kind == "cone":
             d["half_angle_deg"] = float(np.degrees(s.half_angle))
         d.update(
@@ -473,4 +484,70 @@ def fit_slot(
              "normal": np.sqrt(np.diag(cov_n)).tolist(), "width_mm": float(np.sqrt(var_w))},
         cov_source="point covariances" if cov_a is not None else "residuals",
         tip_radius_mm=float(tip_radius_mm), material=material,
+        normals=_frozen(np.vstack([np.broadcast_to(-n, pa.shape), np.broadcast_to(n, pb.shape)])),
+    )  # fmt: skip
+
+
+def fit_slot_arcs(
+    p_a: np.ndarray,
+    p_b: np.ndarray,
+    *,
+    cov_a: np.ndarray | None = None,
+    cov_b: np.ndarray | None = None,
+    tip_radius_mm: float = 0.0,
+    material: str | None = None,
+    name: str = "",
+) -> Feature:
+    """A slot with round ends from points on its two end arcs (one radius, one plane).
+
+    Parameters
+    ----------
+    p_a, p_b : ndarray of shape (Na, 3) and (Nb, 3), mm
+        Points on each end's arc, at least 3 each and 6 together.
+    cov_a, cov_b : ndarray of shape (Na, 3, 3) and (Nb, 3, 3), mm^2, optional
+    tip_radius_mm : float
+    material : str, optional
+        ``outside`` for a slot (the width grows by the ball's diameter), ``inside`` for a
+        tongue.
+    name : str
+
+    Returns
+    -------
+    Feature
+        ``shape.point`` midway between the arcs' centres, ``shape.axis`` the in-plane
+        direction across the slot, ``shape.radius_mm`` half its width; ``length_mm``;
+        ``std`` of the point, the width and the length.
+    """
+    _check_tip("slot", tip_radius_mm, material)
+    pa, pb = (np.asarray(x, dtype=np.float64).reshape(-1, 3) for x in (p_a, p_b))
+    if len(pa) < 3 or len(pb) < 3:
+        raise InputError("points", f"a slot's arcs need 3 or more points each, got {len(pa)} "
+                         f"and {len(pb)}")  # fmt: skip
+    arcs = fit_two_arcs(pa, pb)
+    cov_points = None
+    if cov_a is not None and cov_b is not None:
+        cov_points = np.concatenate([np.asarray(cov_a, float), np.asarray(cov_b, float)])
+    cov = propagate(arcs.lin, arcs.unit_cov, cov_points, 5)
+    c1, c2 = arcs.centres
+    along = (c2 - c1) / np.linalg.norm(c2 - c1)
+    delta = 0.0
+    if tip_radius_mm > 0:
+        delta = tip_radius_mm if material == "outside" else -tip_radius_mm
+    r = arcs.radius_mm + delta
+    # d(length) = d|c2 - c1| + 2 dr, in the plane's coordinates of the centres.
+    u2 = along @ arcs.basis[:, :2]
+    J_len = np.r_[-u2, u2, 2.0]
+    J_mid = np.hstack([arcs.basis[:, :2] / 2, arcs.basis[:, :2] / 2, np.zeros((3, 1))])
+    normals = arcs.lin.grad
+    contact = np.vstack([pa, pb]) + delta * normals
+    return Feature(
+        name=name or "slot", kind="slot", method="lsq",
+        shape=Shape("slot", (c1 + c2) / 2, np.cross(arcs.normal, along), r), fit=None,
+        residuals_mm=_frozen(arcs.lin.r), contact_points=_frozen(contact),
+        std={"point": np.sqrt(np.diag(J_mid @ cov @ J_mid.T)).tolist(),
+             "width_mm": float(2 * np.sqrt(cov[4, 4])),
+             "length_mm": float(np.sqrt(J_len @ cov @ J_len))},
+        cov_source="point covariances" if cov_points is not None else "residuals",
+        tip_radius_mm=float(tip_radius_mm), material=material,
+        length_mm=float(np.linalg.norm(c2 - c1) + 2 * r), normals=_frozen(normals),
     )  # fmt: skip

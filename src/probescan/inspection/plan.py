@@ -38,6 +38,7 @@ from probescan.inspection.features import (
     fit_feature,
     fit_point,
     fit_slot,
+    fit_slot_arcs,
 )
 
 PLAN_FORMAT = "probescan.inspection_plan"
@@ -75,6 +76,9 @@ class FeatureSpec:
         side, which otherwise ``material`` gives (module :mod:`~probescan.inspection.features`).
     nominal : tuple of (tuple, tuple or None) or None
         The feature's nominal location and direction in the part frame (for a best fit).
+    ends : str
+        A slot's: ``faces`` (two parallel faces, the default) or ``arcs`` (round ends:
+        ``points_a`` and ``points_b`` on the two end arcs).
     """
 
     name: str
@@ -88,6 +92,7 @@ class FeatureSpec:
     normal_of: str | None = None
     outward: tuple[float, float, float] | None = None
     nominal: tuple[tuple[float, ...], tuple[float, ...] | None] | None = None
+    ends: str = "faces"
 
 
 @dataclass(frozen=True)
@@ -173,9 +178,12 @@ def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
                 source, f"{where}: nominal is {{point: [x, y, z], axis: [x, y, z]}} (part frame)"
             ) from None
         nominal = (point, axis)
+    ends = str(d.get("ends", "faces"))
+    if ends not in ("faces", "arcs"):
+        raise InputError(source, f"{where}: a slot's ends are faces or arcs, not {ends!r}")
     return FeatureSpec(name, kind, pa, pb, region, method, material,
                        None if tip is None else float(tip), d.get("normal_of"),
-                       outward, nominal)  # fmt: skip
+                       outward, nominal, ends)  # fmt: skip
 
 
 def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
@@ -386,8 +394,8 @@ def _idealised(sets, features: Mapping[str, Feature]):
                 u, o = f.shape.axis, f.shape.point
                 pts = o + np.outer((pts - o) @ u, u)
             elif f.kind == "slot":
-                n = f.shape.axis
-                pts = pts - np.outer((pts - pts.mean(axis=0)) @ n, n)
+                rows = slice(0, len(pts)) if k == 0 else slice(len(groups[0][0]), None)
+                pts = pts - f.residuals_mm[rows, None] * f.normals[rows]
             elif f.fit is not None and k == 0:
                 pts = pts - f.fit.residuals_mm[:, None] * f.fit.normals
             new.append((pts, c))
@@ -405,8 +413,9 @@ def _fit_all(plan: Plan, sets, tip_radius_mm: float) -> dict[str, Feature]:
         try:
             if f.kind == "slot":
                 pb, cb = rest[0]
-                feat = fit_slot(pa, pb, cov_a=ca, cov_b=cb, tip_radius_mm=ball,
-                                material=f.material or "outside", name=f.name)  # fmt: skip
+                fit = fit_slot_arcs if f.ends == "arcs" else fit_slot
+                feat = fit(pa, pb, cov_a=ca, cov_b=cb, tip_radius_mm=ball,
+                           material=f.material or "outside", name=f.name)  # fmt: skip
             elif f.kind == "point":
                 normal = None
                 if f.normal_of is not None:
