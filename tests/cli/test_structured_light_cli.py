@@ -573,3 +573,21 @@ def test_gray_code_cloud_by_default(capsys, gray_capture, tmp_path, edges):
     assert summary["n_points"] > 0.99 * summary["n_matches"] > 100_000
     assert sum(summary["removed"].values()) == summary["n_matches"] - summary["n_points"]
     assert len(read_ply(out_file)) == summary["n_points"]
+
+
+@pytest.mark.real_data
+def test_slmaster_bust_swapped_cameras_are_refused(capsys, real_data_dir, tmp_path):
+    """One direction: the 2 px epipolar check cannot fire (matches lie on epipolar lines by
+    construction); the matches' texture tells the swap."""
+    folder = real_data_dir / "slmaster-binocular"
+    run(
+        capsys, "sequence", "complementary-graycode", "--steps", 12, "--gray-images", 7,
+        "--direction", "vertical", "--width", 1280, "--height", 1024, "-o", tmp_path / "s.json",
+    )  # fmt: skip
+    out_file = tmp_path / "cloud.ply"
+    status, out, err = run(
+        capsys, "reconstruct", "--rig", folder / "caliInfo.yml", "--sequence", tmp_path / "s.json",
+        "--left", folder / "R" / "*.png", "--right", folder / "L" / "*.png", "-o", out_file,
+    )  # fmt: skip
+    assert_one_line_error(status, out, err, 1, "left and right look swapped")
+    assert not out_file.exists()
