@@ -16,6 +16,8 @@ class Debouncer {
   // Raw reading (true = closed) at now_ms; true on the debounced press (closing) only.
   bool update(uint32_t now_ms, bool raw);
   bool pressed() const { return stable_; }
+  // Released, and no bounce under way: nothing for update() to time.
+  bool settled_open() const { return !stable_ && !last_raw_; }
 
  private:
   uint16_t stable_ms_;
@@ -40,6 +42,11 @@ class HandleController {
   bool next_copy(uint32_t now_ms, uint8_t out[kFrameBytes]);
   void copy_done(uint32_t now_ms);
   bool led_on(uint32_t now_ms) const;
+  // Nothing to send, time or show: the sketch may power down until the button changes.
+  bool idle(uint32_t now_ms) const {
+    return !sending_ && !in_burst_ && pending_ == 0 && !led_on(now_ms) &&
+           debounce_.settled_open();
+  }
   uint16_t seq() const { return seq_; }
   uint8_t pending() const { return pending_; }
 

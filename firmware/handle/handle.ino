@@ -1,9 +1,11 @@
 // The probe handle (Arduino Nano): a debounced push button sends each press as a burst of
 // Manchester-coded OOK frames through a 433 MHz transmitter module; the LED shows the burst.
+// Between presses the ATmega328P sleeps in power-down; a change on the button wakes it.
 // Wiring: button D2 to GND (internal pull-up), transmitter DATA on D12, LED on D13.
 // All logic is in firmware/common (host-tested); this file only binds it to pins and timers.
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 
 #include "handle_logic.h"
 #include "ook.h"
@@ -44,7 +46,35 @@ ISR(TIMER2_COMPA_vect) {
   }
 }
 
+// The button's pin change (PCINT18 on D2) only wakes the CPU; loop() reads the pin.
+ISR(PCINT2_vect) {}
+
+// Power down until the button changes. Timer 0 (millis) is stopped meanwhile: the time
+// asleep does not count, which the debouncer does not need. The pin is checked with
+// interrupts off and `sei` is followed by `sleep` at once (the AVR runs the instruction after
+// `sei` before any interrupt), so a press that comes just before sleeping is never missed.
+void power_down_until_button() {
+  PCMSK2 = _BV(PCINT18);
+  PCIFR = _BV(PCIF2);
+  PCICR = _BV(PCIE2);
+  uint8_t timer0 = TIMSK0;
+  TIMSK0 = 0;
+  set_sleep_mode(SLEEP_MODE_PWR_DOWN);
+  cli();
+  if (digitalRead(kButtonPin) == HIGH) {  // still released
+    sleep_enable();
+    sleep_bod_disable();
+    sei();
+    sleep_cpu();
+    sleep_disable();
+  }
+  sei();
+  PCICR = 0;
+  TIMSK0 = timer0;
+}
+
 void setup() {
+  ADCSRA = 0;  // the ADC is not used: off, also while asleep
   pinMode(kButtonPin, INPUT_PULLUP);
   pinMode(kTxPin, OUTPUT);
   digitalWrite(kTxPin, LOW);
@@ -66,4 +96,5 @@ void loop() {
     start_timer();
   }
   digitalWrite(kLedPin, g_handle.led_on(now) ? HIGH : LOW);
+  if (!g_encoder.busy() && g_handle.idle(now)) power_down_until_button();
 }

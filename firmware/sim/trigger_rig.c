@@ -121,6 +121,13 @@ static avr_t* load(const char* path) {
 
 static avr_t* g_handle_avr;
 
+/* A sleeping AVR's time passes in simulated cycles only (simavr's default sleeps in wall
+   time). */
+static void sleep_in_simulated_time(avr_t* avr, avr_cycle_count_t how_long) {
+  (void)avr;
+  (void)how_long;
+}
+
 static void queue_edge(uint64_t t, int level) {
   uint64_t at = t + (uint64_t)(level ? 0 : opt.stretch_us) +
                 (opt.jitter_us > 0 ? (uint64_t)(rnd() * (opt.jitter_us + 1)) : 0);
@@ -239,6 +246,7 @@ int main(int argc, char** argv) {
   avr_t* receiver = load(argv[2]);
   if (!handle || !receiver) return 1;
   g_handle_avr = handle;
+  handle->sleep = receiver->sleep = sleep_in_simulated_time;
 
   avr_irq_t* tx_pin = avr_io_getirq(handle, AVR_IOCTL_IOPORT_GETIRQ('B'), 4);    /* D12 */
   avr_irq_t* button = avr_io_getirq(handle, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);    /* D2 */
@@ -269,6 +277,7 @@ int main(int argc, char** argv) {
   clock_gettime(CLOCK_MONOTONIC, &t0);
   int button_level = 1, rx_level = 0, noise_left = 0, noise_level = 0;
   int burst_left = 0, burst_level = 0;
+  avr_cycle_count_t asleep_cycles = 0, last_handle_cycle = 0;
   uint64_t next_sample_us = 0, next_pace_us = 0;
   avr_cycle_count_t irq_off[2] = {0, 0}, irq_off_max[2] = {0, 0};
   int irq_seen[2] = {0, 0};
@@ -285,6 +294,10 @@ int main(int argc, char** argv) {
     /* The longest stretch with interrupts off bounds how late a timer tick can be served
        (counted once init() has enabled them: the C start-up runs with them off). */
     int who = avr == handle ? 0 : 1;
+    if (who == 0) {  /* the handle's time asleep (power-down between presses) */
+      if (handle->state == cpu_Sleeping) asleep_cycles += handle->cycle - last_handle_cycle;
+      last_handle_cycle = handle->cycle;
+    }
     if (avr->sreg[S_I]) irq_seen[who] = 1;
     if (!avr->sreg[S_I]) {
       if (!irq_off[who] && irq_seen[who]) irq_off[who] = avr->cycle;
@@ -363,8 +376,9 @@ int main(int argc, char** argv) {
   /* Budgets: one timer period, 8000 cycles (handle, 2 kHz) and 800 (receiver, 20 kHz). */
   fprintf(stderr,
           "trigger_rig: done, %d presses; longest interrupts-off stretch: handle %llu cycles "
-          "(budget 8000), receiver %llu cycles (budget 800)\n",
-          opt.presses, (unsigned long long)irq_off_max[0], (unsigned long long)irq_off_max[1]);
+          "(budget 8000), receiver %llu cycles (budget 800); handle asleep %.1f %% of %.3f s\n",
+          opt.presses, (unsigned long long)irq_off_max[0], (unsigned long long)irq_off_max[1],
+          100.0 * (double)asleep_cycles / (double)handle->cycle, handle->cycle / 1e6 / 16.0);
   if (opt.wait_stdin) {
     char line[64];
     while (fgets(line, sizeof line, stdin)) {

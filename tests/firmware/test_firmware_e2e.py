@@ -188,3 +188,14 @@ def test_the_firmware_timing_matches_the_latency_model(built, dropped):
     ]
     assert max(abs(e) for e in errors_ms) <= 3.0, errors_ms
     assert abs(sum(errors_ms) / len(errors_ms)) <= 1.5, errors_ms
+
+
+def test_the_handle_sleeps_between_presses_and_wakes_on_the_button(built):
+    """One press, then 3 s idle: the handle powers down whenever it has nothing to send,
+    time or show, and its button's pin change wakes it for the next press."""
+    events, _, rig_err = _run_chain(["--presses", "2", "--interval-ms", "1700", "--fast"], count=2)
+    assert [e["seq"] for e in events] == [1, 2]  # the second press woke it
+    found = re.search(r"handle asleep ([\d.]+) % of ([\d.]+) s", rig_err)
+    assert found, rig_err
+    # busy about 0.36 s a press (debounce, 3 copies, the LED's 80 ms) of the 3.7 s simulated
+    assert float(found.group(1)) > 75.0, rig_err
