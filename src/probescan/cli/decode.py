@@ -27,7 +27,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "NumPy .npz arrays u, v (float32 projector pixels, NaN where unknown or not coded), "
             "valid, modulation, intensity, shadow_contrast, bit_contrast, saturated and info "
             "(JSON). Images are taken in natural order (im2 before im10) unless --list gives "
-            "them. Dark frames are errors; saturated phase frames are warnings."
+            "them. Dark frames are errors; saturated phase frames are warnings; a capture "
+            "that is not the sequence's (codes that jump between neighbouring pixels, phase "
+            "frames that do not fit the phase model: noise, frames out of order) is an error "
+            "with the figures. An output that is one of the inputs is refused."
         ),
     )
     p.add_argument(

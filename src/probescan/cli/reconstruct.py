@@ -30,7 +30,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "along the rig's epipolar lines), triangulate, remove outliers and write a binary "
             "PLY (x y z in mm in the left camera's frame, intensity, quality). The images are "
             "checked as by 'probescan decode' and against the rig's image sizes. A median "
-            "epipolar error above 2 px is a warning: the calibration does not fit the images."
+            "epipolar error above 2 px is a warning: the calibration does not fit the images. "
+            "Refused, nothing written: a cloud left empty (the message names the step), the "
+            "cameras swapped, one camera's images given twice, an output that is an input."
         ),
     )
     p.add_argument(
