@@ -68,3 +68,19 @@ def test_three_planes_find_the_tip_face_by_face(tmp_path):
         calibrate_planes(tmp_path / "rig.json", w, w, w, tmp_path / "p.json", faces=(9,))
     with pytest.raises(InputError, match="see only the virtual projector"):
         calibrate_planes(tmp_path / "rig.json", w, "sdl:0", w, tmp_path / "p.json", faces=(7,))
+
+
+def test_the_flag_bundle_names_faces_never_seen_together(tmp_path):
+    """Three free-hand views cannot link every face: the refusal names them, nothing is
+    written (a full measurement of the flag is tests/probe/test_flag_bundle.py's)."""
+    from probescan.app.calibrate_probe import calibrate_flag
+
+    make_world(tmp_path / "w.json", poses=3, press_interval_s=0.8,
+               true_rig_out=tmp_path / "rig.json")  # fmt: skip
+    w = f"sim:{tmp_path / 'w.json'}"
+    seen = []
+    with pytest.raises(EstimationError, match="never seen together with another face"):
+        calibrate_flag(tmp_path / "rig.json", w, w, 3, tmp_path / "flag.json",
+                       on_press=seen.append)  # fmt: skip
+    assert len(seen) == 3 and all(r.reason or len(r.faces) >= 2 for r in seen)
+    assert not (tmp_path / "flag.json").exists()

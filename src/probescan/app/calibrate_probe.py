@@ -1,4 +1,10 @@
-"""The probe's tip calibration over the devices.
+"""The probe's calibrations over the devices: its tip (by pivoting or by three planes) and
+its flag's measured model.
+
+``flag`` (:func:`calibrate_flag`): the probe held free-hand in front of the cameras, a
+press per pose; the faces seen in both cameras at each press enter one bundle adjustment
+of the flag's faces (:func:`probescan.probe.flag_bundle.measure_flag`), written as the
+measured flag model (``flag.json``).
 
 ``planes`` (:func:`calibrate_planes`), the paper's §3.2, face by face: the probe is
 clamped with the face turned to the cameras and a stereo pair of it gives the face's pose
@@ -26,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from probescan.app.capture import pairs_at_presses
-from probescan.app.flag import load_flag_model
+from probescan.app.flag import load_flag_model, save_flag_model
 from probescan.app.probe_files import write_probe_calibration
 from probescan.app.rig import load_rig
 from probescan.app.scan import capture_cloud, scanner_sequence
@@ -38,6 +44,7 @@ from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.pivot import MIN_POSES
 from probescan.geometry.transform import RigidTransform
+from probescan.probe.flag_bundle import FlagBundle, measure_flag
 from probescan.probe.pose import estimate_static_pose, match_detections
 from probescan.probe.tip_calibration import (
     ProbeCalibration,
@@ -331,3 +338,52 @@ def _projector_geometry(cameras, projector) -> tuple[tuple[int, int], float | No
         return scanner.projector.size, scanner.camera_px_per_projector_px
     finally:
         scanner.projector.close()
+
+
+def calibrate_flag(
+    rig_path: str | os.PathLike,
+    cameras: str,
+    trigger: str,
+    presses: int,
+    out: str | os.PathLike,
+    *,
+    flag_path: str | os.PathLike | None = None,
+    idle_timeout_s: float | None = None,
+    on_press: Callable[[PressReport], None] | None = None,
+) -> tuple[FlagBundle, list[PressReport]]:
+    """The flag's measured model from ``presses`` free-hand views; writes ``out``
+    (flag.json, ``measured`` true).
+
+    Raises
+    ------
+    InputError
+        A bad file or spec, frames of another size than the rig's cameras.
+    HardwareError
+        A device failed, or no press came.
+    EstimationError
+        Too few views with two faces, or a face never seen beside another (the bundle's
+        message).
+    """
+    rig = load_rig(rig_path)
+    flag: FlagModel = nominal_flag() if flag_path is None else load_flag_model(flag_path)
+    stereo = devices.open_cameras(parse_cameras(cameras), scene="probe")
+    trig = devices.open_trigger(parse_trigger(trigger), count=presses)
+    views, reports = [], []
+    for k, pair in enumerate(pairs_at_presses(stereo, trig, presses,
+                                              idle_timeout_s=idle_timeout_s)):  # fmt: skip
+        _check_size(pair.left.image, rig.left, "left", rig_path)
+        _check_size(pair.right.image, rig.right, "right", rig_path)
+        obs = match_detections(detect_faces(pair.left.image, flag),
+                               detect_faces(pair.right.image, flag))  # fmt: skip
+        ids = tuple(o.face_id for o in obs)
+        reason = "" if len(obs) >= 2 else ("one face only: says nothing of the layout" if obs
+                                           else "no face of the flag in both cameras")  # fmt: skip
+        if len(obs) >= 2:
+            views.append(obs)
+        report = PressReport(k, ids, reason)
+        reports.append(report)
+        if on_press is not None:
+            on_press(report)
+    bundle = measure_flag(views, rig, flag)
+    save_flag_model(out, bundle.flag)
+    return bundle, reports

@@ -10,6 +10,7 @@ from rich.table import Table
 from probescan.app.calibrate_probe import (
     ROI_RADIUS_MM,
     PressReport,
+    calibrate_flag,
     calibrate_pivot,
     calibrate_planes,
 )
@@ -90,6 +91,29 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     piv.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     add_debug_option(piv)
     piv.set_defaults(run=run_pivot)
+    fl = sub.add_parser(
+        "flag",
+        help="the flag's measured model by bundle adjustment of free-hand views",
+        description=(
+            "Hold the probe free-hand in front of the cameras, turning it so that each face "
+            "is seen beside another, and press at each pose. The faces seen in both cameras "
+            "enter one bundle adjustment of the flag's faces; prints the reprojection RMS, the "
+            "corner noise and each face's pose uncertainty; writes the measured flag.json."
+        ),
+    )
+    fl.add_argument("--rig", required=True, metavar="rig.json", help="the calibrated rig")
+    fl.add_argument("--cameras", required=True, metavar="SPEC",
+                    help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+    fl.add_argument("--trigger", required=True, metavar="SPEC",
+                    help="sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
+    fl.add_argument("--presses", required=True, type=PRESSES, metavar="N", help="views to take")
+    fl.add_argument("--flag", metavar="flag.json", help="the design to start from (nominal)")
+    fl.add_argument("--timeout", type=SECONDS, metavar="S",
+                    help="stop after S seconds without a press")  # fmt: skip
+    fl.add_argument("-o", "--output", required=True, type=output_file, metavar="flag.json")
+    fl.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    add_debug_option(fl)
+    fl.set_defaults(run=run_flag)
 
 
 def _faces(text: str) -> tuple[int, ...]:
@@ -152,6 +176,45 @@ def run_pivot(args: argparse.Namespace) -> int:
         table.add_row(str(f["face"]), str(f["n_poses"]), f"{f['pivot_rms_mm']:.4f}",
                       f"{f['tip_std_mm']:.4f}", f"{f['rotation_span_deg']:.1f}", "")  # fmt: skip
     console = stdout_console()
+    console.print(table)
+    console.print(f"wrote {args.output}")
+    return 0
+
+
+def run_flag(args: argparse.Namespace) -> int:
+    def on_press(r: PressReport) -> None:
+        what = f"faces {', '.join(map(str, r.faces))}" if r.faces else ""
+        if r.reason:
+            what = f"{what}{'; ' if what else ''}left out: {r.reason}"
+        print(f"press {r.index + 1} of {args.presses}: {what}",
+              file=sys.stderr if args.json else sys.stdout, flush=True)  # fmt: skip
+
+    bundle, reports = calibrate_flag(args.rig, args.cameras, args.trigger, args.presses,
+                                     args.output, flag_path=args.flag,
+                                     idle_timeout_s=args.timeout, on_press=on_press)  # fmt: skip
+    faces = [{"face": f.face_id, "n_views": f.n_views, "corner_std_mm": f.corner_std_mm,
+              "rotation_std_deg": f.rotation_std_deg.tolist(),
+              "translation_std_mm": f.translation_std_mm.tolist()}
+             for f in bundle.faces]  # fmt: skip
+    summary = {"reprojection_rms_px": bundle.reprojection_rms_px, "sigma_px": bundle.sigma_px,
+               "n_views": bundle.n_views, "n_corners": bundle.n_corners,
+               "reference_face": bundle.reference_face, "faces": faces,
+               "output": args.output}  # fmt: skip
+    if args.json:
+        print_json(summary)
+        return 0
+    console = stdout_console()
+    console.print(f"flag bundle: {bundle.n_views} views, {bundle.n_corners} corners, "
+                  f"reprojection RMS {bundle.reprojection_rms_px:.3f} px, corner noise "
+                  f"{bundle.sigma_px:.3f} px (face {bundle.reference_face}: the reference)")
+    table = Table(title="faces", title_justify="left")
+    for column in ("face", "views", "corner std, mm", "rotation std, deg (x y z)",
+                   "translation std, mm (x y z)"):  # fmt: skip
+        table.add_column(column, justify="left" if column == "face" else "right")
+    for f in faces:
+        table.add_row(str(f["face"]), str(f["n_views"]), f"{f['corner_std_mm']:.4f}",
+                      " ".join(f"{v:.4f}" for v in f["rotation_std_deg"]),
+                      " ".join(f"{v:.4f}" for v in f["translation_std_mm"]))  # fmt: skip
     console.print(table)
     console.print(f"wrote {args.output}")
     return 0
