@@ -54,6 +54,7 @@ def test_plan_report_json_csv(tmp_path):
                           nominal=_block_stl(tmp_path / "block.stl"), n_draws=30)  # fmt: skip
     assert (tmp_path / "out" / "report.html").read_text().count("<tr class='pass'>") >= 8
     assert json.loads((tmp_path / "out" / "inspection.json").read_text())["n_pass"] == doc["n_pass"]
+    assert (tmp_path / "out" / "report.pdf").read_bytes().startswith(b"%PDF")
     rows = (tmp_path / "out" / "characteristics.csv").read_text().splitlines()
     assert rows[0].startswith("name,type,features") and len(rows) == 11
     c = {x["name"]: x for x in doc["characteristics"]}

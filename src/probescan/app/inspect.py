@@ -11,7 +11,8 @@ each characteristic measured, with its Monte-Carlo uncertainty and decision
 deviation from it reported.
 
 Writes ``report.html``, ``inspection.json`` and a CSV (``characteristics.csv`` with a plan,
-``probe_points.csv`` without) into the output folder, which may not be the session's.
+``probe_points.csv`` without), and with a plan ``report.pdf``, into the output folder,
+which may not be the session's.
 """
 
 from __future__ import annotations
@@ -31,13 +32,13 @@ import yaml
 
 from probescan.app.cloud_io import read_ply
 from probescan.app.features import PointSet, read_session_points
-from probescan.app.files import check_output_folder, read_text, write_text_atomic
+from probescan.app.files import check_output_folder, read_text, write_atomic, write_text_atomic
 from probescan.app.probe_files import write_probe_points
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.alignment import feature_location
 from probescan.inspection.plan import N_DRAWS, Plan, PlanResult, evaluate_plan, plan_from_dict
-from probescan.inspection.plan_report import render_plan_report
+from probescan.inspection.plan_report import render_plan_pdf, render_plan_report
 from probescan.inspection.probed import (
     Inspection,
     MeshIndex,
@@ -205,6 +206,8 @@ def _with_plan(
         mesh_summary=mesh_summary, deviations=deviations, extra_warnings=extra,
     )  # fmt: skip
     write_text_atomic(out / "report.html", page)
+    pdf = render_plan_pdf(result, title="probescan inspection", info=info, deviations=deviations)
+    write_atomic(out / "report.pdf", lambda f: f.write(pdf))
     write_text_atomic(out / "characteristics.csv", _characteristics_csv(result))
     T = result.T_part_world
     features = []
@@ -227,7 +230,7 @@ def _with_plan(
         "warnings": list(result.warnings),
         "mesh": _summary_dict(mesh_summary),
         "mesh_alignment_rms_mm": mesh_rms,
-        "files": ["report.html", "characteristics.csv", "inspection.json"],
+        "files": ["report.html", "report.pdf", "characteristics.csv", "inspection.json"],
     }
 
 

@@ -21,7 +21,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "measure each characteristic with its uncertainty (Monte-Carlo from the tip "
             "covariances) and decide it against its tolerance; a nominal mesh is then in "
             "the part's frame. Writes report.html, inspection.json and characteristics.csv "
-            "(with a plan) or probe_points.csv (without) into the output folder."
+            "and report.pdf (with a plan) or probe_points.csv (without) into the output folder."
         ),
     )
     p.add_argument("--session", required=True, metavar="DIR", help="the measurement session")

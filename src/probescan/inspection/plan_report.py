@@ -4,17 +4,21 @@
 when within its limits, red when not, amber marking a value within twice its uncertainty
 of a limit), the warnings, the features (location and direction in the part's frame,
 size, form, standard deviations), a picture of the part with its features' contact points
-in the part's frame (and the nominal mesh's deviations where there is one). No file is
-read or written here.
+in the part's frame (and the nominal mesh's deviations where there is one).
+:func:`render_plan_pdf` gives the same table and picture as PDF bytes. No file is read or
+written here.
 """
 
 from __future__ import annotations
 
 import html
+import io
 import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
 from probescan.geometry.transform import RigidTransform
@@ -57,6 +61,10 @@ def part_picture_png(
     ``deviations`` (per feature, signed mm) colours the points by their distance to the
     nominal mesh instead of by feature.
     """
+    return _png(_part_figure(result, cloud_world, deviations))
+
+
+def _part_figure(result: PlanResult, cloud_world, deviations) -> Figure:
     T = result.T_part_world or RigidTransform.identity("part", "world")
     fig = Figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
@@ -98,7 +106,7 @@ def part_picture_png(
         ax.set_aspect("equal")
     except NotImplementedError:  # matplotlib without equal 3-D axes
         pass
-    return _png(fig)
+    return fig
 
 
 def _characteristic_rows(result: PlanResult) -> str:
@@ -214,3 +222,56 @@ position's noise floor is what a perfect part reads with the same probing noise.
 {mesh_html}
 </body></html>
 """
+
+
+def render_plan_pdf(
+    result: PlanResult,
+    *,
+    title: str = "probescan inspection",
+    info: Mapping[str, str] | None = None,
+    deviations: Mapping[str, np.ndarray] | None = None,
+) -> bytes:
+    """The report as a PDF (matplotlib's PDF backend): the characteristics' table in
+    green and red with the inputs and warnings, then the part's picture. Returns the bytes."""
+    pages = io.BytesIO()
+    with PdfPages(pages) as pdf:
+        fig = Figure(figsize=(11.69, 8.27))  # A4 landscape
+        FigureCanvasAgg(fig)
+        fig.text(0.04, 0.95, title, fontsize=16, weight="bold")
+        lines = [f"{k}: {v}" for k, v in (info or {}).items()]
+        lines.append(f"uncertainties standard (k = 1), Monte-Carlo over {result.n_draws} draws")
+        fig.text(0.04, 0.93, "\n".join(lines), fontsize=8, va="top")
+        cols = ["characteristic", "nominal", "lower", "upper", "measured", "u", "floor", "status"]
+        rows, colours = [], []
+        for c in result.characteristics:
+            d = c.to_dict()
+            two = d["type"] in ("size", "distance", "angle")
+            nominal = "(" + ", ".join(f"{v:.3f}" for v in d["nominal"]) + ")" if isinstance(
+                d["nominal"], list) else f"{d['nominal']:.4f}"  # fmt: skip
+            rows.append([d["name"], nominal, f"{d['lower']:.4f}" if two else "-",
+                         f"{d['upper']:.4f}", f"{d['measured']:.4f} {d['unit']}",
+                         f"{d['uncertainty']:.4f}", "-" if not math.isfinite(d["noise_floor"])
+                         else f"{d['noise_floor']:.4f}",
+                         d["status"] + (" (near a limit)" if c.uncertain else "")])  # fmt: skip
+            colour = "#c8f0c8" if c.passed else "#f6c0c0"
+            colours.append(["white"] * 7 + [colour])
+        ax = fig.add_axes((0.04, 0.08, 0.92, 0.7))
+        ax.axis("off")
+        if rows:
+            widths = [0.22, 0.15, 0.08, 0.08, 0.13, 0.08, 0.08, 0.18]
+            table = ax.table(cellText=rows, colLabels=cols, cellColours=colours, loc="upper left",
+                             cellLoc="right", colLoc="center", colWidths=widths)  # fmt: skip
+            for (row, col), cell in table.get_celld().items():
+                if col == 0 and row > 0:
+                    cell.set_text_props(ha="left")
+            table.auto_set_font_size(False)
+            table.set_fontsize(8)
+            table.scale(1.0, 1.3)
+        if result.warnings:
+            fig.text(0.04, 0.30, "\n".join(f"warning: {w}" for w in result.warnings[:12]),
+                     fontsize=7, va="top", color="#a05000")  # fmt: skip
+        pdf.savefig(fig)
+        picture = _part_figure(result, None, deviations)
+        FigureCanvasAgg(picture)
+        pdf.savefig(picture)
+    return pages.getvalue()
