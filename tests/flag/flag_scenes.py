@@ -157,3 +157,56 @@ def scene(
     light = 1.0 - gradient * (0.6 * xx / w + 0.4 * yy / h)
     image = 0.05 + 0.9 * canvas * light + rng.normal(0, noise, canvas.shape).astype(np.float32)
     return Scene(np.clip(image, 0, 1).astype(np.float32), truth, finders)
+
+
+def paste_face_lit(
+    canvas: np.ndarray,
+    face_id: int,
+    H_img_mm: np.ndarray,
+    layout: FaceLayout,
+    black: float,
+    white: float,
+):
+    """Paint one face into canvas with its own light: the print's black at ``black`` and
+    its white at ``white`` (grey levels of ``canvas``), e.g. a face lit only by ambient
+    light beside a brightly lit one. Its true corners (M, 2) and finder centres (3, 2)."""
+    print_only = np.zeros_like(canvas)
+    q, f = paste_face(print_only, face_id, H_img_mm, layout)
+    art = face_artwork(layout, face_id)
+    ppm = 40.0
+    alpha, origin = rasterize(Artwork(face_id, (), art.outline_mm), ppm, supersample=2,
+                              background=0.0)  # fmt: skip
+    S = np.array([[1 / ppm, 0, origin[0]], [0, 1 / ppm, origin[1]], [0, 0, 1.0]])
+    a = np.zeros_like(canvas)
+    _paste(a, alpha, alpha, H_img_mm @ S)
+    canvas[:] = canvas * (1 - a) + black * a + (white - black) * print_only
+    return q, f
+
+
+def prism_top_and_side(
+    tilt_deg: float,
+    *,
+    side_levels: tuple[float, float] = (15.0, 55.0),
+    top_levels: tuple[float, float] = (20.0, 235.0),
+    px_per_mm: float = 4.0,
+    gap_px: float = 0.0,
+    noise: float = 1.5,
+    seed: int = 0,
+) -> Scene:
+    """An 8-bit view of the top face (7, tilted 20 degrees, brightly lit) with a lateral
+    face (2) right below it, tilted ``tilt_deg`` about the image's x axis (foreshortened
+    vertically), its print between the grey levels ``side_levels``; 0.8 px blur and
+    Gaussian noise of ``noise`` levels, on a grey ground of 60."""
+    layout = FaceLayout()
+    canvas = np.full((1200, 1600), 60.0, np.float32)
+    half = 0.5 * layout.height_mm * px_per_mm
+    H_top = face_homography((800, 420), px_per_mm=px_per_mm, tilt_deg=20.0)
+    below = 420 + half + half * np.cos(np.deg2rad(tilt_deg)) + gap_px
+    H_side = face_homography((800, below), px_per_mm=px_per_mm, tilt_deg=tilt_deg)
+    truth, finders = {}, {}
+    for face_id, H, levels in ((7, H_top, top_levels), (2, H_side, side_levels)):
+        truth[face_id], finders[face_id] = paste_face_lit(canvas, face_id, H, layout, *levels)
+    canvas = cv2.GaussianBlur(canvas, (0, 0), 0.8)
+    rng = np.random.default_rng(seed)
+    image = np.clip(np.rint(canvas + rng.normal(0, noise, canvas.shape)), 0, 255)
+    return Scene(image.astype(np.uint8), truth, finders)

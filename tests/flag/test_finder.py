@@ -66,7 +66,7 @@ def test_qr_codes_finders_are_markers_too():
 def test_every_binarisation_is_a_dark_mask():
     sc = scene([(2, face_homography((300, 300)))], size=(600, 600))
     masks = binarise(as_grey_float(sc.image))
-    assert len(masks) == 2
+    assert len(masks) == 3  # two local-mean windows and the dim-face mask
     for m in masks:
         assert m.dtype == np.uint8 and set(np.unique(m)) <= {0, 1}
         assert 0.01 < m.mean() < 0.5

@@ -120,7 +120,7 @@ def detect_faces(
     layout = flag.layout
     sigma = noise_sigma(grey)
     masks = binarise(grey, windows_px=windows_px, sigma=sigma)
-    finders = find_finders(grey, masks=masks, row_step=row_step)
+    finders = find_finders(grey, masks=masks, row_step=row_step, sigma=sigma)
     found = []
     used: set[int] = set()
     refused_ox: set[tuple[int, int]] = set()  # (O, X) of grids whose bar is no code word

@@ -48,6 +48,8 @@ _SEPARATOR = 2
 _REACH_WIDTHS = 1.6
 _DIRECTIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1]])
 _MAX_ASPECT = 4.0
+# Horizontal against vertical width from which no diagonal is asked (_cross_check).
+_SQUEEZED = 2.0
 # Line samples up to which one vectorised call beats calls grouped by reach.
 _ONE_CALL_SAMPLES = 200_000
 # Pixels per band of rows scanned at once.
@@ -105,10 +107,29 @@ def as_grey(image: np.ndarray) -> np.ndarray:
 
 
 def noise_sigma(grey: np.ndarray) -> float:
-    """Robust estimate of the pixel noise's standard deviation (median of neighbour steps)."""
+    """Robust estimate of the pixel noise's standard deviation, grey levels.
+
+    The median of the steps between horizontal neighbours (``/ 0.954``: the median of
+    ``|N(0, 2 sigma^2)|``), over a subsample of the rows, leaving out the steps inside
+    exactly flat stretches (three equal steps of 0 in a row: a saturated or uniform area,
+    which says nothing of the noise and would make the median 0) and steps between two
+    pixels at the image's extreme values (clipped). On integer images the result is at
+    least the rounding's own noise (``1 / sqrt(12)`` of a level).
+    """
     h, w = grey.shape
-    sub = grey[:: max(1, h // 16), :: max(1, w // 1024)].astype(np.float32)
-    return float(np.median(np.abs(np.diff(sub, axis=1)))) / 0.954
+    sub = grey[:: max(1, h // 64), :: max(1, w // 1024)].astype(np.float32)
+    lo, hi = float(sub.min()), float(sub.max())
+    d = np.diff(sub, axis=1)
+    flat = d == 0
+    run = flat.copy()
+    run[:, 1:-1] &= flat[:, :-2] & flat[:, 2:]  # a zero step between two zero steps
+    at_lo, at_hi = sub <= lo, sub >= hi
+    clipped = (at_lo[:, :-1] & at_lo[:, 1:]) | (at_hi[:, :-1] & at_hi[:, 1:])
+    steps = np.abs(d[~run & ~clipped])
+    floor = 1.0 / np.sqrt(12.0) if np.issubdtype(grey.dtype, np.integer) else 0.0
+    if steps.size == 0:
+        return floor
+    return max(float(np.median(steps)) / 0.954, floor)
 
 
 def binarise(
@@ -129,10 +150,16 @@ def binarise(
 
     Returns
     -------
-    ndarray of shape (M, H, W), uint8
-        One mask per window: 1 where darker than the local mean by more than four noise
-        sigmas (and at least 2 % of the image's grey range). The margin keeps flat, noisy
-        areas out of the masks (they would fill them with random runs).
+    ndarray of shape (M + 1, H, W), uint8
+        One mask per window (M of them): 1 where darker than the local mean by more than
+        four noise sigmas (and at least 2 % of the image's grey range); the margin keeps
+        flat, noisy areas out of the masks (they would fill them with random runs). Then
+        one more, the dim-face mask: the same margin under the smallest window's local
+        mean after a minimum filter of the same size, i.e. the darkest local mean nearby.
+        A face lit only by ambient light beside a brightly lit one (40 grey levels of
+        contrast beside 200) has its markers' light rings below the local mean wherever
+        the window reaches over the bright face; the darkest mean nearby is the dim
+        face's own.
     """
     h, w = grey.shape
     if windows_px is None:
@@ -146,10 +173,14 @@ def binarise(
     small = cv2.resize(grey, (w // f, h // f), interpolation=cv2.INTER_AREA) if f > 1 else grey
     small = small.astype(np.float32)
     eight_bit = grey.dtype == np.uint8
-    masks = np.empty((len(windows_px), h, w), np.uint8)
-    for k, size in enumerate(windows_px):
-        size = max(3, int(size) // f) | 1
-        level = cv2.blur(small, (size, size), borderType=cv2.BORDER_REPLICATE) - offset
+    masks = np.empty((len(windows_px) + 1, h, w), np.uint8)
+    sizes = [max(3, int(size) // f) | 1 for size in windows_px]
+    means = [cv2.blur(small, (size, size), borderType=cv2.BORDER_REPLICATE) for size in sizes]
+    smallest = int(np.argmin(sizes))
+    kernel = np.ones((sizes[smallest], sizes[smallest]), np.uint8)
+    means.append(cv2.erode(means[smallest], kernel, borderType=cv2.BORDER_REPLICATE))
+    for k, mean in enumerate(means):
+        level = mean - offset
         if eight_bit:  # integer grey < level  <=>  grey < ceil(level): compare in 8 bits
             level = np.clip(np.ceil(level), 0, 255).astype(np.uint8)
         if f > 1:
@@ -291,13 +322,17 @@ def _line_check(
     centre: np.ndarray,
     direction: np.ndarray,
     reach: np.ndarray,
+    min_range: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """1:1:3:1:1 along one line through each centre.
 
     ``masks`` (M, H, W) holds the dark masks, ``which`` (K,) the mask of each line,
     ``direction`` (K, 2) its pixel step and ``reach`` (K,) how many steps it goes each way.
-    Returns ok (K,), the pattern midpoint's offset from the centre along the direction
-    (K,) in steps, and the pattern width (K,) in steps.
+    With ``min_range``, ``masks`` is the grey image (1, H, W) instead, and each line is
+    binarised at the middle of its own grey range (dark below), lines whose range is
+    below ``min_range`` failing: the line-local threshold of a steeply seen marker
+    (below). Returns ok (K,), the pattern midpoint's offset from the centre along the
+    direction (K,) in steps, and the pattern width (K,) in steps.
     """
     m, h, w = masks.shape
     flat = masks.reshape(-1)
@@ -308,7 +343,7 @@ def _line_check(
     start_in = (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
     base = (which * h + np.clip(cy, 0, h - 1)) * w + np.clip(cx, 0, w - 1)
     big = np.iinfo(np.int64).max
-    halves = []
+    raw = []
     for sign in (1, -1):
         dx, dy = sign * direction[:, 0], sign * direction[:, 1]
         # The line's last step inside the image and the reach; it is a prefix of the line
@@ -321,7 +356,22 @@ def _line_check(
         last = np.where(start_in, last, -1)
         real = t <= last[:, None]
         idx = base[:, None] + (dy * w + dx)[:, None] * np.minimum(t, np.maximum(last, 0)[:, None])
-        v = np.where(real, flat[idx], np.uint8(_SEPARATOR))
+        raw.append((real, flat[idx], last))
+    bright = None
+    if min_range is not None:
+        # The middle of each line's own range, over both halves' samples inside the image.
+        # (within 0.4 of the reach, 0.64 pattern widths: the marker, not its surroundings)
+        near = t[None, :] <= 0.4 * reach[:, None]
+        g = [np.where(real & near, v.astype(np.float32), np.nan) for real, v, _ in raw]
+        both = np.concatenate(g, axis=1)
+        low, high = np.nanmin(both, axis=1), np.nanmax(both, axis=1)
+        mid = 0.5 * (low + high)
+        bright = ~(high - low >= min_range)  # a line without the contrast fails below
+    halves = []
+    for real, v, last in raw:
+        if min_range is not None:
+            v = (v.astype(np.float32) < mid[:, None]).astype(np.uint8)
+        v = np.where(real, v, np.uint8(_SEPARATOR))
         change = np.zeros(v.shape, np.int16)
         np.cumsum(v[:, 1:] != v[:, :-1], axis=1, dtype=np.int16, out=change[:, 1:])
         n_real = last + 1
@@ -342,7 +392,10 @@ def _line_check(
     mid_c = 0.5 * ((fwd[:, 0] - 1) - (bwd[:, 0] - 1))
     mid_i = 0.5 * ((fwd[:, 0] + fwd[:, 1] - 1) - (bwd[:, 0] + bwd[:, 1] - 1))
     offset = 0.5 * (mid_c + mid_i)
-    return ok & ok_f & ok_b, offset, total
+    ok = ok & ok_f & ok_b
+    if bright is not None:
+        ok &= ~bright
+    return ok, offset, total
 
 
 def _line_check_chunked(
@@ -351,6 +404,7 @@ def _line_check_chunked(
     centre: np.ndarray,
     direction: np.ndarray,
     reach: np.ndarray,
+    min_range: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_line_check` over lines grouped by reach (so small markers do not pay for
     the largest one's line length)."""
@@ -359,18 +413,53 @@ def _line_check_chunked(
     if k == 0:
         return ok, offset, total
     if k * int(reach.max()) <= _ONE_CALL_SAMPLES:
-        return _line_check(masks, which, centre, direction, reach)
+        return _line_check(masks, which, centre, direction, reach, min_range)
     group = np.floor(np.log2(np.maximum(reach, 1))).astype(int)
     for g in np.unique(group):
         sel = np.flatnonzero(group == g)
         ok[sel], offset[sel], total[sel] = _line_check(
-            masks, which[sel], centre[sel], direction[sel], reach[sel]
+            masks, which[sel], centre[sel], direction[sel], reach[sel], min_range
         )
     return ok, offset, total
 
 
+def _line_check_both(
+    masks: np.ndarray,
+    grey: np.ndarray | None,
+    min_range: float,
+    which: np.ndarray,
+    centre: np.ndarray,
+    direction: np.ndarray,
+    reach: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_line_check_chunked` on the masks, and the lines that fail there once more
+    on the grey image (``grey``, when given) at each line's own mid-range threshold.
+
+    At a steep view (65-75 degrees) a marker's modules along the foreshortened direction
+    are 1.2-1.7 px and the blur leaves its one-module light and dark rings a fraction of
+    the contrast: a local-mean threshold with a noise margin merges them, the line's
+    own mid-range does not (its samples within 0.64 pattern widths: the marker's
+    levels, not a bright neighbour's)."""
+    ok, offset, total = _line_check_chunked(masks, which, centre, direction, reach)
+    if grey is None:
+        return ok, offset, total
+    again = np.flatnonzero(~ok)
+    if again.size:
+        ok_g, off_g, tot_g = _line_check_chunked(
+            grey[None], np.zeros(again.size, np.int64), centre[again], direction[again],
+            reach[again], min_range,
+        )  # fmt: skip
+        ok[again], offset[again], total[again] = ok_g, off_g, tot_g
+    return ok, offset, total
+
+
 def _cross_check(
-    masks: np.ndarray, which: np.ndarray, centre: np.ndarray, width: np.ndarray
+    masks: np.ndarray,
+    which: np.ndarray,
+    centre: np.ndarray,
+    width: np.ndarray,
+    grey: np.ndarray | None = None,
+    min_range: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cross-check clusters along four directions: ok (K,), centres (K, 2), widths (K, 4).
 
@@ -378,8 +467,10 @@ def _cross_check(
     horizontal must cross the marker as 1:1:3:1:1, and one diagonal at least (along a
     diagonal a steeply viewed marker's modules can shrink below a pixel step). The
     vertical goes first, the other three only where it passed (most clutter fails it),
-    all lines of all masks in one vectorised call each. The centre is the least-squares
-    point of the passing lines' midpoints.
+    all lines of all masks in one vectorised call each; with ``grey``, a line that fails
+    on its mask is checked again on the grey image at its own mid-range threshold
+    (:func:`_line_check_both`; ``min_range``: the grey range a line needs). The centre is
+    the least-squares point of the passing lines' midpoints.
     """
     k = centre.shape[0]
     reach = np.ceil(_REACH_WIDTHS * width).astype(np.int64)
@@ -389,8 +480,8 @@ def _cross_check(
     rows = np.arange(k)
     dirs = np.ones(k, np.int64)
     for stage in range(2):
-        ok_d, off, tot = _line_check_chunked(
-            masks, which[rows], centre[rows], _DIRECTIONS[dirs], reach[rows]
+        ok_d, off, tot = _line_check_both(
+            masks, grey, min_range, which[rows], centre[rows], _DIRECTIONS[dirs], reach[rows]
         )
         passed[rows, dirs] = ok_d
         offsets[rows, dirs] = off
@@ -399,9 +490,14 @@ def _cross_check(
             alive = rows[ok_d]
             rows = np.repeat(alive, 3)
             dirs = np.tile(np.array([0, 2, 3]), alive.size)
-    ok = passed[:, 0] & passed[:, 1] & (passed[:, 2] | passed[:, 3])
     # Each passing direction d fixes the centre's component along d: (c - c0) . d = s |d|^2.
     D = _DIRECTIONS.astype(np.float64)
+    # A diagonal is not asked of a marker foreshortened by 2 or more along the horizontal
+    # or the vertical (past 60 degrees): a diagonal's step of sqrt(2) px then crosses more
+    # than half a module of the short axis and cannot resolve one-module runs.
+    hv = widths[:, :2]
+    squeezed = np.max(hv, axis=1) >= _SQUEEZED * np.maximum(np.min(hv, axis=1), 1e-9)
+    ok = passed[:, 0] & passed[:, 1] & (passed[:, 2] | passed[:, 3] | squeezed)
     wgt = passed.astype(np.float64)
     normal = np.einsum("kn,ni,nj->kij", wgt, D, D) + 1e-9 * np.eye(2)
     rhs = np.einsum("kn,ni->ki", wgt * offsets * np.sum(D * D, axis=1), D)
@@ -422,6 +518,7 @@ def find_finders(
     masks: Sequence[np.ndarray] | None = None,
     row_step: int = 1,
     min_hits: int = 2,
+    sigma: float | None = None,
 ) -> Finders:
     """Finder markers (7 x 7 modules, runs 1:1:3:1:1 through the centre) in one image.
 
@@ -437,6 +534,10 @@ def find_finders(
         Row hits a marker needs (per threshold) before it is cross-checked; at least a
         fifth of the rows its centre run should span (3 modules, the module taken as the
         hits' width / 7), which keeps one- or two-row coincidences in clutter out.
+    sigma : float, optional
+        The image's noise (default: :func:`noise_sigma`): a cross-check line that fails
+        on its mask is tried on the grey image at its own mid-range threshold when its
+        range is at least 8 sigmas (steep views, :func:`_line_check_both`).
 
     Returns
     -------
@@ -460,9 +561,10 @@ def find_finders(
         which.append(np.full(int(keep.sum()), m, np.int64))
     centre, width = np.concatenate(centres), np.concatenate(widths)
     count, which = np.concatenate(support), np.concatenate(which)
-    ok, centre, w4 = _cross_check(stack, which, centre, width)
+    min_range = 8.0 * (noise_sigma(grey) if sigma is None else sigma)
+    ok, centre, w4 = _cross_check(stack, which, centre, width, grey, min_range)
     # Once more from the refined centre: the first pass started from the row mean.
-    ok2, centre2, w4b = _cross_check(stack, which[ok], centre[ok], w4[ok, 0])
+    ok2, centre2, w4b = _cross_check(stack, which[ok], centre[ok], w4[ok, 0], grey, min_range)
     q, w4, hits = centre2[ok2], w4b[ok2], count[ok][ok2]
     if q.shape[0] == 0:
         return Finders(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 4)), np.zeros(0, int))

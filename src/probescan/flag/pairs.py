@@ -35,10 +35,11 @@ def _pair_hypotheses(
     grey: np.ndarray, finders: Finders, used: set[int], layout: FaceLayout, sigma: float
 ) -> list[tuple[int, int, np.ndarray]]:
     """(O, X, y-axis seeds (S, 2) px per mm) for marker pairs not in a face yet that
-    could be a face's O and X, most plausible first: their spacing in module units fits
-    O-X; the white quiet zone between them is clearly lighter than both markers' dark
-    centres; and the chessboard's first row of squares alternates black and white where
-    the best seed puts it. The seeds are the y axes perspective allows (turned up to 35
+    could be a face's O and X, most plausible first: their spacing in module units (the
+    markers' widths along the cross-check line nearest O-X) fits O-X; the white quiet
+    zone between them is clearly lighter than both markers' dark centres; and the
+    chessboard's first row of squares alternates black and white where the best seed
+    puts it. The seeds are the y axes perspective allows (turned up to 35
     degrees from the x axis' normal, 0.3-3 times as long; a face is never seen
     mirrored) that best explain the two markers' widths along the finders' four
     cross-check lines (a marker is a square: its width along an image direction d is its
@@ -50,7 +51,18 @@ def _pair_hypotheses(
     a, b = a[a != b], b[a != b]
     m = finders.module_px
     q = finders.q_px
-    spacing = np.linalg.norm(q[b] - q[a], axis=1) / (0.5 * (m[a] + m[b]))
+    # The module along O-X: the markers' widths (7 modules) along the cross-check line
+    # nearest the O-X direction (a steep view shortens the other axis by 3, so the mean
+    # module over the four lines is no measure of the spacing along x).
+    along = (
+        np.abs((q[b] - q[a]) @ _UNIT_DIRECTIONS.T)
+        / np.maximum(np.linalg.norm(q[b] - q[a], axis=1), 1e-9)[:, None]
+    )
+    line = np.argmax(along, axis=1)
+    w_a = finders.width_px[a, line] * _DIRECTION_STEPS_PX[line]
+    w_b = finders.width_px[b, line] * _DIRECTION_STEPS_PX[line]
+    module_x = np.where(np.isfinite(w_a + w_b), (w_a + w_b) / 14.0, 0.5 * (m[a] + m[b]))
+    spacing = np.linalg.norm(q[b] - q[a], axis=1) / module_x
     off = np.abs(np.log(spacing * layout.module_mm / layout.finder_dx_mm))
     ok = (off < np.log(_PAIR_SPACING_SLACK)) & (
         np.maximum(m[a], m[b]) < _PAIR_MODULE_SLACK * np.minimum(m[a], m[b])
@@ -114,8 +126,10 @@ def _origin_corner_frames(
     f_mm = layout.finder_centres_mm()
     c_mm = layout.corners_mm(np.zeros((1, 2), np.int64))[0] - f_mm[0]
     perp = np.array([-axis_px[1], axis_px[0]])
-    square_px = layout.square_mm * float(np.linalg.norm(axis_px))
-    half = int(np.clip(np.round(0.4 * square_px), 2, 12))
+    # The window within the shorter square side the seeds allow (a steep view squeezes
+    # the y axis by 3: a window of the x axis' square would reach the next corners).
+    short = min(float(np.linalg.norm(axis_px)), float(np.linalg.norm(seeds, axis=1).min()))
+    half = int(np.clip(np.round(0.4 * layout.square_mm * short), 2, 12))
     got = coarse_corners(grey, o_px + c_mm[0] * axis_px + c_mm[1] * seeds, half)
     got = got[np.all(np.isfinite(got), axis=1)]
     if got.shape[0] == 0:
