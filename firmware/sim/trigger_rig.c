@@ -172,6 +172,27 @@ static void on_led(struct avr_irq_t* irq, uint32_t value, void* param) {
   }
 }
 
+/* The receiver's camera trigger output (D8): rising edges counted, widths kept. */
+static int g_trigger_level, g_trigger_pulses;
+static uint64_t g_trigger_rise_us, g_trigger_width_min_us = UINT64_MAX, g_trigger_width_max_us;
+static avr_t* g_receiver_avr;
+static void on_trigger_out(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  int level = value ? 1 : 0;
+  uint64_t t = now_us(g_receiver_avr);
+  if (level && !g_trigger_level) {
+    ++g_trigger_pulses;
+    g_trigger_rise_us = t;
+    if (opt.verbose) fprintf(stderr, "trigger_rig: %.3f s trigger out\n", t / 1e6);
+  } else if (!level && g_trigger_level) {
+    uint64_t w = t - g_trigger_rise_us;
+    if (w < g_trigger_width_min_us) g_trigger_width_min_us = w;
+    if (w > g_trigger_width_max_us) g_trigger_width_max_us = w;
+  }
+  g_trigger_level = level;
+}
+
 static void on_uart_byte(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   (void)param;
@@ -246,6 +267,7 @@ int main(int argc, char** argv) {
   avr_t* receiver = load(argv[2]);
   if (!handle || !receiver) return 1;
   g_handle_avr = handle;
+  g_receiver_avr = receiver;
   handle->sleep = receiver->sleep = sleep_in_simulated_time;
 
   avr_irq_t* tx_pin = avr_io_getirq(handle, AVR_IOCTL_IOPORT_GETIRQ('B'), 4);    /* D12 */
@@ -256,6 +278,8 @@ int main(int argc, char** argv) {
                           "handle");
   avr_irq_register_notify(avr_io_getirq(receiver, AVR_IOCTL_IOPORT_GETIRQ('B'), 5), on_led,
                           "receiver");
+  avr_irq_register_notify(avr_io_getirq(receiver, AVR_IOCTL_IOPORT_GETIRQ('B'), 0),
+                          on_trigger_out, NULL); /* D8 */
   uint32_t flags = 0;
   avr_ioctl(receiver, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
   flags &= ~AVR_UART_FLAG_STDIO;
@@ -379,6 +403,9 @@ int main(int argc, char** argv) {
           "(budget 8000), receiver %llu cycles (budget 800); handle asleep %.1f %% of %.3f s\n",
           opt.presses, (unsigned long long)irq_off_max[0], (unsigned long long)irq_off_max[1],
           100.0 * (double)asleep_cycles / (double)handle->cycle, handle->cycle / 1e6 / 16.0);
+  fprintf(stderr, "trigger_rig: trigger out: %d pulses of %llu-%llu us\n", g_trigger_pulses,
+          (unsigned long long)(g_trigger_pulses ? g_trigger_width_min_us : 0),
+          (unsigned long long)g_trigger_width_max_us);
   if (opt.wait_stdin) {
     char line[64];
     while (fgets(line, sizeof line, stdin)) {

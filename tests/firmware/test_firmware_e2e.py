@@ -148,6 +148,11 @@ def test_every_press_arrives_once_in_order(built, rig_args, from_repeats):
     found = re.search(r"handle (\d+) cycles \(budget 8000\), receiver (\d+) cycles", rig_err)
     assert found, rig_err
     assert int(found.group(1)) < 8000 and int(found.group(2)) < 800
+    # one camera trigger pulse per reported press, 1 ms wide (millis/micros granularity)
+    pulses = re.search(r"trigger out: (\d+) pulses of (\d+)-(\d+) us", rig_err)
+    assert pulses, rig_err
+    assert int(pulses.group(1)) == 5
+    assert 1000 <= int(pulses.group(2)) <= int(pulses.group(3)) <= 1100
 
 
 @pytest.mark.parametrize(
@@ -191,11 +196,11 @@ def test_the_firmware_timing_matches_the_latency_model(built, dropped):
 
 
 def test_the_handle_sleeps_between_presses_and_wakes_on_the_button(built):
-    """One press, then 3 s idle: the handle powers down whenever it has nothing to send,
-    time or show, and its button's pin change wakes it for the next press."""
+    """Two presses 1.7 s apart: the handle powers down whenever it has nothing to send,
+    time or show, and its button's pin change wakes it for the second press."""
     events, _, rig_err = _run_chain(["--presses", "2", "--interval-ms", "1700", "--fast"], count=2)
     assert [e["seq"] for e in events] == [1, 2]  # the second press woke it
     found = re.search(r"handle asleep ([\d.]+) % of ([\d.]+) s", rig_err)
     assert found, rig_err
-    # busy about 0.36 s a press (debounce, 3 copies, the LED's 80 ms) of the 3.7 s simulated
+    # busy about 0.36 s a press (debounce, 3 copies, the LED's 80 ms) of the 4.2 s simulated
     assert float(found.group(1)) > 75.0, rig_err
