@@ -6,12 +6,14 @@ interrupted write (a crash, a full disk) never leaves half a file where a good o
 
 from __future__ import annotations
 
+import csv
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
-from probescan.errors import InputError
+from probescan.errors import InputError, ProbescanError
 
 
 def read_bytes(path: str | os.PathLike, *, what: str = "a file") -> bytes:
@@ -98,6 +100,27 @@ def _discard(tmp: Path) -> None:
         tmp.unlink(missing_ok=True)
     except OSError:  # under a file, or gone with its folder: nothing was left there
         pass
+
+
+@contextmanager
+def parsing(path: str | os.PathLike, what: str) -> Iterator[None]:
+    """Around a reader's parsing of a file's content: whatever Python error malformed
+    content provokes (a list where a number belongs, an integer too large, a stray
+    newline in a CSV field...) becomes an :class:`InputError` naming the file.
+
+    Parameters
+    ----------
+    path : path
+    what : str
+        What the file should be, for the message (``"sequence file"``).
+    """
+    try:
+        yield
+    except ProbescanError:
+        raise
+    except (ArithmeticError, AttributeError, IndexError, KeyError, TypeError, ValueError,
+            csv.Error) as exc:  # fmt: skip
+        raise InputError(str(path), f"malformed {what} ({type(exc).__name__}: {exc})") from None
 
 
 def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], None]) -> None:

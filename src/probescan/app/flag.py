@@ -24,7 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from probescan.app.files import read_text, write_atomic, write_text_atomic
+from probescan.app.files import parsing, read_text, write_atomic, write_text_atomic
 from probescan.app.images import load_gray
 from probescan.errors import InputError
 from probescan.flag.artwork import face_artwork
@@ -208,8 +208,9 @@ def load_flag_model(path: str | os.PathLike) -> FlagModel:
         ) from None
     if not isinstance(doc, dict):
         raise InputError(str(path), "not a probescan flag file (not a JSON object)")
-    flag = flag_from_dict(doc, source=str(path))
-    check_flag_sizes(flag, source=str(path))
+    with parsing(path, "flag file"):
+        flag = flag_from_dict(doc, source=str(path))
+        check_flag_sizes(flag, source=str(path))
     return flag
 
 

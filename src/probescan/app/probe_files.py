@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.files import read_text, write_text_atomic
+from probescan.app.files import parsing, read_text, write_text_atomic
 from probescan.errors import InputError
 from probescan.flag.model import FlagModel
 from probescan.inspection.probed import ProbedPoint
@@ -165,7 +165,8 @@ def read_probe_calibration(
         raise InputError(str(path), f"not JSON ({exc.msg}, line {exc.lineno})") from None
     if not isinstance(d, dict):
         raise InputError(str(path), "not a probescan probe calibration (not a JSON object)")
-    return probe_calibration_from_dict(d, source=str(path), flag=flag)
+    with parsing(path, "probe calibration"):
+        return probe_calibration_from_dict(d, source=str(path), flag=flag)
 
 
 def _num(x: float, digits: int) -> str:
@@ -196,7 +197,8 @@ def write_probe_points(path: str | os.PathLike, points: Sequence[ProbedPoint]) -
 def read_probe_points(path: str | os.PathLike) -> tuple[ProbedPoint, ...]:
     """Read ``probe_points.csv`` back (to resume a session); InputError naming the row."""
     text = read_text(path, what="a probe points file")
-    rows = list(csv.reader(io.StringIO(text)))
+    with parsing(path, "probe points file"):
+        rows = list(csv.reader(io.StringIO(text)))
     if not rows or tuple(rows[0]) != CSV_COLUMNS:
         raise InputError(
             str(path), f"not a probe points file (header must be {','.join(CSV_COLUMNS)})"

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.files import read_text, write_text_atomic
+from probescan.app.files import parsing, read_text, write_text_atomic
 from probescan.camera.model import StereoRig
 from probescan.camera.opencv_yaml import (
     KeySet,
@@ -107,8 +107,9 @@ def read_rig(path: str | os.PathLike) -> RigFile:
         raise InputError(
             str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}{hint}"
         ) from None
-    rig = check_baseline(rig_from_dict(doc, source=str(path)), source=str(path))
-    return RigFile(rig, rig_metadata(doc), path)
+    with parsing(path, "rig file"):
+        rig = check_baseline(rig_from_dict(doc, source=str(path)), source=str(path))
+        return RigFile(rig, rig_metadata(doc), path)
 
 
 MIN_BASELINE_MM = 1e-3

@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from probescan.app.files import read_text, write_text_atomic
+from probescan.app.files import parsing, read_text, write_text_atomic
 from probescan.errors import InputError
 from probescan.structured_light.frames import PhaseFrame
 from probescan.structured_light.presets import (
@@ -93,7 +93,8 @@ def read_sequence(path: str | os.PathLike) -> PatternSequence:
         raise InputError(
             str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
         ) from None
-    return PatternSequence.from_dict(doc, source=str(path))
+    with parsing(path, "sequence file"):
+        return PatternSequence.from_dict(doc, source=str(path))
 
 
 def write_sequence(path: str | os.PathLike, sequence: PatternSequence) -> None:

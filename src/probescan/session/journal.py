@@ -759,11 +759,31 @@ def export_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
     """
     path = Path(path)
     with _reader(path) as conn:
-        acquisitions = _acquisitions(conn)
-        points: dict[int, list[PointRecord]] = {}
-        for r in conn.execute("SELECT * FROM point ORDER BY id"):
-            p = _point(r)
-            points.setdefault(p.acquisition_id, []).append(p)
+        rows = _export_rows(conn)
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            writer = csv.writer(f)
+            writer.writerow(EXPORT_COLUMNS)
+            writer.writerows(rows)
+        os.replace(tmp, out)
+    except OSError as exc:
+        with contextlib.suppress(OSError):  # none was made where the folder is a file
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, NotADirectoryError):
+            raise InputError(str(out), "cannot write: a path above it is a file") from None
+        raise InputError(str(out), f"cannot write ({exc.strerror or exc})") from None
+    return len(rows)
+
+
+def _export_rows(conn: sqlite3.Connection) -> list[list[Any]]:
+    """The rows of :func:`export_csv` (without the header)."""
+    acquisitions = _acquisitions(conn)
+    points: dict[int, list[PointRecord]] = {}
+    for r in conn.execute("SELECT * FROM point ORDER BY id"):
+        p = _point(r)
+        points.setdefault(p.acquisition_id, []).append(p)
     rows = []
     for a in acquisitions:
         names = ";".join(f.path for f in a.frames)
@@ -783,21 +803,7 @@ def export_csv(path: str | os.PathLike, out: str | os.PathLike) -> int:
                 rows.append([*base, p.id, *(f"{v:.6f}" for v in p.p_mm), p.frame,
                              _blank(p.calibration_id), cal, *uncertainty,
                              p.meta.get("status", ""), p.meta.get("reason", "")])  # fmt: skip
-    out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp")
-    try:
-        with open(tmp, "w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f)
-            writer.writerow(EXPORT_COLUMNS)
-            writer.writerows(rows)
-        os.replace(tmp, out)
-    except OSError as exc:
-        with contextlib.suppress(OSError):  # none was made where the folder is a file
-            tmp.unlink(missing_ok=True)
-        if isinstance(exc, NotADirectoryError):
-            raise InputError(str(out), "cannot write: a path above it is a file") from None
-        raise InputError(str(out), f"cannot write ({exc.strerror or exc})") from None
-    return len(rows)
+    return rows
 
 
 def _blank(value: Any) -> Any:
@@ -815,11 +821,14 @@ def _check_session(path: Path) -> None:
 def _check_meta(conn: sqlite3.Connection, path: Path) -> dict[str, str]:
     try:
         meta = dict(conn.execute("SELECT key, value FROM meta"))
-    except sqlite3.DatabaseError as exc:
+    except (sqlite3.DatabaseError, ValueError) as exc:
         raise InputError(str(path / JOURNAL), f"not a session journal ({exc})") from None
     if meta.get("format") != SESSION_FORMAT:
         raise InputError(str(path / JOURNAL), f"format {meta.get('format')!r}, not a session")
-    if int(meta.get("version", 0)) > SESSION_VERSION:
+    version = meta.get("version")
+    if not (isinstance(version, str) and version.isdigit()):
+        raise InputError(str(path / JOURNAL), f"the session version is {version!r}, not a number")
+    if int(version) > SESSION_VERSION:
         raise InputError(
             str(path / JOURNAL),
             f"session version {meta['version']} is newer than this probescan's "
@@ -899,13 +908,14 @@ def _check_integrity(conn: sqlite3.Connection, path: Path) -> None:
     """
     try:
         findings = [r[0] for r in conn.execute("PRAGMA quick_check(5)")]
-    except sqlite3.DatabaseError as exc:
+    except (sqlite3.DatabaseError, ValueError) as exc:  # ValueError: text that is not UTF-8
         findings = [str(exc)]
     if findings != ["ok"]:
+        found = "; ".join(" ".join(f.split()) for f in findings)
         raise InputError(
             str(path / JOURNAL),
-            f"the journal is damaged (SQLite: {'; '.join(findings)}): nothing read from it can be "
-            "trusted; restore it from a copy",
+            f"the journal is damaged (SQLite: {found}): nothing read from it can be trusted; "
+            "restore it from a copy",
         )
 
 
@@ -937,6 +947,14 @@ class _reader:
         self.conn.close()
         if isinstance(exc, sqlite3.DatabaseError):
             raise InputError(str(self.path / JOURNAL), f"cannot be read ({exc})") from None
+        if isinstance(exc, _MALFORMED):  # a value no writer of ours puts there
+            raise InputError(
+                str(self.path / JOURNAL),
+                f"holds a malformed value ({type(exc).__name__}: {exc}): edited by hand?",
+            ) from None
+
+
+_MALFORMED = (ArithmeticError, AttributeError, IndexError, KeyError, TypeError, ValueError)
 
 
 def _encode(acq_id: int, f: RawFrame) -> tuple[str, bytes, str, int, int, str]:
