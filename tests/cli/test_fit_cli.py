@@ -95,3 +95,25 @@ def test_missing_file_and_ball_without_material(tmp_path, capsys):
     path = _csv(tmp_path / "bore.csv", _bore())
     status, _, err = run(capsys, "fit", "cylinder", path, "--tip-radius", 1.5)
     assert status == 2 and "--material" in err
+
+
+def test_fit_of_a_session_export(tmp_path, capsys):
+    from probescan.session.journal import RawFrame, Session
+
+    p = _bore()
+    frames = [RawFrame(cam, np.zeros((8, 8), np.uint8)) for cam in ("left", "right")]
+    with Session.create(tmp_path / "s") as s:
+        for q in p:
+            a = s.add_acquisition("probe", frames)
+            s.add_point(a.id, q, cov_mm2=np.eye(3) * 1e-4, meta={"status": "ok"})
+        s.add_acquisition("probe", frames)  # an acquisition without a point
+        a = s.add_acquisition("probe", frames)
+        s.add_point(a.id, [0.0, 0.0, 0.0], meta={"status": "rejected"})
+    status, _, err = run(capsys, "session", "export", tmp_path / "s", "--csv", tmp_path / "e.csv")
+    assert status == 0, err
+    status, out, err = run(capsys, "fit", "cylinder", tmp_path / "e.csv", "--tip-radius", 1.5,
+                           "--material", "outside", "--json")  # fmt: skip
+    assert status == 0, err
+    d = json.loads(out)
+    assert d["n_points"] == 20 and d["cov_source"] == "point covariances"
+    assert d["radius_mm"] == pytest.approx(10.0, abs=1e-5)  # the export's 6 decimals

@@ -2,13 +2,13 @@
 
 Without a plan, every accepted probed point is compared with the scanned surface (local
 quadric fits) and/or the nominal mesh (exact closest points; with ``align``, the mesh
-best-fitted onto the points by ICP first), as the demo's inspection does: a ball tip's
-centres are compensated along the surface's normal (the distance of the contact is the
-centre's less the radius). With a plan, its features are fitted, the part aligned and
-each characteristic measured, with its Monte-Carlo uncertainty and decision
-(:mod:`probescan.inspection.plan`); a nominal mesh is then taken in the part's frame
-(best-fitted onto the features' contact points with ``align``) and each contact point's
-deviation from it reported.
+best-fitted by ICP first onto the scan, or onto the probed points without one), as the
+demo's inspection does: a ball tip's centres are compensated along the surface's normal
+(the distance of the contact is the centre's less the radius). With a plan, its features
+are fitted, the part aligned and each characteristic measured, with its Monte-Carlo
+uncertainty and decision (:mod:`probescan.inspection.plan`); a nominal mesh is then taken
+in the part's frame (best-fitted onto the features' contact points with ``align``) and
+each contact point's deviation from it reported.
 
 Writes ``report.html``, ``inspection.json`` and a CSV (``characteristics.csv`` with a plan,
 ``probe_points.csv`` without), and with a plan ``report.pdf``, into the output folder,
@@ -127,8 +127,8 @@ def _points_only(
     if points.cov is not None:
         std = np.sqrt(np.einsum("nii->n", points.cov))
     T = None
-    if mesh is not None and align:
-        T = align_mesh(MeshIndex(mesh), points.p)
+    if mesh is not None and align:  # on the scan where there is one: ball centres sit off it
+        T = align_mesh(MeshIndex(mesh), cloud if cloud is not None else points.p)
     result = inspect_points(
         points.p, std_mm=std, point_ids=points.ids, cloud_world=cloud, model="quadric",
         mesh=mesh, T_world_mesh=T,
