@@ -274,9 +274,10 @@ def probe_session(
     session_dir : path
         Created as a new session, or reopened (recovered) to add to it.
     stereo : StereoCapture
-        Not opened; opened and closed here. Paired by timestamp: free-running, the pair
-        at the press taken from the ring buffer. By sequence: hardware-triggered, the
-        next pair after the press.
+        Not opened; opened and closed here. Each press's pair is
+        :meth:`StereoCapture.pair_of_press`: free-running cameras, the pair at the press
+        from the ring buffer; software-triggered ones, a pair fired at the press;
+        hardware-triggered ones, the press's own pulse.
     trigger : TriggerSource
         Closed here.
     count : int, optional
