@@ -68,7 +68,7 @@ class Feature:
         ``"point covariances"`` or ``"residuals"``.
     tip_radius_mm : float
     material : str or None
-        ``inside`` or ``outside`` (where the tip was compensated).
+        ``inside`` or ``outside``, as given (the side a ball tip is compensated towards).
     warnings : tuple of str
         Ill-conditioning and partial-coverage warnings, with their figures.
     length_mm : float
