@@ -280,13 +280,20 @@ def test_threaded_capture_pairs_and_reports_camera_failure():
                              period_s=period, dropouts=dropouts)  # fmt: skip
 
     stereo = StereoCapture(cam("left"), cam("right", set(range(12, 10_000))), timeout_s=0.05,
-                           retries=2, buffer_size=20, tolerance_s=0.005)  # fmt: skip
+                           retries=2, buffer_size=200, tolerance_s=0.005)  # fmt: skip
     stereo.open()
     t0 = time.monotonic()
     stereo.start()
     try:
-        pair = stereo.pair_at(t0 + 0.1)
-        assert abs(pair.time_s - (t0 + 0.1)) <= 3 * period  # slack for a loaded machine
+        target = t0 + 0.1
+        pair = stereo.pair_at(target)
+        # the nearest of the pairs on either side of the target (both kept when it was
+        # chosen), however late the thread ran on a loaded machine
+        kept = stereo.buffered
+        before = [p for p in kept if p.time_s < target]
+        after = [p for p in kept if p.time_s >= target]
+        sides = ([before[-1]] if before else []) + [after[0]]
+        assert pair is min(sides, key=lambda p: abs(p.time_s - target))
         assert abs(pair.skew_s) <= 0.005
         with pytest.raises(HardwareError, match=r"camera 'right': no frame in 3 tries"):
             stereo.pair_at(t0 + 60.0)
