@@ -261,21 +261,31 @@ def _truth_of(left):
 
 
 def test_probe_loop_measures_each_press_against_the_truth(tmp_path):
-    from probescan.app.probe_session import (
-        CameraSpec,
-        load_measurer,
-        open_cameras,
-        sim_probe_views,
-    )
+    from probescan.app.probe_session import load_measurer, sim_probe_views
     from probescan.session.journal import export_csv, read_points
 
     rig_json, probe_json = _virtual_probe_files(tmp_path)
     measurer = load_measurer(probe_json, rig_json)
-    n = len(sim_probe_views())
-    trigger = VirtualTrigger([0.4 * (k + 1) for k in range(n)], source="sim")
+    views = sim_probe_views()
+    n = len(views)
+    # the virtual cameras show each pose for 0.4 s, on a virtual clock (nothing here depends
+    # on how fast the machine measures); a press half way through each pose
+    clock = VirtualClock()
+    hold = round(0.4 / SIM_PERIOD_S)
+
+    def cam(side, name):
+        return VirtualCamera(lambda seq, t: views[(seq // hold) % n][side], name=name,
+                             period_s=SIM_PERIOD_S, clock=clock.now, sleep=clock.sleep)  # fmt: skip
+
+    stereo = StereoCapture(cam(0, "left"), cam(1, "right"), tolerance_s=1e-6)
+    trigger = VirtualTrigger([0.4 * (k + 0.5) for k in range(n)], source="sim", clock=clock.now,
+                             sleep=clock.sleep)  # fmt: skip
     seen = []
-    result = probe_session(tmp_path / "s", open_cameras(CameraSpec("sim"), probe=True), trigger,
-                           count=n, measurer=measurer, on_acquisition=seen.append)  # fmt: skip
+    result = probe_session(tmp_path / "s", stereo, trigger, count=n, measurer=measurer,
+                           on_acquisition=seen.append, clock=clock.now,
+                           capture_thread=False)  # fmt: skip
+    for k, a in enumerate(result.acquisitions):  # each press kept the pose of its moment
+        assert np.array_equal(a.pair.left.image, views[k][0])
     assert len(result.acquisitions) == n and seen == list(result.acquisitions)
     points = {p.acquisition_id: p for p in read_points(tmp_path / "s")}
     n_ok = 0
