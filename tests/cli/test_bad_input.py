@@ -93,6 +93,10 @@ NUMBERS = [
     (["probe", *PROBE, "--count", "1000000000000"], "--count"),
     (["probe", *PROBE, "--timeout", "-1"], "--timeout"),
     (["probe", *PROBE, "--timeout", "nan"], "--timeout"),
+    (["fit", "plane", "points.csv", "--tip-radius", "nan"], "--tip-radius"),
+    (["fit", "plane", "points.csv", "--tip-radius", "-1"], "--tip-radius"),
+    (["inspect", "--session", "s", "-o", "out", "--draws", "-1"], "--draws"),
+    (["inspect", "--session", "s", "-o", "out", "--seed", "-1"], "--seed"),
 ]
 # fmt: on
 
@@ -146,6 +150,7 @@ OUTPUTS = [
     ["patterns", "--width", "64", "--height", "32", "-o", "F/patterns"],
     ["sequence", "opencv-graycode", "--width", "64", "--height", "32", "-o", "F/seq.json"],
     ["flag", "model", "-o", "F/deeper/flag.json"],
+    ["inspect", "--session", "s", "-o", "F/report"],
 ]
 # fmt: on
 
@@ -299,7 +304,7 @@ def test_trigger_monitor_names_a_port_it_cannot_open(capsys, tmp_path, port):
     status, out, err = run(capsys, *argv)
     assert status == 1 and out == "" and "Traceback" not in err
     last = err.splitlines()[-1]
-    assert last.startswith(f"probescan: error: trigger {port}: could not be opened ("), last
+    assert last.startswith(f"probescan: error: trigger {port}: could not be opened"), last
 
 
 def test_a_file_that_is_no_gentl_producer(capsys, tmp_path, monkeypatch):

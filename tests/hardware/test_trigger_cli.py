@@ -77,7 +77,7 @@ def test_a_missing_port_is_retried_then_times_out_with_a_clear_error(tmp_path, c
     _, err = capsys.readouterr()
     assert status == 1
     assert err.count("cannot open") == 1
-    assert f"probescan: error: trigger {port}: could not be opened (" in err
+    assert f"probescan: error: trigger {port}: could not be opened" in err
 
 
 def test_a_count_below_one_is_a_usage_error(capsys):

@@ -11,6 +11,7 @@ from probescan.app.features import FIT_KINDS, FIT_METHODS, MATERIAL_SIDES, fit_p
 from probescan.cli.common import (
     UsageError,
     add_debug_option,
+    float_range,
     print_json,
     print_warnings,
     stdout_console,
@@ -41,7 +42,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--tip-radius",
-        type=float,
+        type=float_range(0.0, 100.0),
         default=0.0,
         metavar="R",
         help="the ball tip's radius in mm (the points are its centres)",

@@ -7,7 +7,15 @@ import argparse
 from rich.table import Table
 
 from probescan.app.inspect import inspect_session
-from probescan.cli.common import add_debug_option, print_json, print_warnings, stdout_console
+from probescan.cli.common import (
+    SEED,
+    add_debug_option,
+    int_range,
+    output_folder,
+    print_json,
+    print_warnings,
+    stdout_console,
+)
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -32,11 +40,13 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         "--align", action="store_true", help="best-fit the nominal mesh onto the points (ICP)"
     )
     p.add_argument(
-        "--draws", type=int, default=100, metavar="N",
+        "--draws", type=int_range(0, 100_000), default=100, metavar="N",
         help="Monte-Carlo draws for the uncertainties (default 100; 0 for none)",
     )  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seed of the Monte-Carlo draws")
-    p.add_argument("-o", "--out", required=True, metavar="DIR", help="the report's folder")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the Monte-Carlo draws")
+    p.add_argument(
+        "-o", "--out", required=True, type=output_folder, metavar="DIR", help="the report's folder"
+    )
     p.add_argument("--json", action="store_true", help="print inspection.json on stdout")
     add_debug_option(p)
     p.set_defaults(run=run)
