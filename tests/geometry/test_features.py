@@ -216,3 +216,25 @@ def test_minimum_zone_and_mating_sizes_by_construction(kind):
     inner = fit_shape(kind, p, method="max-inscribed").shape.radius_mm
     assert out == pytest.approx(R + delta, abs=1e-6)
     assert inner == pytest.approx(R - delta, abs=1e-6)
+
+
+def test_random_partial_cylinders_and_cones_recover_their_truth():
+    """Random axes, 90-360 deg arcs, lengths 0.5-3 radii, half angles 5-70 deg, 2 m out."""
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        axis = rng.normal(size=3)
+        R = basis(axis / np.linalg.norm(axis))
+        off = rng.uniform(-2000, 2000, 3)
+        t = np.radians(rng.uniform(0, rng.uniform(90, 360), 30))
+        r = rng.uniform(2, 50)
+        length = rng.uniform(0.5, 3) * r
+        z = rng.uniform(-length / 2, length / 2, 30)
+        p = np.column_stack([r * np.cos(t), r * np.sin(t), z]) @ R.T + off
+        cyl = fit_shape("cylinder", p + rng.normal(0, 0.002, p.shape))
+        assert abs(cyl.shape.radius_mm - r) < 5 * cyl.std_of("radius")[0] + 1e-6
+        psi = np.radians(rng.uniform(5, 70))
+        z = rng.uniform(r, r + length, 30)
+        q = np.column_stack([z * np.tan(psi) * np.cos(t), z * np.tan(psi) * np.sin(t), z])
+        cone = fit_shape("cone", q @ R.T + off + rng.normal(0, 0.002, q.shape))
+        sigma = np.sqrt(cone.cov_of("half_angle")[0, 0])
+        assert abs(cone.shape.half_angle - psi) < 5 * sigma + 1e-7

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from probescan.geometry.features.cylinder import _circle_about
+from probescan.geometry.features.cylinder import _circle_about, candidate_axes
 from probescan.geometry.features.shape import (
     Linearisation,
     Shape,
@@ -26,17 +26,45 @@ SIZE = 5
 _MIN_HALF_ANGLE = 1e-4
 
 
+def _cone_about(p: np.ndarray, axis: np.ndarray) -> Shape | None:
+    """The algebraic cone about a direction: ``x^2 + y^2 = (s + t z)^2`` about an unknown
+    axis position (x0, y0) is linear in (x0, y0, s^2 - |x0|^2, 2 s t, t^2)."""
+    R = basis(axis)
+    c = p.mean(axis=0)
+    q = (p - c) @ R
+    x, y, z = q.T
+    A = np.column_stack([2 * x, 2 * y, np.ones(len(p)), z, z * z])
+    sv = np.linalg.svd(A, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        return None
+    k, *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
+    if k[4] <= 0:
+        return None
+    t = float(np.sqrt(k[4]))
+    s = k[3] / (2 * t)
+    axis = R[:, 2]
+    point = foot_on_axis(c + R[:, :2] @ k[:2], axis, p)
+    s_at = s + t * float((point - c) @ axis)  # the radius at the foot of the centroid
+    if s_at < 0:  # the points lie on the other nappe: the cone opens along -axis
+        axis, s_at = -axis, -s_at
+    psi = float(np.clip(np.arctan(t), _MIN_HALF_ANGLE, np.pi / 2 - _MIN_HALF_ANGLE))
+    return Shape("cone", point, axis, float(s_at), psi)
+
+
 def start(p: np.ndarray, axis_hint: np.ndarray | None = None) -> list[Shape]:
-    """One start per candidate axis: the axis of the projections' circle, then the radius
-    against the height by a straight line (its slope the half angle)."""
-    _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
-    axes = [np.asarray(axis_hint, float)] if axis_hint is not None else list(vt)
+    """One start per candidate axis (:func:`~probescan.geometry.features.cylinder.candidate_axes`):
+    the algebraic cone about it (or the projections' circle and a straight line of the
+    radius against the height, where that fails)."""
     starts = []
-    for axis in axes:
+    for axis in candidate_axes(p, axis_hint):
+        axis = axis / np.linalg.norm(axis)
+        algebraic = _cone_about(p, axis)
+        if algebraic is not None:
+            starts.append(algebraic)
+            continue
         circle = _circle_about(p, axis)
         if circle is None:
             continue
-        axis = axis / np.linalg.norm(axis)
         point = foot_on_axis(circle[0], axis, p)
         q = (p - point) @ basis(axis)
         rho = np.hypot(q[:, 0], q[:, 1])

@@ -35,10 +35,29 @@ def _circle_about(p: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float] |
     return c + R[:, :2] @ x[:2], float(np.sqrt(max(x[2] + x[:2] @ x[:2], 0.0)))
 
 
+def candidate_axes(p: np.ndarray, axis_hint: np.ndarray | None = None) -> list[np.ndarray]:
+    """Axes to start from: the hint; else the points' principal axes and the principal axes
+    of their algebraic quadric (a cylinder's or cone's axis is one of the quadric's, also on
+    a partial surface, where the points' own principal axes can all miss it)."""
+    if axis_hint is not None:
+        return [np.asarray(axis_hint, dtype=np.float64)]
+    c = p.mean(axis=0)
+    q = (p - c) / max(float(np.abs(p - c).max()), 1e-300)
+    _, _, vt = np.linalg.svd(q, full_matrices=False)
+    axes = list(vt)
+    if len(p) >= 10:
+        x, y, z = q.T
+        M = np.column_stack([x * x, y * y, z * z, x * y, x * z, y * z, x, y, z, np.ones(len(p))])
+        a = np.linalg.svd(M, full_matrices=False)[2][-1]
+        A = np.array([[a[0], a[3] / 2, a[4] / 2], [a[3] / 2, a[1], a[5] / 2],
+                      [a[4] / 2, a[5] / 2, a[2]]])  # fmt: skip
+        axes += list(np.linalg.eigh(A)[1].T)
+    return axes
+
+
 def start(p: np.ndarray, axis_hint: np.ndarray | None = None) -> list[Shape]:
-    """One start per candidate axis: the hint, else each principal axis of the points."""
-    _, _, vt = np.linalg.svd(p - p.mean(axis=0), full_matrices=False)
-    axes = [np.asarray(axis_hint, float)] if axis_hint is not None else list(vt)
+    """One start per candidate axis (:func:`candidate_axes`): the circle of the projections."""
+    axes = candidate_axes(p, axis_hint)
     starts = []
     for axis in axes:
         circle = _circle_about(p, axis)
