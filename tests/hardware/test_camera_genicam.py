@@ -206,6 +206,8 @@ def test_probe_loop_fires_both_cameras_at_each_press(tmp_path, cti):
     assert [a.event.seq for a in result.acquisitions] == [1, 2, 3, 4]
     for a, press in zip(result.acquisitions, presses, strict=True):
         assert a.pair.left.timestamp_s == a.pair.right.timestamp_s  # one trigger's pair
+        # stamps on the cameras' own clocks: no delay or skew against the host's is recorded
+        assert a.delay_s == 0.0 and "skew_s" not in a.record.meta and not a.host_clock
         # exposed when the press arrived (re-fired after the dropped buffer: a timeout,
         # 0.5 s, later; each fire after a few 1 ms flushes of the queue)
         assert press <= a.pair.left.timestamp_s <= press + 0.5 + 0.01

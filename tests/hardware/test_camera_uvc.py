@@ -116,11 +116,16 @@ def test_every_setting_is_checked_and_read_back():
     clock = VirtualClock()
     made = []
     # the camera offers 1600x1200 at 15 frames/s only in MJPG: asked without the pixel
-    # format, the driver snaps to a YUYV size and says yes; the read-back refuses it
+    # format, the driver snaps the rate to YUYV's 5 frames/s and says yes; the read-back
+    # refuses it. A size it does not offer is snapped to the nearest: refused too.
     cam = _camera(clock, made=made, width=1600, height=1200, fps=15)
-    with pytest.raises(HardwareError, match=r"gives 1600x1200 YUYV.*|runs at 5 frames/s"):
+    with pytest.raises(HardwareError, match=r"runs at 5 frames/s, 15 were asked for at "
+                       r"1600x1200 YUYV"):  # fmt: skip
         cam.open()
     assert made[-1].released
+    cam = _camera(clock, made=made, width=1920, height=1080, fourcc="MJPG")
+    with pytest.raises(HardwareError, match=r"gives 1600x1200 MJPG, 1920x1080 were asked"):
+        cam.open()
     cam = _camera(clock, made=made, width=1600, height=1200, fps=15, fourcc="MJPG",
                   exposure=100)  # fmt: skip
     cam.open()

@@ -215,6 +215,9 @@ class ProbeAcquisition:
         The measurement (None: frames only, no measurer).
     point_id : int or None
         The journalled tip's id in the session (None: no tip).
+    host_clock : bool
+        Whether the pair's timestamps are on the host's clock (free-running cameras); a
+        triggered pair's are each camera's own.
     """
 
     record: AcquisitionRecord
@@ -222,6 +225,7 @@ class ProbeAcquisition:
     pair: StereoFrame
     outcome: TipOutcome | None = None
     point_id: int | None = None
+    host_clock: bool = True
 
     @property
     def measured(self) -> bool:
@@ -230,9 +234,12 @@ class ProbeAcquisition:
 
     @property
     def delay_s(self) -> float:
-        """The kept pair's time minus the press's, s (0 for hardware-triggered pairs).
+        """The kept pair's time minus the press's, s (0 for triggered pairs: taken at the
+        press, on the cameras' own clocks).
 
         The press is ``event.latency_s`` before the trigger line arrived."""
+        if not self.host_clock:
+            return 0.0
         return self.pair.time_s - (self.event.time_s - self.event.latency_s)
 
 
@@ -380,6 +387,7 @@ class _Pinned:
     event: TriggerEvent
     pair: StereoFrame
     pressed_s: float
+    host_clock: bool
 
 
 _END = object()
@@ -409,7 +417,7 @@ def _pin_presses(
             # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
             pressed_s = event.time_s - event.latency_s
             pair = stereo.pair_of_press(pressed_s)
-            pins.put(_Pinned(event, pair, pressed_s))
+            pins.put(_Pinned(event, pair, pressed_s, stereo.pair_by == "timestamp"))
             n += 1
     except BaseException as exc:  # handed to the measuring thread, after the pinned presses
         if not stop.is_set():
@@ -455,11 +463,9 @@ def _store(
 ) -> ProbeAcquisition:
     """Measure a pinned press (with a measurer), commit its frames and outcome."""
     event, pair, pressed_s = item.event, item.pair, item.pressed_s
-    meta = {
-        "skew_s": pair.skew_s,
-        "delay_s": pair.time_s - pressed_s,
-        "trigger_latency_s": event.latency_s,
-    }
+    meta: dict = {"trigger_latency_s": event.latency_s}
+    if item.host_clock:  # a triggered pair's stamps are on two camera clocks: no skew, no delay
+        meta.update(skew_s=pair.skew_s, delay_s=pair.time_s - pressed_s)
     if event.handle is not None:
         meta["trigger_handle"] = event.handle
     frames = [_raw("left", pair.left), _raw("right", pair.right)]
@@ -488,7 +494,7 @@ def _store(
     point_id = None
     if outcome is not None and outcome.measurement is not None:
         point_id = _journal_tip(session, record.id, outcome, cal_ids.get("tip"))
-    return ProbeAcquisition(record, event, pair, outcome, point_id)
+    return ProbeAcquisition(record, event, pair, outcome, point_id, item.host_clock)
 
 
 def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int | None) -> int:
