@@ -8,11 +8,13 @@ Every back-end (:mod:`~probescan.hardware.camera_opencv` for UVC cameras,
 ``FrameSource`` so as not to clash with :class:`probescan.camera.model.Camera`, the
 camera's geometric model.
 
-:class:`StereoCapture` grabs both cameras, pairs their frames (by sequence number for
-hardware-triggered cameras, by nearest timestamps within a tolerance otherwise) and keeps
-the last pairs in a ring buffer, so that the pair taken at the moment of a button press
-(:meth:`StereoCapture.pair_at`) is the one kept, even when the trigger's message arrives
-after the next frames.
+:class:`StereoCapture` grabs both cameras, pairs their frames (by the devices' frame
+numbers for triggered cameras, by nearest timestamps within a tolerance otherwise) and keeps
+the last pairs in a ring buffer. :meth:`StereoCapture.pair_of_press` gives a press its
+pair: for free-running cameras the kept pair nearest the press (:meth:`StereoCapture.pair_at`,
+even when the trigger's message arrives after the next frames), for software-triggered ones
+a pair fired at the press (:meth:`StereoCapture.grab_fired`), for hardware-triggered ones the
+next pair.
 """
 
 from __future__ import annotations
