@@ -1,4 +1,4 @@
-# The trigger firmware: both sketches for the ATmega328P (arduino-mk), their logic's host unit
+# The trigger firmware: both sketches for the ATmega328P (sketch.mk), their logic's host unit
 # tests (g++), and the simavr rig that runs both compiled firmwares together.
 # Needs Debian's gcc-avr avr-libc arduino-core-avr libsimavr-dev, g++ and gcc (the project's
 # `make firmware` installs them). The sketches are built by sketch.mk.

@@ -56,7 +56,7 @@ class TriggerEvent:
     latency_s : float
         Estimated seconds from the press itself to ``time_s`` (the button was pressed at
         ``time_s - latency_s``): for the radio button debounce, air time and serial line,
-        62 ms or 110 ms and more when the first copies were lost; 0 for the other sources.
+        102 ms, or 190 ms and more when the first copies were lost; 0 for the other sources.
     handle : int or None
         The radio handle's id (0-255) for the serial receiver; None for the other sources.
     """
