@@ -53,11 +53,20 @@ def test_default_patterns_decode_to_their_own_pixels(tmp_path, bit_depth):
 def test_opencv_graycode_patterns_decode_to_exactly_their_columns(tmp_path):
     sequence = build_sequence("opencv-graycode", width=100, height=30)
     written = write_patterns(tmp_path, sequence)
-    maps = decode_files(written.sequence_path, str(tmp_path / "*.png"), tmp_path / "m.npz").maps
+    images = str(tmp_path / "*.png")
     columns, rows = np.meshgrid(np.arange(100), np.arange(30))
-    assert maps.valid.all()
-    np.testing.assert_array_equal(maps.u, columns)
-    np.testing.assert_array_equal(maps.v, rows)
+    codes = decode_files(written.sequence_path, images, tmp_path / "m.npz", stripe_edges=False)
+    assert codes.maps.valid.all()
+    np.testing.assert_array_equal(codes.maps.u, columns)
+    np.testing.assert_array_equal(codes.maps.v, rows)
+    # stripe edges: every pixel between two edges on its line, the same coordinates; the
+    # first and last pixel of each line have an edge on one side only and stay undecoded
+    edges = decode_files(written.sequence_path, images, tmp_path / "e.npz").maps
+    interior = np.zeros_like(edges.valid)
+    interior[1:-1, 1:-1] = True
+    assert edges.valid[interior].all() and not edges.valid[~interior].any()
+    np.testing.assert_allclose(edges.u[interior], columns[interior], atol=1e-3)
+    np.testing.assert_allclose(edges.v[interior], rows[interior], atol=1e-3)
 
 
 def test_other_pngs_in_the_folder_are_a_warning(tmp_path):
