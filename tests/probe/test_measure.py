@@ -19,6 +19,9 @@ from probescan.probe.synthetic import observe_flag, perturbed_flag
 from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
 
 SIGMA_PX = 0.1
+# At 0.1 px of corner noise two faces give about 0.05 mm: above the operator's default
+# 0.02 mm, so the tests of other rules lift it.
+LOOSE = MeasureLimits(max_tip_std_mm=0.1)
 
 
 def _exact_calibration(flag, face_ids, p_tip_flag=TIP_FLAG, std_mm=1e-4):
@@ -65,7 +68,7 @@ def test_an_estimated_noise_gives_nearly_the_same_covariance(rig, flag):
     T = pose_showing(rig, flag, rng, n_faces=2)
     cal = _exact_calibration(flag, range(1, 8))
     obs = observe_flag(rig, flag, T, sigma_px=SIGMA_PX, rng=rng)
-    m = measure_tip(obs, rig, flag, cal)
+    m = measure_tip(obs, rig, flag, cal, limits=LOOSE)
     assert all(0.75 < p.sigma_px / SIGMA_PX < 1.25 for p in m.poses)
     assert m.accepted and m.reason == ""
     assert np.linalg.norm(m.p_world - T.apply(TIP_FLAG)) < 4 * m.std_mm
@@ -93,7 +96,7 @@ def test_noisy_corners_are_rejected_with_the_reason(rig, flag):
     obs = observe_flag(rig, flag, T, sigma_px=2.0, rng=rng)
     m = measure_tip(obs, rig, flag, cal)
     assert not m.accepted
-    assert "tip std" in m.reason and "> 0.1 mm" in m.reason
+    assert "tip std" in m.reason and "> 0.02 mm" in m.reason
     assert "reprojection rms" in m.reason
     # one corner off by 3 px: the flag fit's residual betrays it
     good = observe_flag(rig, flag, T, sigma_px=0.05, rng=rng)
@@ -103,7 +106,7 @@ def test_noisy_corners_are_rejected_with_the_reason(rig, flag):
     bad = (FaceObservation(o.face_id, o.grid_ij, q, o.q_right_px),) + good[1:]
     m = measure_tip(bad, rig, flag, cal, limits=MeasureLimits(max_fit_rms_mm=0.02))
     assert not m.accepted and "flag fit rms" in m.reason
-    assert measure_tip(good, rig, flag, cal).accepted
+    assert measure_tip(good, rig, flag, cal, limits=LOOSE).accepted
 
 
 def _detections(obs, side, accepted=True):

@@ -23,7 +23,7 @@ from probescan.geometry.transform import RigidTransform
 from probescan.inspection.probed import align_mesh, inspect_measurements
 from probescan.inspection.report import render_report
 from probescan.probe.flag_bundle import measure_flag
-from probescan.probe.measure import measure_tip
+from probescan.probe.measure import MeasureLimits, measure_tip
 from probescan.probe.pose import estimate_static_pose
 from probescan.probe.synthetic import (
     observe_flag,
@@ -36,6 +36,8 @@ from probescan.probe.synthetic import (
 from probescan.probe.tip_calibration import calibrate_face_three_planes, calibrate_probe
 
 SIGMA_PX = 0.1
+# 0.1 px of corner noise: tips of a few hundredths of a mm, above the default limit
+LOOSE = MeasureLimits(max_tip_std_mm=0.1)
 # The part: a box turned and tipped so that the scanner sees three of its faces.
 T_WORLD_BOX = RigidTransform(
     Rotation.from_euler("yx", [35.0, 25.0], degrees=True).as_matrix(), [-20.0, 40.0, 740.0],
@@ -98,7 +100,7 @@ def test_calibrate_probe_inspect_and_write(rig, flag, tmp_path):
         still = [
             o for _ in range(4) for o in observe_flag(rig, true, T, sigma_px=SIGMA_PX, rng=rng)
         ]
-        measurements.append(measure_tip(still, rig, model, cal, sigma_px=SIGMA_PX))
+        measurements.append(measure_tip(still, rig, model, cal, sigma_px=SIGMA_PX, limits=LOOSE))
     assert all(m.accepted for m in measurements), [m.reason for m in measurements]
 
     box = trimesh.creation.box(extents=[80.0, 80.0, 40.0])  # the nominal part, its own frame

@@ -9,10 +9,14 @@ noise, is carried to the tip through the lever arm:
 ``p_tip_world = R (Exp(omega) p_tip_flag + tau) + t`` moves by
 ``R (-[p_tip_flag]_x omega + tau)``. The tip calibration's own covariance adds
 ``R cov_flag R^T`` (a bias shared by every point measured with that calibration, kept apart
-in ``cov_calibration``).
+in ``cov_calibration``). The rig calibration's uncertainty (:class:`~probescan.probe.pose.
+RigUncertainty`) and, for a measured flag, the flag model's (:class:`~probescan.probe.pose.
+ModelUncertainty`) are propagated through the pose fit to the tip (``cov_rig``,
+``cov_model``): biases too, shared by every point measured with that rig and that flag.
 
-An acquisition whose predicted tip uncertainty, fit residual or corner count fails the
-limits is returned with ``accepted=False`` and the reason: the operator's live feedback.
+An acquisition whose predicted tip uncertainty (all four parts), fit residual or corner
+count fails the limits is returned with ``accepted=False`` and the reason, naming the
+faces used and the angle at which each camera saw them: the operator's live feedback.
 One that cannot give a tip at all (no face in both cameras, only uncalibrated faces)
 raises :class:`~probescan.errors.EstimationError` with the reason.
 """
@@ -20,7 +24,7 @@ raises :class:`~probescan.errors.EstimationError` with the reason.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,7 +32,14 @@ from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
-from probescan.probe.pose import FaceObservation, PoseEstimate, estimate_flag_pose, match_detections
+from probescan.probe.pose import (
+    FaceObservation,
+    ModelUncertainty,
+    PoseEstimate,
+    RigUncertainty,
+    estimate_flag_pose,
+    match_detections,
+)
 from probescan.probe.tip_calibration import ProbeCalibration, TipSpec
 
 MODES = ("joint", "per_face")
@@ -41,9 +52,10 @@ class MeasureLimits:
     Parameters
     ----------
     max_tip_std_mm : float
-        Largest predicted 3-D standard deviation of the tip (``sqrt(trace(cov_tracking))``);
-        one face at 0.1 px of corner noise gives about 0.1 mm 160 mm from the flag, two
-        faces about half.
+        Largest predicted 3-D standard deviation of the tip, ``sqrt(trace(cov))`` (corner
+        noise, tip calibration, rig, flag model): 0.02 mm, the operator's limit. One face
+        at 0.1 px of corner noise gives about 0.1 mm 160 mm from the flag, two faces about
+        half; at the virtual rig's 0.025 px, one steep face about 0.03 mm.
     max_fit_rms_mm : float
         Largest RMS distance of the triangulated corners to the posed flag model (about
         0.06 mm at 0.1 px of corner noise on the paper's rig, mostly in depth: a larger
@@ -54,7 +66,7 @@ class MeasureLimits:
         Fewest corners in the pose fit.
     """
 
-    max_tip_std_mm: float = 0.1
+    max_tip_std_mm: float = 0.02
     max_fit_rms_mm: float = 0.2
     max_reprojection_rms_px: float = 0.5
     min_corners: int = 12
@@ -68,11 +80,15 @@ class TipMeasurement:
     ----------
     p_world : ndarray of shape (3,), float64, mm
     cov : ndarray of shape (3, 3), mm^2
-        ``cov_tracking + cov_calibration``.
+        ``cov_tracking + cov_calibration + cov_rig + cov_model``.
     cov_tracking : ndarray of shape (3, 3), mm^2
         From the corner noise of this acquisition.
     cov_calibration : ndarray of shape (3, 3), mm^2
         From the tip calibration (the same for every point measured with it).
+    cov_rig : ndarray of shape (3, 3), mm^2
+        From the rig calibration's uncertainty (zeros when none was given).
+    cov_model : ndarray of shape (3, 3), mm^2
+        From the measured flag model's uncertainty (joint mode; zeros otherwise).
     poses : tuple of PoseEstimate
         ``T_world_flag`` and its covariance: one joint pose, or one per face.
     mode : str
@@ -85,6 +101,9 @@ class TipMeasurement:
     reason : str
         Why it was rejected, with the figures ("" when accepted).
     tip : TipSpec
+    view_angles_deg : dict of int to (float, float)
+        Per face used, the angle between its outward normal and the line of sight of the
+        left and of the right camera (0: seen square on).
     """
 
     p_world: np.ndarray
@@ -98,6 +117,9 @@ class TipMeasurement:
     accepted: bool
     reason: str
     tip: TipSpec
+    cov_rig: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    cov_model: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    view_angles_deg: dict[int, tuple[float, float]] = field(default_factory=dict)
 
     @property
     def std_mm(self) -> float:
@@ -130,6 +152,8 @@ def measure_tip(
     sigma_px: float | None = None,
     limits: MeasureLimits = MeasureLimits(),
     mode: str | None = None,
+    rig_uncertainty: RigUncertainty | None = None,
+    model_uncertainty: ModelUncertainty | None = None,
 ) -> TipMeasurement:
     """The tip from the faces seen in both cameras of one acquisition.
 
@@ -153,6 +177,12 @@ def measure_tip(
         with that face's own calibration, the tips fused by their covariances (right for a
         nominal flag, whose faces disagree by the assembly's errors). Default: joint for a
         measured flag, per face otherwise.
+    rig_uncertainty : RigUncertainty, optional
+        The rig calibration's uncertainty (``cov_rig``).
+    model_uncertainty : ModelUncertainty, optional
+        The measured flag model's uncertainty (``cov_model``, joint mode: in per-face
+        mode each face's tip calibration was made against that face's own corners, so
+        the face's place in the model does not enter).
 
     Returns
     -------
@@ -182,32 +212,48 @@ def measure_tip(
         )
     used = [o for o in observations if o.face_id in usable]
     if mode == "joint":
-        poses = (estimate_flag_pose(used, rig, flag, sigma_px=sigma_px),)
+        poses = (
+            estimate_flag_pose(
+                used, rig, flag, sigma_px=sigma_px, rig_uncertainty=rig_uncertainty,
+                model_uncertainty=model_uncertainty,
+            ),
+        )  # fmt: skip
         p_tip_flag, cov_tip_flag = calibration.tip_flag(usable)
         p_world = poses[0].T.apply(p_tip_flag)
         cov_tracking = poses[0].point_cov(p_tip_flag)
         R = poses[0].T.R
         cov_cal = R @ cov_tip_flag @ R.T
+        J = poses[0].point_jacobian(p_tip_flag)
+        S_rig, S_model = J @ poses[0].rig_sensitivity, J @ poses[0].model_sensitivity
     else:
-        poses = tuple(estimate_flag_pose([o], rig, flag, sigma_px=sigma_px) for o in used)
-        p_world, cov_tracking, cov_cal = _fuse_faces(poses, calibration)
+        poses = tuple(
+            estimate_flag_pose([o], rig, flag, sigma_px=sigma_px, rig_uncertainty=rig_uncertainty)
+            for o in used
+        )
+        p_world, cov_tracking, cov_cal, S_rig = _fuse_faces(poses, calibration)
+        S_model = np.zeros((3, 0))
+    cov_rig, cov_model = S_rig @ S_rig.T, S_model @ S_model.T
+    angles = _view_angles(poses[0].T if mode == "joint" else None, poses, rig, flag)
     n_corners = sum(p.n_corners for p in poses)
     fit_rms = max(p.fit_rms_mm for p in poses)
     reproj = float(np.sqrt(sum(p.reprojection_rms_px**2 * p.n_corners for p in poses) / n_corners))
     problems = []
-    std = float(np.sqrt(np.trace(cov_tracking)))
+    std = float(np.sqrt(np.trace(cov_tracking + cov_cal + cov_rig + cov_model)))
     if n_corners < limits.min_corners:
         problems.append(f"{n_corners} corners (need {limits.min_corners})")
     if std > limits.max_tip_std_mm:
-        problems.append(f"tip std {std:.3f} mm > {limits.max_tip_std_mm:g} mm")
+        seen_as = ", ".join(f"{k} at {a[0]:.0f}/{a[1]:.0f} deg" for k, a in sorted(angles.items()))
+        problems.append(
+            f"tip std {std:.3f} mm > {limits.max_tip_std_mm:g} mm "
+            f"(faces {seen_as} from the left/right camera)"
+        )
     if fit_rms > limits.max_fit_rms_mm:
         problems.append(f"flag fit rms {fit_rms:.3f} mm > {limits.max_fit_rms_mm:g} mm")
     if reproj > limits.max_reprojection_rms_px:
         problems.append(f"reprojection rms {reproj:.2f} px > {limits.max_reprojection_rms_px:g} px")
-    for a in (p_world, cov_tracking, cov_cal):
+    cov = cov_tracking + cov_cal + cov_rig + cov_model
+    for a in (p_world, cov_tracking, cov_cal, cov_rig, cov_model, cov):
         a.setflags(write=False)
-    cov = cov_tracking + cov_cal
-    cov.setflags(write=False)
     return TipMeasurement(
         p_world=p_world,
         cov=cov,
@@ -220,20 +266,44 @@ def measure_tip(
         accepted=not problems,
         reason="; ".join(problems),
         tip=calibration.tip,
+        cov_rig=cov_rig,
+        cov_model=cov_model,
+        view_angles_deg=angles,
     )
+
+
+def _view_angles(
+    T_joint, poses: Sequence[PoseEstimate], rig: StereoRig, flag: FlagModel
+) -> dict[int, tuple[float, float]]:
+    """Per face used: the angles (deg) between its outward normal and the lines of sight
+    of the left and the right camera, at the face's centre."""
+    T = rig.T_right_left
+    centres = (np.zeros(3), -T.R.T @ T.t)
+    out: dict[int, tuple[float, float]] = {}
+    for pose in poses:
+        T_world_flag = T_joint if T_joint is not None else pose.T
+        for k in dict.fromkeys(pose.face_ids):
+            face = flag.face(k)
+            c = T_world_flag.apply(face.p_flag.mean(axis=0))
+            n = T_world_flag.rotate(face.normal_flag)
+            cos = [float(n @ (o - c) / np.linalg.norm(o - c)) for o in centres]
+            out[k] = tuple(float(np.degrees(np.arccos(np.clip(x, -1.0, 1.0)))) for x in cos)
+    return out
 
 
 def _fuse_faces(
     poses: Sequence[PoseEstimate], calibration: ProbeCalibration
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Tip, tracking and calibration covariances fused over per-face poses.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Tip, tracking and calibration covariances fused over per-face poses, and the fused
+    tip's sensitivity (3, 14) to the rig's one-sigma errors.
 
     Each pose's tip is weighted by the inverse of its tracking covariance (the corner noise
     of faces and frames is independent). The calibration's part is propagated with the
     same weights: one error per face for a nominal flag (shared by that face's frames), one
-    error for all faces of a measured one.
+    error for all faces of a measured one. The rig's error is one for all the poses: their
+    tips' sensitivities are averaged with the same weights.
     """
-    tips, infos = [], []
+    tips, infos, sens = [], [], []
     weight_of: dict[int, np.ndarray] = {}
     cal_of: dict[int, np.ndarray] = {}
     for pose in poses:
@@ -247,12 +317,13 @@ def _fuse_faces(
         W = np.linalg.inv(pose.point_cov(p_flag))
         tips.append(pose.T.apply(p_flag))
         infos.append(W)
+        sens.append(W @ pose.point_jacobian(p_flag) @ pose.rig_sensitivity)
         weight_of[k] = weight_of.get(k, 0) + W
         cal_of[k] = pose.T.R @ cov_flag @ pose.T.R.T
     S = np.linalg.inv(sum(infos))
     p = S @ sum(W @ t for W, t in zip(infos, tips, strict=True))
     cov_cal = S @ sum(weight_of[k] @ cal_of[k] @ weight_of[k].T for k in weight_of) @ S
-    return p, S, cov_cal
+    return p, S, cov_cal, S @ sum(sens)
 
 
 def measure_tip_from_detections(
@@ -265,6 +336,8 @@ def measure_tip_from_detections(
     sigma_px: float | None = None,
     limits: MeasureLimits = MeasureLimits(),
     mode: str | None = None,
+    rig_uncertainty: RigUncertainty | None = None,
+    model_uncertainty: ModelUncertainty | None = None,
 ) -> TipMeasurement:
     """:func:`measure_tip` from the detector's faces in each image.
 
@@ -286,8 +359,9 @@ def measure_tip_from_detections(
             "probe so that a face faces both cameras"
         )
     return measure_tip(
-        observations, rig, flag, calibration, sigma_px=sigma_px, limits=limits, mode=mode
-    )
+        observations, rig, flag, calibration, sigma_px=sigma_px, limits=limits, mode=mode,
+        rig_uncertainty=rig_uncertainty, model_uncertainty=model_uncertainty,
+    )  # fmt: skip
 
 
 def ball_contact_point(

@@ -13,12 +13,12 @@ so the lever arm from the flag to a point (the tip) appears explicitly.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from probescan.camera.model import StereoRig
+from probescan.camera.model import Camera, StereoRig
 from probescan.camera.stereo import triangulate_pixels
 from probescan.errors import EstimationError, IllConditionedError
 from probescan.flag.model import FlagModel
@@ -31,6 +31,89 @@ _H_ROT = 1e-6
 _H_TRANS = 1e-4
 MIN_CORNERS = 6
 _MAX_ITERATIONS = 20
+# Central-difference steps of the rig's parameters: px for the intrinsics.
+_H_PX = 1e-3
+
+
+@dataclass(frozen=True)
+class RigUncertainty:
+    """Standard deviations (1 sigma, independent) of the rig calibration's parameters.
+
+    The rig's error is one draw shared by every acquisition measured with it (a bias, as
+    the tip calibration's); its effect on a pose is propagated through the pose fit
+    (:func:`fit_pose`).
+
+    Parameters
+    ----------
+    focal_px : float
+        Of fx and fy of each camera.
+    principal_px : float
+        Of cx and cy of each camera.
+    rotation_rad : float
+        Of each component of ``T_right_left``'s rotation (a small rotation vector).
+    translation_mm : float
+        Of each component of ``T_right_left``'s translation.
+    """
+
+    focal_px: float = 0.0
+    principal_px: float = 0.0
+    rotation_rad: float = 0.0
+    translation_mm: float = 0.0
+
+    def stds(self) -> np.ndarray:
+        """(14,): left fx fy cx cy, right fx fy cx cy, rotation (3), translation (3)."""
+        intr = [self.focal_px, self.focal_px, self.principal_px, self.principal_px]
+        return np.array(
+            intr + intr + [self.rotation_rad] * 3 + [self.translation_mm] * 3, dtype=np.float64
+        )
+
+    def perturbed(self, rig: StereoRig, theta: np.ndarray) -> StereoRig:
+        """The rig with its parameters moved by ``theta`` (14,), in the order of
+        :meth:`stds` (the rotation as ``Exp(theta[8:11]) R``)."""
+        theta = np.asarray(theta, dtype=np.float64)
+
+        def cam(c: Camera, d: np.ndarray) -> Camera:
+            K = c.K.copy()
+            K[0, 0] += d[0]
+            K[1, 1] += d[1]
+            K[0, 2] += d[2]
+            K[1, 2] += d[3]
+            return Camera(K, c.dist, c.image_size)
+
+        T = rig.T_right_left
+        R = Rotation.from_rotvec(theta[8:11]).as_matrix() @ T.R
+        return StereoRig(
+            cam(rig.left, theta[:4]),
+            cam(rig.right, theta[4:8]),
+            RigidTransform(R, T.t + theta[11:14], T.dst, T.src),
+        )
+
+    @property
+    def is_zero(self) -> bool:
+        return not np.any(self.stds() > 0)
+
+
+@dataclass(frozen=True)
+class ModelUncertainty:
+    """Standard deviations (1 sigma, independent between faces) of where each face of a
+    measured flag lies in the flag frame: a small rigid motion of the face about its own
+    centre, the same for all of its corners (the flag bundle's per-face covariances,
+    :func:`probescan.probe.flag_bundle.measure_flag`, give their size).
+
+    Parameters
+    ----------
+    rotation_rad : float
+        Of each component of a face's small rotation about its centre.
+    translation_mm : float
+        Of each component of its centre's position.
+    """
+
+    rotation_rad: float = 0.0
+    translation_mm: float = 0.0
+
+    @property
+    def is_zero(self) -> bool:
+        return not (self.rotation_rad > 0 or self.translation_mm > 0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,6 +207,15 @@ class PoseEstimate:
         The corner noise the covariance was scaled with.
     sigma_px_estimated : float
         The corner noise the residuals show, ``sqrt(|r|^2 / (4 M - 6))``.
+    rig_sensitivity : ndarray of shape (6, 14), float64
+        The pose's small motion ``(omega, tau)`` per one-sigma error of each rig
+        parameter (:class:`RigUncertainty`): its covariance from the rig is
+        ``S S^T``. Zeros without a rig uncertainty.
+    model_sensitivity : ndarray of shape (6, 6 F), float64
+        The same per one-sigma error of each face's place in the flag model
+        (:class:`ModelUncertainty`; rotation then translation of each of the F
+        distinct faces, in the order they first appear in ``face_ids``). Empty without
+        a model uncertainty.
     """
 
     T: RigidTransform
@@ -135,6 +227,14 @@ class PoseEstimate:
     fit_rms_mm: float
     sigma_px: float
     sigma_px_estimated: float
+    rig_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((6, 14)))
+    model_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((6, 0)))
+
+    @property
+    def cov_bias_rt(self) -> np.ndarray:
+        """Covariance (6, 6) of the pose from the rig's and the flag model's errors."""
+        S = np.hstack([self.rig_sensitivity, self.model_sensitivity])
+        return S @ S.T
 
     def point_jacobian(self, p_local: np.ndarray) -> np.ndarray:
         """d p_world / d (omega, tau) for a point fixed in the body, shape (3, 6)."""
@@ -185,6 +285,10 @@ def fit_pose(
     src: str = "flag",
     sigma_px: float | None = None,
     face_ids: tuple[int, ...] = (),
+    rig_uncertainty: RigUncertainty | None = None,
+    model_uncertainty: ModelUncertainty | None = None,
+    point_face: np.ndarray | None = None,
+    face_centres: np.ndarray | None = None,
 ) -> PoseEstimate:
     """The pose of a rigid set of model points seen in both cameras.
 
@@ -204,6 +308,13 @@ def fit_pose(
         residuals show when omitted.
     face_ids : tuple of int
         Recorded in the result.
+    rig_uncertainty : RigUncertainty, optional
+        The rig calibration's uncertainty, propagated to the pose
+        (``PoseEstimate.rig_sensitivity``).
+    model_uncertainty : ModelUncertainty, optional
+        The model's uncertainty, each face moving rigidly about its centre; needs
+        ``point_face`` (M,), the index of each point's face in ``face_ids``, and
+        ``face_centres`` (F, 3) mm in the body's frame.
 
     Returns
     -------
@@ -267,8 +378,22 @@ def fit_pose(
     cov = sigma**2 * np.linalg.inv(JtJ)
     cov = 0.5 * (cov + cov.T)
     fit = np.linalg.norm(tri.p[v] - T.apply(p_local[v]), axis=1)
-    r.setflags(write=False)
-    cov.setflags(write=False)
+    # A parameter's error dtheta moves the residuals by B dtheta and the solution by
+    # G dtheta = -(J^T J)^-1 J^T B dtheta (first order).
+    gain = -np.linalg.solve(JtJ, J.T)  # (6, 4 M)
+    rig_s = np.zeros((6, 14))
+    if rig_uncertainty is not None and not rig_uncertainty.is_zero:
+        rig_s = gain @ _rig_residual_sensitivity(rig, rig_uncertainty, R, t, p_local)
+    model_s = np.zeros((6, 0))
+    if model_uncertainty is not None and not model_uncertainty.is_zero:
+        if point_face is None or face_centres is None:
+            raise ValueError("a model uncertainty needs point_face and face_centres")
+        model_s = gain @ _model_residual_sensitivity(
+            rig, model_uncertainty, R, t, p_local, np.asarray(point_face),
+            np.asarray(face_centres, dtype=np.float64),
+        )  # fmt: skip
+    for a in (r, cov, rig_s, model_s):
+        a.setflags(write=False)
     return PoseEstimate(
         T=T,
         cov_rt=cov,
@@ -279,7 +404,61 @@ def fit_pose(
         fit_rms_mm=float(np.sqrt(np.mean(fit**2))),
         sigma_px=sigma,
         sigma_px_estimated=sigma_est,
+        rig_sensitivity=rig_s,
+        model_sensitivity=model_s,
     )
+
+
+def _rig_residual_sensitivity(
+    rig: StereoRig, unc: RigUncertainty, R: np.ndarray, t: np.ndarray, p_local: np.ndarray
+) -> np.ndarray:
+    """d (residuals, 4 M) per one-sigma error of each rig parameter, (4 M, 14), by
+    central differences (parameters of zero std give zero columns)."""
+    std = unc.stds()
+    steps = np.r_[np.full(8, _H_PX), np.full(3, _H_ROT), np.full(3, _H_TRANS)]
+    out = np.zeros((4 * p_local.shape[0], 14))
+    for k in np.flatnonzero(std > 0):
+        d = np.zeros(14)
+        d[k] = steps[k]
+        plus = _project_both(unc.perturbed(rig, d), R, t, p_local)
+        minus = _project_both(unc.perturbed(rig, -d), R, t, p_local)
+        out[:, k] = (plus - minus).reshape(-1) / (2 * steps[k]) * std[k]
+    return out
+
+
+def _model_residual_sensitivity(
+    rig: StereoRig,
+    unc: ModelUncertainty,
+    R: np.ndarray,
+    t: np.ndarray,
+    p_local: np.ndarray,
+    point_face: np.ndarray,
+    face_centres: np.ndarray,
+) -> np.ndarray:
+    """d (residuals, 4 M) per one-sigma error of each face's rigid place in the model,
+    (4 M, 6 F): a face's rotation omega about its centre c and translation tau move
+    its points by ``omega x (p - c) + tau``."""
+    m = p_local.shape[0]
+    # d q / d p_local for every point: (4, 3) each, by central differences
+    dq = np.zeros((m, 4, 3))
+    for axis in range(3):
+        d = np.zeros(3)
+        d[axis] = _H_TRANS
+        dq[:, :, axis] = (
+            _project_both(rig, R, t, p_local + d) - _project_both(rig, R, t, p_local - d)
+        ) / (2 * _H_TRANS)
+    n_faces = face_centres.shape[0]
+    out = np.zeros((m, 4, 6 * n_faces))
+    arm = p_local - face_centres[point_face]
+    skew = np.zeros((m, 3, 3))  # d (omega x arm) / d omega = -[arm]_x
+    skew[:, 0, 1], skew[:, 0, 2] = arm[:, 2], -arm[:, 1]
+    skew[:, 1, 0], skew[:, 1, 2] = -arm[:, 2], arm[:, 0]
+    skew[:, 2, 0], skew[:, 2, 1] = arm[:, 1], -arm[:, 0]
+    rows = np.arange(m)
+    for j in range(3):
+        out[rows, :, 6 * point_face + j] = (dq @ skew[:, :, j : j + 1])[:, :, 0] * unc.rotation_rad
+        out[rows, :, 6 * point_face + 3 + j] = dq[:, :, j] * unc.translation_mm
+    return out.reshape(4 * m, 6 * n_faces)
 
 
 def stack_corners(
@@ -318,6 +497,8 @@ def estimate_flag_pose(
     flag: FlagModel,
     *,
     sigma_px: float | None = None,
+    rig_uncertainty: RigUncertainty | None = None,
+    model_uncertainty: ModelUncertainty | None = None,
 ) -> PoseEstimate:
     """``T_world_flag`` from all the given faces' corners together.
 
@@ -330,6 +511,9 @@ def estimate_flag_pose(
         Nominal or measured; its ``p_flag`` corners are the model.
     sigma_px : float, optional
         Corner noise for the covariance (estimated from the residuals when omitted).
+    rig_uncertainty, model_uncertainty : optional
+        Propagated to the pose (:func:`fit_pose`); the model's per face seen (a face
+        seen in several frames is one face, one error).
 
     Raises
     ------
@@ -339,6 +523,12 @@ def estimate_flag_pose(
     if not observations:
         raise EstimationError("no face of the flag is seen in both cameras")
     p_flag, ql, qr = stack_corners(observations, flag)
+    ids = tuple(o.face_id for o in observations)
+    distinct = tuple(dict.fromkeys(ids))
+    point_face = np.concatenate(
+        [np.full(o.n_corners, distinct.index(o.face_id)) for o in observations]
+    )
+    centres = np.array([flag.face(k).p_flag.mean(axis=0) for k in distinct])
     return fit_pose(
         rig,
         p_flag,
@@ -347,7 +537,11 @@ def estimate_flag_pose(
         dst="world",
         src="flag",
         sigma_px=sigma_px,
-        face_ids=tuple(o.face_id for o in observations),
+        face_ids=ids,
+        rig_uncertainty=rig_uncertainty,
+        model_uncertainty=model_uncertainty,
+        point_face=point_face,
+        face_centres=centres,
     )
 
 
