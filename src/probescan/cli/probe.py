@@ -8,6 +8,7 @@ import sys
 
 from probescan.app.probe_session import (
     NOT_MEASURED,
+    MeasureLimits,
     ProbeAcquisition,
     load_measurer,
     open_cameras,
@@ -16,7 +17,7 @@ from probescan.app.probe_session import (
     parse_trigger,
     probe_session,
 )
-from probescan.cli.common import PRESSES, SECONDS, add_debug_option
+from probescan.cli.common import PRESSES, SECONDS, add_debug_option, positive_float
 from probescan.errors import InputError
 
 
@@ -46,6 +47,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", metavar="rig.json", help="the calibrated rig (with --probe)")
     p.add_argument("--flag", metavar="flag.json",
                    help="the flag model of the calibration (default: nominal)")  # fmt: skip
+    p.add_argument("--max-tip-std-mm", type=positive_float(1e3), metavar="MM",
+                   default=MeasureLimits().max_tip_std_mm,
+                   help="refuse a press whose predicted tip std (3-D) exceeds this (default "
+                   "%(default)s mm); the refusal names the faces and angles")  # fmt: skip
     p.add_argument("--json", action="store_true", help="one JSON object per line instead of text")
     add_debug_option(p)
     p.set_defaults(run=run)
@@ -62,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--flag", "a flag model is used only with --probe and --rig")
     measurer = None
     if args.probe is not None:
-        measurer = load_measurer(args.probe, args.rig, args.flag)
+        limits = MeasureLimits(max_tip_std_mm=args.max_tip_std_mm)
+        measurer = load_measurer(args.probe, args.rig, args.flag, limits=limits)
     stereo = open_cameras(cameras, probe=measurer is not None)
     trigger = open_trigger(trigger_spec, count=args.count)
 
