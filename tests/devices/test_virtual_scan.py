@@ -91,3 +91,16 @@ def test_no_camera_is_a_hardware_error_naming_it():
     stereo = open_cameras(parse_cameras("opencv:97,98"))
     with pytest.raises(HardwareError, match="cannot open video device 97"):
         stereo.open()
+
+
+def test_a_rigid_fit_of_the_true_part_where_the_part_fixes_it(plane_scan, tmp_path):
+    assert plane_scan.distance_aligned is None  # a plane slides on itself: no fit
+    scanner = virtual_scanner(World(part="blade", binning=4, seed=1))
+    save_rig(tmp_path / "rig.json", scanner.truth.true_rig)
+    r = scan(tmp_path / "rig.json", scanner, tmp_path / "scan", compare_truth=True,
+             max_compare_points=1500)  # the blade's exact distance: about 1 ms a point
+    a, d = r.distance_aligned, r.distance
+    # with the true rig the fit moves nothing that matters: the same figures within noise
+    assert abs(a["mean_mm"] - d["mean_mm"]) < 0.005 and abs(a["std_mm"] - d["std_mm"]) < 0.005
+    assert a["alignment_rms_mm"] < 0.05
+    assert "distance_to_truth_aligned" in r.to_dict()

@@ -34,7 +34,8 @@ from probescan.camera.model import StereoRig
 from probescan.devices import open as devices
 from probescan.devices.spec import parse_cameras, parse_projector
 from probescan.devices.world import PARTS, World
-from probescan.errors import InputError
+from probescan.errors import EstimationError, InputError
+from probescan.inspection.probed import MeshIndex, align_mesh
 from probescan.structured_light.decode import decode
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode
@@ -54,6 +55,8 @@ DEFAULT_LATENCY_S = 0.1
 """The projector's latency when neither the devices nor the user give it: DLP projectors
 buffer one to three frames (17-50 ms at 60 Hz) after the display's refresh; with margin."""
 DEFAULT_EXPOSURE_S = 0.05
+ALIGNED_COMPARE_POINTS = 5000
+"""Points compared with the truth after the rigid fit (an evenly spaced sample)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,6 +73,12 @@ class ScanResult:
         ``p99_abs_mm`` (99th percentile of the absolute distance), ``max_abs_mm``; NaN
         without points. Over every point, or an evenly spaced sample of
         ``max_compare_points``. None: not compared.
+    distance_aligned : dict of str to float or None
+        The same after a rigid fit of the true part to the cloud (point-to-plane ICP): a
+        calibrated rig's world differs from the true one by a small rigid motion that no
+        measurement in it can see; ``alignment_rms_mm`` is the fit's RMS. Over an evenly
+        spaced sample of :data:`ALIGNED_COMPARE_POINTS`; None where the part does not fix
+        a rigid fit (a plane or a sphere slides on itself).
     image_size : tuple of int
         (width, height) of each camera's images.
     n_frames : int
@@ -92,6 +101,7 @@ class ScanResult:
     world: dict[str, Any] | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     format: str = SCAN_FORMAT
+    distance_aligned: dict[str, float] | None = None
 
     @property
     def object_name(self) -> str | None:
@@ -124,6 +134,10 @@ class ScanResult:
         )
         if self.distance is not None:
             out["distance_to_truth"] = {k: _finite(v) for k, v in self.distance.items()}
+        if self.distance_aligned is not None:
+            out["distance_to_truth_aligned"] = {
+                k: _finite(v) for k, v in self.distance_aligned.items()
+            }
         out["seconds"] = dict(self.seconds)
         out["warnings"] = list(self.warnings)
         files = {"left": "left/image_*.png", "right": "right/image_*.png",
@@ -322,7 +336,7 @@ def scan(
                             progress=progress).reconstruction  # fmt: skip
     seconds["reconstruct"] = time.perf_counter() - t0
 
-    distance = None
+    distance = aligned = None
     world = None
     part = None
     if scanner.truth is not None:
@@ -336,9 +350,10 @@ def scan(
         if max_compare_points is not None and len(p_world) > max_compare_points:
             p_world = p_world[np.linspace(0, len(p_world) - 1, max_compare_points).astype(int)]
         distance = distance_stats(scanner.truth.distance_mm(p_world))
+        aligned = _aligned_to_truth(rec.cloud.p, scanner.truth, max_compare_points)
         seconds["compare"] = time.perf_counter() - t0
     h, w = pairs[0].left.image.shape[:2]
-    result = ScanResult(out, rec, distance, (w, h), n, part, world, seconds, _format)
+    result = ScanResult(out, rec, distance, (w, h), n, part, world, seconds, _format, aligned)
     text = json.dumps(result.to_dict(), indent=2, allow_nan=False)
     _write(out / "scan.json", (text + "\n").encode("utf-8"))
     return result
@@ -433,6 +448,24 @@ def scan_sim(
     return scan(out / "rig.json", scanner, out, compare_truth=True,
                 max_compare_points=max_compare_points, progress=progress,
                 _format=SIM_SCAN_FORMAT)  # fmt: skip
+
+
+def _aligned_to_truth(p_rig: np.ndarray, truth, max_points: int | None) -> dict | None:
+    """Distances of the cloud to the true surface after a rigid fit of the true part's mesh
+    to it (started from the true left camera's pose), with the fit's RMS; None where the
+    part does not fix a rigid fit (a plane or a sphere slides on itself)."""
+    T_init = truth.T_world_left.inverse().relabel("world", "mesh")
+    try:
+        fit = align_mesh(MeshIndex(truth.part_mesh), p_rig, T_init=T_init, max_points=5000,
+                         max_iterations=30)  # fmt: skip
+    except EstimationError:
+        return None
+    p = p_rig
+    n = min(ALIGNED_COMPARE_POINTS, max_points or len(p))
+    if len(p) > n:
+        p = p[np.linspace(0, len(p) - 1, n).astype(int)]
+    d = distance_stats(truth.distance_mm(fit.T_world_mesh.inverse().apply(p)))
+    return {**d, "alignment_rms_mm": fit.rms_mm}
 
 
 def _first(*values):

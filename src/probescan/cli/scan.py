@@ -140,6 +140,11 @@ def run(args: argparse.Namespace) -> int:
                           ("rms_mm", "RMS, mm"), ("p99_abs_mm", "99th percentile |d|, mm"),
                           ("max_abs_mm", "max |d|, mm")):  # fmt: skip
             table.add_row(name, _fmt(d[key], 4))
+    a = summary.get("distance_to_truth_aligned")
+    if a is not None:
+        table.add_row("after a rigid fit of the true part: mean / std, mm",
+                      f"{_fmt(a['mean_mm'], 4)} / {_fmt(a['std_mm'], 4)}")  # fmt: skip
+        table.add_row("  RMS / max |d|, mm", f"{_fmt(a['rms_mm'], 4)} / {_fmt(a['max_abs_mm'], 4)}")
     s = summary["seconds"]
     table.add_row("capture / reconstruct s", f"{s['capture']:.1f} / {s['reconstruct']:.2f}")
     console = stdout_console()

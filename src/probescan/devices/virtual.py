@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from probescan.camera.model import StereoRig
 from probescan.devices.world import PlannedPress, World, read_world
@@ -112,6 +113,16 @@ class VirtualWorld:
         if self.case_study is not None:
             return self.case_study.scene_objects
         return tuple(self.test_object.scene_objects)
+
+    @functools.cached_property
+    def part_mesh(self) -> trimesh.Trimesh:
+        """The part's true surface as one mesh in the world frame, mm."""
+        meshes = []
+        for s in self.part_objects:
+            m = s.mesh.copy()
+            m.apply_transform(s.T_world_obj.as_matrix())
+            meshes.append(m)
+        return trimesh.util.concatenate(meshes)
 
     def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
         """Signed distance of points (N, 3) in the world frame to the part's true surface
