@@ -38,6 +38,9 @@ SIM_STUDIES = {
 campaign (its renders and their truth) and the scanner's acceptance test on the virtual
 rig's test bodies."""
 
+CLI_SERVES_WEB = {"cli/serve.py"}
+"""The command that starts the web server, and so may import web (the page's app)."""
+
 
 def _probescan_imports(path: Path) -> list[tuple[int, str]]:
     """(line, first sub-package) of every ``probescan.*`` import in a file."""
@@ -80,6 +83,8 @@ def test_imports_follow_the_layer_rule(layer, path):
     allowed = set(ALLOWED[layer])
     if path.relative_to(SRC).as_posix() in SIM_STUDIES:
         allowed.add("sim")
+    if path.relative_to(SRC).as_posix() in CLI_SERVES_WEB:
+        allowed.add("web")
     bad = [
         f"{path.relative_to(SRC.parent)}:{line} imports probescan.{target}"
         for line, target in _probescan_imports(path)
@@ -100,5 +105,5 @@ def test_the_checker_catches_a_violation(tmp_path, monkeypatch):
 
 def test_the_studies_exist():
     """Each exception names a module that is there (a renamed study drops its licence)."""
-    missing = [m for m in SIM_STUDIES if not (SRC / m).exists()]
+    missing = [m for m in SIM_STUDIES | CLI_SERVES_WEB if not (SRC / m).exists()]
     assert not missing, missing

@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "acceptance",
     "trigger",
     "probe",
+    "serve",
     "session",
     "fit",
     "inspect",

@@ -1,0 +1,556 @@
+"""The operator's service behind the web page: live view, presses, the session's points.
+
+One :class:`Operator` holds the devices and the session for as long as the page is served:
+
+- the **live view**: one thread takes each new pair from the cameras and draws on both
+  images, shrunk to the display width, the faces of the newest detection (green
+  accepted, red rejected, face ids); each :class:`LiveFrame` is JPEG-encoded once for
+  every viewer. A second thread detects the flag's faces in the newest pair at full
+  resolution and fits the tip as a press would (the pose's quality: would a press now be
+  accepted, and why not), as fast as it can: the images keep the cameras' rate and the
+  faces drawn are at most one detection old (each frame says how old);
+- a **press** (the page's button, or the trigger named on the command line): the pair of
+  the press's moment, measured, stored and journalled as ``probescan probe`` does (the
+  frames, the outcome in the acquisition's meta, the tip with its covariance as a point);
+- the **points**: a table of the session's probed points, delete, restore and undo
+  journalled (:mod:`probescan.session.edits`: nothing is ever lost), CSV and PLY export of
+  the points not deleted;
+- the **calibration in use**: the rig and probe files, their figures and dates, with a
+  warning when the probe's calibration predates the rig's.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from probescan.app.probe_files import read_probe_calibration
+from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
+from probescan.app.rig import read_rig
+from probescan.devices.spec import CameraSpec, TriggerSpec
+from probescan.errors import InputError, ProbescanError
+from probescan.flag.overlay import overlay
+from probescan.flag.records import FaceDetection
+from probescan.flag.stereo import StereoDetector
+from probescan.hardware.camera import StereoCapture, StereoFrame
+from probescan.hardware.trigger import TriggerSource
+from probescan.probe.measure import MeasureLimits
+from probescan.session.edits import deleted_point_ids, edit_point, point_edits, undo_last_edit
+from probescan.session.journal import (
+    PointRecord,
+    RawFrame,
+    Session,
+    open_session,
+    read_points,
+)
+
+DISPLAY_WIDTH_PX = 800
+"""Width of the live images sent to the page (the display's, not the camera's)."""
+
+JPEG_QUALITY = 80
+
+MAX_TIP_STD_MM = MeasureLimits().max_tip_std_mm
+
+RATE_WINDOW = 20
+"""Live frames the reported live rate is measured over."""
+
+
+@dataclass(frozen=True)
+class OperatorConfig:
+    """What ``probescan serve`` opens.
+
+    Attributes
+    ----------
+    session_dir : Path
+        Created, or reopened (recovered) to add to it.
+    rig_json, probe_json : Path
+        The calibrated rig and the tip calibration.
+    cameras : CameraSpec
+    trigger : TriggerSpec
+        ``sim``: the page's press button is the virtual operator's (no presses of its
+        own); ``keyboard`` or ``serial:PATH``: the real button, and the page's too.
+    flag_json : Path, optional
+        A measured flag model (default the nominal one).
+    max_tip_std_mm : float
+        A press whose tip's predicted 3-D std is larger is rejected (the other limits:
+        :class:`~probescan.probe.measure.MeasureLimits`' defaults).
+    display_width_px : int
+    """
+
+    session_dir: Path
+    rig_json: Path
+    probe_json: Path
+    cameras: CameraSpec
+    trigger: TriggerSpec
+    flag_json: Path | None = None
+    max_tip_std_mm: float = MAX_TIP_STD_MM
+    display_width_px: int = DISPLAY_WIDTH_PX
+
+
+@dataclass(frozen=True, eq=False)
+class LiveFrame:
+    """One frame of the live view.
+
+    Attributes
+    ----------
+    seq : int
+        1 for the first frame, +1 per frame.
+    time_s : float
+        The pair's time on the cameras' clock, s.
+    jpeg : dict of str to bytes
+        ``left`` and ``right``: the images with the faces drawn, display size.
+    faces : list of dict
+        Per face seen: ``face_id``, ``camera``, ``accepted``, ``reason``, ``quality``.
+    pose : dict
+        What a press would give on the newest pair detected: ``status`` (ok, rejected,
+        failed; ``waiting`` before the first detection), ``reason``, ``std_mm`` (the
+        tip's predicted 3-D std, when there is a tip), ``faces`` (used), ``detect_s``
+        (the detection's and fit's seconds), ``age_s`` (this pair's time minus the
+        detected pair's: the faces drawn are that old), ``pair_seq``.
+    compute_s : float
+        Seconds to draw and encode this frame (the detection runs in its own thread).
+    """
+
+    seq: int
+    time_s: float
+    jpeg: dict[str, bytes]
+    faces: list[dict]
+    pose: dict
+    compute_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class _Detected:
+    """The faces found in a live pair and what a press on it would give."""
+
+    seq: int
+    time_s: float
+    found: tuple[list[FaceDetection], list[FaceDetection]]
+    outcome: object
+    compute_s: float
+
+
+class _Recording:
+    """A detector handed to :meth:`TipMeasurer.measure` that keeps what it found."""
+
+    def __init__(self, detector: StereoDetector):
+        self.detector = detector
+        self.found: tuple[list[FaceDetection], list[FaceDetection]] = ([], [])
+
+    def detect(self, left: np.ndarray, right: np.ndarray):
+        self.found = self.detector.detect(left, right)
+        return self.found
+
+
+class Operator:
+    """The devices, the measurer and the session of one serving of the operator's page.
+
+    Parameters
+    ----------
+    config : OperatorConfig
+    stereo : StereoCapture, optional
+        Cameras to use instead of those of ``config.cameras`` (not opened).
+
+    Raises
+    ------
+    InputError
+        A calibration file missing or malformed, a tip calibration of another flag.
+    HardwareError
+        A camera cannot be opened, the session cannot be written or is in use.
+    """
+
+    def __init__(self, config: OperatorConfig, *, stereo: StereoCapture | None = None):
+        self.config = config
+        self.measurer: TipMeasurer = load_measurer(
+            config.probe_json, config.rig_json, config.flag_json,
+            limits=MeasureLimits(max_tip_std_mm=config.max_tip_std_mm),
+        )  # fmt: skip
+        self._calibration = calibration_info(config.rig_json, config.probe_json)
+        self.stereo = stereo if stereo is not None else open_cameras(config.cameras, probe=True)
+        self._lock = threading.RLock()  # the detector, the session and the press counter
+        self._live_cond = threading.Condition()
+        self._live: LiveFrame | None = None
+        self._published: deque[float] = deque(maxlen=RATE_WINDOW)
+        self._detect_cond = threading.Condition()
+        self._newest: tuple[int, StereoFrame] | None = None
+        self._detected: _Detected | None = None
+        self._detections: deque[float] = deque(maxlen=RATE_WINDOW)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._trigger: TriggerSource | None = None
+        self._presses = 0
+        self.version = 0  # +1 at every change of the points (a press, an edit)
+        self.last_press: dict | None = None
+        self.live_error: str | None = None
+        self.stereo.open()
+        try:
+            self.session: Session = open_session(config.session_dir, create=True)
+        except BaseException:
+            self.stereo.close()
+            raise
+        self._cal_ids = {
+            kind: self.session.add_calibration(kind, path).id for kind, path in self.measurer.files
+        }
+        self._detector = StereoDetector(self.measurer.flag)
+
+    # ------------------------------------------------------------------ running
+    def start(self) -> None:
+        """Start the cameras' capture thread, the live view and the trigger's thread."""
+        if self.stereo.pair_by == "timestamp":
+            self.stereo.start()
+        self._spawn(self._live_loop, "operator-live")
+        self._spawn(self._detect_loop, "operator-detect")
+        if self.config.trigger.kind != "sim":
+            self._trigger = open_trigger(self.config.trigger)
+            self._spawn(self._trigger_loop, "operator-trigger")
+
+    def _spawn(self, target, name: str) -> None:
+        t = threading.Thread(target=target, name=name, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def close(self) -> None:
+        """Stop the threads, close the devices and the session (everything stays stored)."""
+        self._stop.set()
+        if self._trigger is not None:
+            self._trigger.close()
+        for cond in (self._live_cond, self._detect_cond):
+            with cond:
+                cond.notify_all()
+        for t in self._threads:
+            t.join(timeout=5)
+        try:
+            self.stereo.close()
+        finally:
+            with self._lock:
+                self._detector.close()
+                self.session.close()
+
+    # ------------------------------------------------------------------ live view
+    def _live_loop(self) -> None:
+        """Each new pair drawn with the newest detection and published (the cameras' rate
+        while drawing keeps up); the detection thread is handed the newest pair."""
+        seq = 0
+        while not self._stop.is_set():
+            try:
+                pair = self.stereo.grab_latest()
+            except ProbescanError as exc:
+                self.live_error = str(exc)
+                self._stop.wait(0.5)
+                continue
+            seq += 1
+            with self._detect_cond:
+                self._newest = (seq, pair)
+                self._detect_cond.notify_all()
+                detected = self._detected
+            t0 = time.perf_counter()
+            frame = self._live_frame(seq, pair, detected, t0)
+            self.live_error = None
+            with self._live_cond:
+                self._live = frame
+                self._published.append(time.monotonic())
+                self._live_cond.notify_all()
+
+    def _detect_loop(self) -> None:
+        """The flag's faces and the tip's pose of the newest pair, as fast as they come."""
+        done = 0
+        while not self._stop.is_set():
+            with self._detect_cond:
+                self._detect_cond.wait_for(lambda d=done: self._new_pair(d), timeout=1.0)
+                if self._stop.is_set() or not self._newest or self._newest[0] <= done:
+                    continue
+                done, pair = self._newest
+            t0 = time.perf_counter()
+            with self._lock:
+                found, outcome = self._analyse(pair)
+            result = _Detected(done, pair.time_s, found, outcome, time.perf_counter() - t0)
+            with self._detect_cond:
+                self._detected = result
+                self._detections.append(time.monotonic())
+
+    def _new_pair(self, done: int) -> bool:
+        return self._stop.is_set() or (self._newest is not None and self._newest[0] > done)
+
+    def _analyse(self, pair: StereoFrame):
+        recording = _Recording(self._detector)
+        outcome = self.measurer.measure(pair.left.image, pair.right.image, recording)
+        return recording.found, outcome
+
+    def _live_frame(self, seq, pair, detected: _Detected | None, t0) -> LiveFrame:
+        jpeg, faces = {}, []
+        found = ([], []) if detected is None else detected.found
+        for side, frame, dets in (("left", pair.left, found[0]), ("right", pair.right, found[1])):
+            jpeg[side] = _draw(frame.image, dets, self.config.display_width_px)
+            faces += [
+                {"face_id": d.face_id, "camera": side, "accepted": bool(d.accepted),
+                 "reason": d.reason, "quality": round(float(d.quality), 3)}
+                for d in dets
+            ]  # fmt: skip
+        pose: dict = {"status": "waiting", "reason": "detecting the flag"}
+        if detected is not None:
+            o = detected.outcome
+            pose = {"status": o.status, "reason": o.reason, "detect_s": detected.compute_s,
+                    "age_s": pair.time_s - detected.time_s, "pair_seq": detected.seq}  # fmt: skip
+            if o.measurement is not None:
+                m = o.measurement
+                pose.update(std_mm=float(m.std_mm), faces=[int(f) for f in m.face_ids])
+        return LiveFrame(seq, pair.time_s, jpeg, faces, pose, time.perf_counter() - t0)
+
+    def detection_rate_hz(self) -> float:
+        """Detections (faces and pose) per second over the last :data:`RATE_WINDOW`."""
+        with self._detect_cond:
+            return _rate(self._detections)
+
+    def live_rate_hz(self) -> float:
+        """Live frames per second over the last :data:`RATE_WINDOW` frames (0 before two)."""
+        with self._live_cond:
+            return _rate(self._published)
+
+    def wait_live(self, after_seq: int, timeout_s: float) -> LiveFrame | None:
+        """The newest live frame once its seq exceeds ``after_seq``; None after
+        ``timeout_s`` without one, or once closed."""
+        with self._live_cond:
+            self._live_cond.wait_for(
+                lambda: self._stop.is_set() or (self._live and self._live.seq > after_seq),
+                timeout=timeout_s,
+            )
+            live = self._live
+        return live if live is not None and live.seq > after_seq else None
+
+    # ------------------------------------------------------------------ presses
+    def _trigger_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                event = self._trigger.wait(0.2)
+            except ProbescanError as exc:
+                self.live_error = f"trigger: {exc}"
+                return
+            if event is not None and not self._stop.is_set():
+                self.press(source=event.source, pressed_s=event.time_s - event.latency_s)
+
+    def press(self, *, source: str = "page", pressed_s: float | None = None) -> dict:
+        """Take the pair of a press, measure it, store and journal both.
+
+        Parameters
+        ----------
+        source : str
+            Who pressed (``page``, or the trigger's source).
+        pressed_s : float, optional
+            The press's moment on the cameras' clock (default now).
+
+        Returns
+        -------
+        dict
+            ``acquisition_id``, ``status`` (ok, rejected, failed), ``reason``, and with a
+            tip ``point_id``, ``p_mm`` (3,), ``std_mm``, ``cov_mm2`` (3, 3), ``faces``.
+        """
+        pair = self.stereo.pair_of_press(time.monotonic() if pressed_s is None else pressed_s)
+        with self._lock:
+            self._presses += 1
+            _, outcome = self._analyse(pair)
+            meta = {"skew_s": pair.skew_s, "trigger": source, "measurement_status":
+                    outcome.status, "measurement_reason": outcome.reason}  # fmt: skip
+            frames = [_raw("left", pair.left), _raw("right", pair.right)]
+            record = self.session.add_acquisition(
+                "probe", frames, time_s=pair.time_s, trigger_seq=self._presses,
+                trigger_source=source, calibration_ids=self._cal_ids.values(), meta=meta,
+            )  # fmt: skip
+            out = {"acquisition_id": record.id, "status": outcome.status,
+                   "reason": outcome.reason}  # fmt: skip
+            m = outcome.measurement
+            if m is not None:
+                point_meta = {
+                    "status": outcome.status, "reason": outcome.reason, "std_mm": m.std_mm,
+                    "std_tracking_mm": m.std_tracking_mm, "faces": list(m.face_ids),
+                    "faces_ignored": list(m.faces_ignored), "mode": m.mode,
+                    "tip": m.tip.kind, "tip_radius_mm": m.tip.radius_mm,
+                }  # fmt: skip
+                out["point_id"] = self.session.add_point(
+                    record.id, m.p_world, frame="world", cov_mm2=m.cov,
+                    calibration_id=self._cal_ids.get("tip"), meta=point_meta,
+                )  # fmt: skip
+                out.update(p_mm=[float(v) for v in m.p_world], std_mm=float(m.std_mm),
+                           cov_mm2=m.cov.tolist(), faces=[int(f) for f in m.face_ids])  # fmt: skip
+            self.version += 1
+            self.last_press = out
+        return out
+
+    # ------------------------------------------------------------------ points
+    def points(self) -> list[dict]:
+        """Every probed point of the session, in order, with ``deleted`` set for those
+        whose latest edit is a delete (rejected tips included, with their status)."""
+        with self._lock:
+            deleted = deleted_point_ids(self.session)
+            times = {a.id: a.time_utc for a in self.session.acquisitions()}
+            points = read_points(self.session.path)
+        return [_point_row(p, times.get(p.acquisition_id, ""), p.id in deleted) for p in points]
+
+    def edits(self) -> list[dict]:
+        """The journalled deletes and restores, oldest first."""
+        with self._lock:
+            return [e.__dict__ for e in point_edits(self.session)]
+
+    def delete(self, point_id: int, note: str = "") -> dict:
+        """Mark a point deleted (journalled; it stays in the session). InputError: no such
+        point, or deleted already."""
+        return self._edit(lambda: edit_point(self.session, point_id, "delete", note=note))
+
+    def restore(self, point_id: int, note: str = "") -> dict:
+        """Restore a deleted point. InputError: no such point, or not deleted."""
+        return self._edit(lambda: edit_point(self.session, point_id, "restore", note=note))
+
+    def undo(self) -> dict:
+        """Undo the latest delete or restore. InputError: nothing edited yet."""
+        return self._edit(lambda: undo_last_edit(self.session))
+
+    def _edit(self, do) -> dict:
+        with self._lock:
+            edit = do()
+            self.version += 1
+        return edit.__dict__
+
+    def export_csv(self) -> str:
+        """The points not deleted as CSV: ``point_id, acquisition_id, time_utc, x_mm,
+        y_mm, z_mm, std_mm, status, reason, faces``."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["point_id", "acquisition_id", "time_utc", "x_mm", "y_mm", "z_mm",
+                    "std_mm", "status", "reason", "faces"])  # fmt: skip
+        for p in self.points():
+            if not p["deleted"]:
+                w.writerow([p["id"], p["acquisition_id"], p["time_utc"],
+                            *(f"{v:.6f}" for v in p["p_mm"]),
+                            "" if p["std_mm"] is None else f"{p['std_mm']:.6f}",
+                            p["status"], p["reason"], ";".join(map(str, p["faces"]))])  # fmt: skip
+        return buf.getvalue()
+
+    def export_ply(self) -> bytes:
+        """The points not deleted as an ASCII PLY: ``x y z`` in mm (float64) and
+        ``std_mm`` (the predicted 3-D std; -1 where unknown)."""
+        pts = [p for p in self.points() if not p["deleted"]]
+        head = ["ply", "format ascii 1.0", "comment probescan probed points, mm",
+                f"element vertex {len(pts)}", "property double x", "property double y",
+                "property double z", "property double std_mm", "end_header"]  # fmt: skip
+        body = [" ".join(f"{v:.6f}" for v in (*p["p_mm"], p["std_mm"] if p["std_mm"] is not
+                                               None else -1.0)) for p in pts]  # fmt: skip
+        return ("\n".join(head + body) + "\n").encode("ascii")
+
+    # ------------------------------------------------------------------ state
+    def calibration(self) -> dict:
+        """The calibration in use (:func:`calibration_info`)."""
+        return self._calibration
+
+    def state(self) -> dict:
+        """The session, the counts, the live view's health."""
+        with self._lock:
+            pts = self.points()
+        live = self._live
+        return {
+            "session": str(self.config.session_dir),
+            "cameras": self.config.cameras.kind,
+            "trigger": self.config.trigger.kind,
+            "n_points": sum(not p["deleted"] for p in pts),
+            "n_deleted": sum(p["deleted"] for p in pts),
+            "version": self.version,
+            "live_seq": live.seq if live is not None else 0,
+            "live_error": self.live_error,
+            "live_rate_hz": self.live_rate_hz(),
+            "detection_rate_hz": self.detection_rate_hz(),
+            "last_press": self.last_press,
+        }
+
+
+def calibration_info(rig_json: Path, probe_json: Path) -> dict:
+    """The rig and probe files in use: path, SHA-256, modification time (UTC), figures;
+    ``warnings``: the probe's calibration predates the rig's (a tip calibration is made
+    with the rig it is measured with: recalibrate the probe after the rig)."""
+    rig_file = read_rig(rig_json)
+    probe = read_probe_calibration(probe_json)
+    rig = rig_file.rig
+    report = rig_file.metadata.get("calibration") or {}
+    rig_info = {
+        **_file_info(Path(rig_json)),
+        "baseline_mm": float(rig.baseline_mm),
+        "image_size_px": [[int(v) for v in c.image_size] for c in (rig.left, rig.right)],
+        "report": {k: v for k, v in report.items() if isinstance(v, int | float | str)},
+    }
+    probe_info = {
+        **_file_info(Path(probe_json)),
+        "faces": [int(f) for f in probe.face_ids],
+        "method": probe.method,
+        "rms_mm": float(probe.rms_mm),
+        "tip": probe.tip.kind,
+        "tip_radius_mm": float(probe.tip.radius_mm),
+    }
+    warnings = []
+    if probe_info["modified_s"] < rig_info["modified_s"]:
+        warnings.append(
+            f"the probe's calibration ({probe_info['modified_utc']}) predates the rig's "
+            f"({rig_info['modified_utc']}): calibrate the probe again with this rig"
+        )
+    return {"rig": rig_info, "probe": probe_info, "warnings": warnings}
+
+
+def _rate(times: deque[float]) -> float:
+    t = list(times)
+    return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
+
+
+def _file_info(path: Path) -> dict:
+    try:
+        data = path.read_bytes()
+        mtime = path.stat().st_mtime
+    except OSError as exc:
+        raise InputError(str(path), f"cannot be read ({exc.strerror or exc})") from None
+    return {
+        "path": str(path),
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "modified_s": mtime,
+        "modified_utc": datetime.fromtimestamp(mtime, UTC).isoformat(timespec="seconds"),
+    }
+
+
+def _draw(image: np.ndarray, dets, width_px: int) -> bytes:
+    """The image shrunk to ``width_px`` with the faces drawn, as JPEG."""
+    h, w = image.shape[:2]
+    s = min(1.0, width_px / w)
+    small = image
+    if s < 1.0:
+        small = cv2.resize(image, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
+    rgb = overlay(small, [_scaled(d, s) for d in dets])
+    ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    return buf.tobytes()
+
+
+def _scaled(d: FaceDetection, s: float) -> FaceDetection:
+    """A detection in an image scaled by ``s`` (pixel-centre origin: x' = (x + 0.5) s - 0.5)."""
+    return replace(d, q_px=(d.q_px + 0.5) * s - 0.5, finder_px=(d.finder_px + 0.5) * s - 0.5)
+
+
+def _point_row(p: PointRecord, time_utc: str, deleted: bool) -> dict:
+    return {
+        "id": p.id,
+        "acquisition_id": p.acquisition_id,
+        "p_mm": [float(v) for v in p.p_mm],
+        "cov_mm2": None if p.cov_mm2 is None else [list(row) for row in p.cov_mm2],
+        "std_mm": p.meta.get("std_mm"),
+        "status": p.meta.get("status", ""),
+        "reason": p.meta.get("reason", ""),
+        "faces": p.meta.get("faces", []),
+        "time_utc": time_utc,
+        "deleted": deleted,
+    }
+
+
+def _raw(camera: str, frame) -> RawFrame:
+    return RawFrame(camera, frame.image, 0, frame.timestamp_s, frame.seq)

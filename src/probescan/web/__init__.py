@@ -1,0 +1,1 @@
+"""The operator's page: a local web app over :mod:`probescan.app.operator` (FastAPI)."""

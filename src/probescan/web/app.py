@@ -1,0 +1,226 @@
+"""The operator's page: a FastAPI app over :class:`probescan.app.operator.Operator`.
+
+REST (described at ``/openapi.json``, browsable at ``/docs``):
+
+======================================  ================================================
+``GET /api/state``                      session, counts, the last press, live health
+``GET /api/calibration``                the rig and probe files in use, with warnings
+``POST /api/press``                     a press: accepted (the point, its std) or why not
+``GET /api/points``                     every probed point, ``deleted`` flagged
+``POST /api/points/{id}/delete``        journalled; the point stays in the session
+``POST /api/points/{id}/restore``       journalled
+``POST /api/undo``                      the inverse of the latest delete or restore
+``GET /api/edits``                      the journalled deletes and restores
+``GET /api/export.csv``, ``.ply``       the points not deleted
+``GET /api/live/{camera}.jpg``          the newest live image of ``left`` or ``right``
+``WS /ws/live``                         one JSON message per live frame
+======================================  ================================================
+
+Bad requests get a 4xx with ``{"detail": ...}``: 404 no such route, point or camera, 405
+wrong method, 409 a point already in the state asked, or nothing to undo, 422 a
+malformed value, 401 a missing or wrong token, 503 a device failing. The page's files
+are served from a fixed table read at start: no path sent by a client reaches the file
+system. Served on an address other than the loopback, every request needs the token
+(``Authorization: Bearer TOKEN``, or ``?token=TOKEN`` for the page and the WebSocket).
+"""
+
+from __future__ import annotations
+
+import base64
+import hmac
+from importlib import resources
+from typing import Annotated
+
+from fastapi import FastAPI, HTTPException, Path, Request, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import HTMLResponse, JSONResponse, Response
+from pydantic import BaseModel, Field
+
+from probescan.app.operator import LiveFrame, Operator
+from probescan.errors import HardwareError, InputError, ProbescanError
+
+STATIC_FILES = {
+    "operator.js": "text/javascript",
+    "operator.css": "text/css",
+}
+"""The page's files (``probescan/web/static``) and their media types; ``operator.js`` is
+the bundle built from ``web-frontend/`` (``make web``)."""
+
+MISSING_BUNDLE = "/* the page's bundle is not built: run 'make web' */"
+
+PointId = Annotated[int, Path(ge=1, le=2**62, description="a point's id in the session")]
+
+
+class EditBody(BaseModel):
+    """Why a point is deleted or restored (optional)."""
+
+    note: str = Field("", max_length=500)
+
+
+def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
+    """The operator's app over a started :class:`Operator`.
+
+    Parameters
+    ----------
+    operator : Operator
+    token : str, optional
+        When given, every request must carry it (served beyond the loopback).
+    """
+    app = FastAPI(
+        title="probescan operator",
+        description="Live view, presses and the session's probed points.",
+        version="1",
+    )
+    static = _static_files()
+
+    def authorised(headers, query) -> bool:
+        if token is None:
+            return True
+        given = query.get("token") or ""
+        auth = headers.get("authorization", "")
+        if auth.lower().startswith("bearer "):
+            given = auth[7:].strip()
+        return hmac.compare_digest(given.encode(), token.encode())
+
+    @app.middleware("http")
+    async def check_token(request: Request, call_next):
+        if not authorised(request.headers, request.query_params):
+            return JSONResponse({"detail": "a token is needed (Authorization: Bearer TOKEN "
+                                 "or ?token=TOKEN)"}, status_code=401)  # fmt: skip
+        return await call_next(request)
+
+    @app.exception_handler(ProbescanError)
+    async def probescan_error(request: Request, exc: ProbescanError):
+        status = 503 if isinstance(exc, HardwareError) else 409
+        if isinstance(exc, InputError) and "no such point" in str(exc):
+            status = 404
+        return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def index() -> HTMLResponse:
+        return HTMLResponse(static["index.html"][0])
+
+    @app.get("/static/{name}", include_in_schema=False)
+    def static_file(name: str) -> Response:
+        if name not in STATIC_FILES:
+            raise HTTPException(404, f"no file {name!r} here")
+        data, media = static[name]
+        return Response(data, media_type=media)
+
+    @app.get("/api/state")
+    def state() -> dict:
+        """The session, the counts of points, the last press, the live view's health."""
+        return operator.state()
+
+    @app.get("/api/calibration")
+    def calibration() -> dict:
+        """The rig and probe files in use: paths, hashes, dates, figures, warnings."""
+        return operator.calibration()
+
+    @app.post("/api/press")
+    def press() -> dict:
+        """A press: the pair of this moment measured, stored and journalled; ``status``
+        ok (the point with its predicted std), rejected (the tip, and the limit that
+        failed) or failed (no tip, and why): take it again."""
+        return operator.press(source="page")
+
+    @app.get("/api/points")
+    def points() -> list[dict]:
+        """Every probed point of the session, in order, ``deleted`` flagged."""
+        return operator.points()
+
+    @app.post("/api/points/{point_id}/delete")
+    def delete(point_id: PointId, body: EditBody | None = None) -> dict:
+        """Mark a point deleted: journalled, the point stays in the session."""
+        return operator.delete(point_id, (body or EditBody()).note)
+
+    @app.post("/api/points/{point_id}/restore")
+    def restore(point_id: PointId, body: EditBody | None = None) -> dict:
+        """Restore a deleted point (journalled)."""
+        return operator.restore(point_id, (body or EditBody()).note)
+
+    @app.post("/api/undo")
+    def undo() -> dict:
+        """Undo the latest delete or restore (journalled as its inverse)."""
+        return operator.undo()
+
+    @app.get("/api/edits")
+    def edits() -> list[dict]:
+        """The journalled deletes and restores, oldest first."""
+        return operator.edits()
+
+    @app.get("/api/export.csv", response_class=Response)
+    def export_csv() -> Response:
+        """The points not deleted as CSV."""
+        data = operator.export_csv()
+        return Response(data, media_type="text/csv", headers=_attachment("points.csv"))
+
+    @app.get("/api/export.ply", response_class=Response)
+    def export_ply() -> Response:
+        """The points not deleted as PLY (ASCII: x y z std_mm)."""
+        data = operator.export_ply()
+        return Response(data, media_type="application/octet-stream",
+                        headers=_attachment("points.ply"))  # fmt: skip
+
+    @app.get("/api/live/{camera}.jpg", response_class=Response)
+    def live_image(camera: str) -> Response:
+        """The newest live image of ``left`` or ``right``, faces drawn."""
+        if camera not in ("left", "right"):
+            raise HTTPException(404, f"no camera {camera!r}: left or right")
+        frame = operator.wait_live(0, 5.0)
+        if frame is None:
+            raise HTTPException(503, operator.live_error or "no live frame yet")
+        return Response(frame.jpeg[camera], media_type="image/jpeg")
+
+    @app.websocket("/ws/live")
+    async def live(ws: WebSocket) -> None:
+        if not authorised(ws.headers, ws.query_params):
+            await ws.close(code=1008)
+            return
+        await ws.accept()
+        seq = 0
+        try:
+            while True:
+                frame = await run_in_threadpool(operator.wait_live, seq, 1.0)
+                if frame is None:
+                    await ws.send_json({"type": "idle", **_status(operator)})
+                    continue
+                seq = frame.seq
+                await ws.send_json(_message(frame, operator))
+        except (WebSocketDisconnect, RuntimeError):
+            return
+
+    return app
+
+
+def _attachment(name: str) -> dict[str, str]:
+    return {"Content-Disposition": f'attachment; filename="{name}"'}
+
+
+def _status(operator: Operator) -> dict:
+    return {"version": operator.version, "live_error": operator.live_error,
+            "rate_hz": operator.live_rate_hz()}  # fmt: skip
+
+
+def _message(frame: LiveFrame, operator: Operator) -> dict:
+    return {
+        "type": "live",
+        "seq": frame.seq,
+        "time_s": frame.time_s,
+        "faces": frame.faces,
+        "pose": frame.pose,
+        "compute_s": frame.compute_s,
+        "left": base64.b64encode(frame.jpeg["left"]).decode("ascii"),
+        "right": base64.b64encode(frame.jpeg["right"]).decode("ascii"),
+        **_status(operator),
+    }
+
+
+def _static_files() -> dict[str, tuple[bytes, str]]:
+    """The page's files, read once (the bundle may be missing: a note in its place)."""
+    folder = resources.files("probescan.web") / "static"
+    out = {"index.html": ((folder / "index.html").read_bytes(), "text/html")}
+    for name, media in STATIC_FILES.items():
+        f = folder / name
+        out[name] = (f.read_bytes() if f.is_file() else MISSING_BUNDLE.encode(), media)
+    return out

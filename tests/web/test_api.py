@@ -1,0 +1,244 @@
+"""The operator page's REST API and WebSocket on the virtual devices (FastAPI's TestClient)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sqlite3
+from urllib.parse import quote
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from probescan.app.operator import Operator, OperatorConfig
+from probescan.app.probe_session import CameraSpec, TriggerSpec, sim_probe_views
+from probescan.web.app import create_app
+
+
+def _operator(tmp_path, probe_files, **kw) -> Operator:
+    rig_json, probe_json = probe_files
+    config = OperatorConfig(tmp_path / "session", rig_json, probe_json, CameraSpec("sim"),
+                            TriggerSpec("sim"), **kw)  # fmt: skip
+    op = Operator(config)
+    op.start()
+    return op
+
+
+@pytest.fixture
+def client(tmp_path, probe_files):
+    op = _operator(tmp_path, probe_files)
+    try:
+        with TestClient(create_app(op)) as c:
+            yield c
+    finally:
+        op.close()
+
+
+def _nearest_truth(p_mm) -> float:
+    return min(float(np.linalg.norm(np.asarray(p_mm) - v[2])) for v in sim_probe_views())
+
+
+def test_a_press_is_accepted_with_its_predicted_uncertainty(client, tmp_path):
+    r = client.post("/api/press")
+    assert r.status_code == 200
+    out = r.json()
+    assert out["status"] == "ok" and out["reason"] == "" and out["point_id"] == 1
+    # the true tip of the pose the cameras showed is within the predicted uncertainty
+    assert _nearest_truth(out["p_mm"]) < 4 * out["std_mm"] + 0.01
+    assert 0 < out["std_mm"] < 0.1 and np.allclose(np.trace(out["cov_mm2"]), out["std_mm"] ** 2)
+    (p,) = client.get("/api/points").json()
+    assert p["id"] == 1 and p["status"] == "ok" and not p["deleted"]
+    assert p["p_mm"] == pytest.approx(out["p_mm"], abs=1e-9)
+    state = client.get("/api/state").json()
+    assert state["n_points"] == 1 and state["last_press"]["point_id"] == 1
+    # journalled as probescan probe does: the frames, the outcome, the calibrations
+    conn = sqlite3.connect(f"file:{tmp_path / 'session' / 'journal.sqlite'}?mode=ro", uri=True)
+    meta = conn.execute("SELECT meta FROM acquisition WHERE id = 1").fetchone()[0]
+    n_frames = conn.execute("SELECT COUNT(*) FROM frame WHERE acquisition_id = 1").fetchone()[0]
+    n_cals = conn.execute("SELECT COUNT(*) FROM acquisition_calibration").fetchone()[0]
+    conn.close()
+    assert '"measurement_status": "ok"' in meta and n_frames == 2 and n_cals == 2
+
+
+def test_a_press_beyond_the_limits_is_rejected_with_its_reason(tmp_path, probe_files):
+    op = _operator(tmp_path, probe_files, max_tip_std_mm=1e-6)
+    try:
+        with TestClient(create_app(op)) as c:
+            out = c.post("/api/press").json()
+            assert out["status"] == "rejected"
+            assert "std" in out["reason"] and "0.1 mm" not in out["reason"]
+            (p,) = c.get("/api/points").json()  # journalled all the same, as rejected
+            assert p["status"] == "rejected" and p["reason"] == out["reason"]
+            assert c.get("/api/state").json()["last_press"]["status"] == "rejected"
+    finally:
+        op.close()
+
+
+def test_delete_restore_and_undo_are_journalled_and_nothing_is_lost(client, tmp_path):
+    for _ in range(2):
+        assert client.post("/api/press").json()["status"] == "ok"
+    assert client.post("/api/points/1/delete", json={"note": "slipped"}).status_code == 200
+    pts = {p["id"]: p for p in client.get("/api/points").json()}
+    assert pts[1]["deleted"] and not pts[2]["deleted"]
+    rows = list(csv.DictReader(io.StringIO(client.get("/api/export.csv").text)))
+    assert [r["point_id"] for r in rows] == ["2"]
+    assert client.post("/api/points/1/delete").status_code == 409  # deleted already
+    assert client.post("/api/points/2/restore").status_code == 409  # not deleted
+    assert client.post("/api/undo").json()["action"] == "restore"
+    assert not any(p["deleted"] for p in client.get("/api/points").json())
+    assert client.post("/api/undo").json()["action"] == "delete"  # undo of the undo
+    assert client.post("/api/points/1/restore").json()["action"] == "restore"
+    edits = client.get("/api/edits").json()
+    assert [(e["point_id"], e["action"]) for e in edits] == [
+        (1, "delete"), (1, "restore"), (1, "delete"), (1, "restore")]  # fmt: skip
+    assert edits[0]["note"] == "slipped"
+    conn = sqlite3.connect(f"file:{tmp_path / 'session' / 'journal.sqlite'}?mode=ro", uri=True)
+    assert conn.execute("SELECT COUNT(*) FROM point").fetchone()[0] == 2  # rows never removed
+    assert conn.execute("SELECT COUNT(*) FROM point_edit").fetchone()[0] == 4
+    conn.close()
+
+
+def test_exports_hold_the_points_not_deleted(client):
+    presses = [client.post("/api/press").json() for _ in range(3)]
+    client.post("/api/points/2/delete")
+    rows = list(csv.DictReader(io.StringIO(client.get("/api/export.csv").text)))
+    kept = [p for p in presses if p["point_id"] != 2]
+    assert [int(r["point_id"]) for r in rows] == [p["point_id"] for p in kept]
+    for r, p in zip(rows, kept, strict=True):
+        assert [float(r[k]) for k in ("x_mm", "y_mm", "z_mm")] == pytest.approx(p["p_mm"], abs=1e-5)
+        assert float(r["std_mm"]) == pytest.approx(p["std_mm"], abs=1e-5)
+    ply = client.get("/api/export.ply")
+    assert ply.status_code == 200
+    head, _, body = ply.text.partition("end_header\n")
+    assert "element vertex 2" in head
+    values = np.array([[float(v) for v in line.split()] for line in body.splitlines()])
+    assert values[:, :3] == pytest.approx(np.array([p["p_mm"] for p in kept]), abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    "method,path,body,status",
+    [
+        ("post", "/api/points/abc/delete", None, 422),
+        ("post", "/api/points/0/delete", None, 422),
+        ("post", "/api/points/-3/restore", None, 422),
+        ("post", f"/api/points/{2**70}/delete", None, 422),
+        ("post", "/api/points/7/delete", None, 404),  # no such point
+        ("post", "/api/points/1/delete", {"note": "x" * 501}, 422),
+        ("post", "/api/points/1/delete", {"note": 3}, 422),
+        ("post", "/api/undo", None, 409),  # nothing to undo
+        ("get", "/api/press", None, 405),
+        ("delete", "/api/points", None, 405),
+        ("get", "/api/nothing", None, 404),
+        ("get", "/static/..%2F..%2F..%2Fetc%2Fpasswd", None, 404),
+        ("get", "/static/index.html", None, 404),  # only the page's listed files
+        ("get", "/api/live/middle.jpg", None, 404),
+    ],
+)
+def test_bad_requests_get_a_clear_4xx(client, method, path, body, status):
+    r = client.request(method.upper(), path, json=body)
+    assert r.status_code == status, r.text
+    assert "detail" in r.json()
+
+
+def test_a_body_that_is_not_json_is_a_422(client):
+    r = client.post("/api/points/1/delete", content=b"{not json",
+                    headers={"content-type": "application/json"})  # fmt: skip
+    assert r.status_code == 422
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(
+    segment=st.text(min_size=1, max_size=40),
+    action=st.sampled_from(["delete", "restore"]),
+    body=st.one_of(st.none(), st.dictionaries(st.text(max_size=10), st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
+        lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
+        max_leaves=6), max_size=4)),
+)  # fmt: skip
+def test_any_point_request_is_answered_without_a_server_error(client, segment, action, body):
+    # NaN and Infinity written as Python's json writes them: not JSON, still no 500
+    content = b"" if body is None else json.dumps(body).encode()
+    r = client.post(f"/api/points/{quote(segment, safe='')}/{action}", content=content,
+                    headers={"content-type": "application/json"})  # fmt: skip
+    assert 400 <= r.status_code < 500, (r.status_code, r.text)
+
+
+def test_the_openapi_description_lists_the_api(client):
+    spec = client.get("/openapi.json").json()
+    for path in ("/api/press", "/api/points", "/api/points/{point_id}/delete",
+                 "/api/undo", "/api/export.csv", "/api/calibration"):  # fmt: skip
+        assert path in spec["paths"], path
+
+
+def test_the_live_websocket_shows_both_cameras_with_the_faces(client):
+    with client.websocket_connect("/ws/live") as ws:
+        msg = {"type": "idle"}
+        while msg["type"] != "live" or msg["pose"]["status"] == "waiting":
+            msg = ws.receive_json()
+    import base64
+
+    for side in ("left", "right"):
+        img = cv2.imdecode(np.frombuffer(base64.b64decode(msg[side]), np.uint8), cv2.IMREAD_COLOR)
+        assert img.shape == (600, 800, 3)  # 1600x1200 shrunk to the display width
+    seen = {(f["camera"], f["face_id"]) for f in msg["faces"] if f["accepted"]}
+    assert {c for c, _ in seen} == {"left", "right"}
+    assert msg["pose"]["status"] == "ok" and set(msg["pose"]["faces"]) <= {f for _, f in seen}
+    # the image endpoint serves the same live view
+    r = client.get("/api/live/left.jpg")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/jpeg"
+
+
+def test_the_calibration_in_use_and_its_warning(tmp_path, probe_files):
+    rig_json, probe_json = probe_files
+    c = _calibration(tmp_path, probe_files)
+    assert c["warnings"] == [] and c["rig"]["baseline_mm"] == pytest.approx(300, abs=1)
+    assert c["probe"]["faces"] == [1, 2, 3, 4, 5, 6, 7]
+    old = tmp_path / "old-probe.json"
+    old.write_bytes(probe_json.read_bytes())
+    t = os.stat(rig_json).st_mtime - 86400
+    os.utime(old, (t, t))
+    c = _calibration(tmp_path / "b", (rig_json, old))
+    (w,) = c["warnings"]
+    assert "predates the rig's" in w
+
+
+def _calibration(tmp_path, files) -> dict:
+    op = _operator(tmp_path, files)
+    try:
+        with TestClient(create_app(op)) as c:
+            return c.get("/api/calibration").json()
+    finally:
+        op.close()
+
+
+def test_with_a_token_every_request_needs_it(tmp_path, probe_files):
+    op = _operator(tmp_path, probe_files)
+    try:
+        with TestClient(create_app(op, token="s3cret")) as c:
+            assert c.get("/api/state").status_code == 401
+            assert c.get("/api/state?token=wrong").status_code == 401
+            assert c.get("/", headers={"Authorization": "Bearer nope"}).status_code == 401
+            assert c.get("/api/state?token=s3cret").status_code == 200
+            auth = {"Authorization": "Bearer s3cret"}
+            assert c.get("/api/state", headers=auth).status_code == 200
+            with pytest.raises(Exception):  # noqa: B017 (the server closes it: 1008)
+                with c.websocket_connect("/ws/live") as ws:
+                    ws.receive_json()
+            with c.websocket_connect("/ws/live?token=s3cret") as ws:
+                assert ws.receive_json()["type"] in ("live", "idle")
+    finally:
+        op.close()
+
+
+def test_the_page_and_its_files_are_served(client):
+    page = client.get("/")
+    assert page.status_code == 200 and 'id="press"' in page.text
+    assert client.get("/static/operator.css").headers["content-type"].startswith("text/css")
+    assert client.get("/static/operator.js").status_code == 200
