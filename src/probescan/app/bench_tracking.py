@@ -14,6 +14,16 @@ renders' truth. The same renders serve OpenCV's corner finders as peers:
   squares); its corners are matched to the truth by nearest neighbour. Its speed is
   timed on whole images (``opencv_sb_ms_per_image``), the first pose of every room.
 
+Every acquisition is also measured as a press (:func:`~probescan.probe.measure.
+measure_tip_from_detections`, the operator's default limits) with a rig and a tip
+calibration that are off the truth by one draw of their stated uncertainty
+(:data:`RIG_UNCERTAINTY`, :data:`TIP_CALIBRATION_STD_MM`; a fresh draw per acquisition),
+so the tip's error holds every source its predicted covariance claims: the tip error
+over accepted presses, the squared Mahalanobis distance of the error (3 dof) and the
+share of refused presses. Faces are scored against what each image allows
+(:mod:`probescan.app.campaign_faces`): the recall of findable faces and the misses by
+cause.
+
 ``ms_per_stereo_pair`` times our detection of both images and the tracking as the live
 probing loop runs them (:class:`~probescan.flag.stereo.StereoDetector`: the right image
 in a worker process), wall clock, on :data:`TIMED_PAIRS` acquisitions once the
@@ -38,6 +48,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from probescan.app.campaign_faces import CAUSES, camera_centre, face_truths
 from probescan.app.campaign_renders import CampaignRenders, CampaignView
 from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
@@ -45,6 +56,9 @@ from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
 from probescan.flag.stereo import StereoDetector
 from probescan.flag.tracking import track_flag_details
+from probescan.probe.measure import measure_tip_from_detections
+from probescan.probe.pose import RigUncertainty
+from probescan.probe.tip_calibration import FaceTipCalibration, ProbeCalibration, calibrate_probe
 from probescan.sim import flag as simflag
 from probescan.sim.probe_geometry import P_TIP_FLAG
 from probescan.sim.rig import SimRig, paper_rig
@@ -62,6 +76,16 @@ TIMED_REPEATS = 3
 WRONG_INDEX_SQUARES = 0.5
 """A corner farther than this many local squares from the truth of the face and index it
 was given is a wrong id or index (its neighbours lie one square away)."""
+
+RIG_UNCERTAINTY = RigUncertainty(
+    focal_px=0.1, principal_px=0.01, rotation_rad=2e-6, translation_mm=0.002
+)
+"""The rig calibration the presses are measured with: off the true rig by one draw of
+this, independent per parameter (it moves the tip 700 mm away by about 0.01 mm; a
+principal point 0.01 px off alone moves it by 0.007 mm, through the disparity)."""
+
+TIP_CALIBRATION_STD_MM = 0.004
+"""The tip calibration's std per axis (a three-plane calibration, docs/probe.md)."""
 
 
 @dataclass
@@ -89,6 +113,13 @@ class _PoseScore:
     visible_faces: tuple[int, int] = (0, 0)
     usable_by_truth: bool = False
     note: str = ""
+    findable: int = 0
+    found: int = 0
+    misses: dict[str, int] = field(default_factory=dict)
+    press: str = "failed"  # ok, rejected, failed
+    press_err_mm: float = float("nan")
+    press_d2: float = float("nan")
+    press_note: str = ""
 
 
 @dataclass
@@ -176,9 +207,11 @@ def _score_pose(
     ]
     score.visible_faces = (len(visible[0]), len(visible[1]))
     score.usable_by_truth = bool(visible[0] & visible[1])
+    _score_press(score, sim_rig, flag, view, detections, index)
     for which in (0, 1):
         image = view.image(which)
         image_f = image.astype(np.float32)
+        right_ids: set[int] = set()
         for det in detections[which]:
             score.detected += 1
             if not det.accepted:
@@ -200,6 +233,7 @@ def _score_pose(
                     f"(max {np.nanmax(dist):.1f} px)"
                 )
                 continue
+            right_ids.add(det.face_id)
             score.hidden_reported += int(np.count_nonzero(~vis))
             good = vis
             score.corner_err.append(err[good])
@@ -211,6 +245,20 @@ def _score_pose(
                 if e is not None:
                     score.sb_found += 1
                     score.sb_err.append(e)
+        centre = camera_centre(None if which == 0 else sim_rig.stereo.T_right_left)
+        truths = face_truths(
+            image, flag, view.T_world_flag, centre, view.face_ids, view.q_px[which],
+            view.visible[which],
+        )  # fmt: skip
+        for truth in truths:
+            if not truth.findable:
+                continue
+            score.findable += 1
+            if truth.face_id in right_ids:
+                score.found += 1
+            else:
+                cause = truth.miss_cause()
+                score.misses[cause] = score.misses.get(cause, 0) + 1
         if time_sb:
             nx, ny = flag.layout.grid_shape
             t = time.perf_counter()
@@ -227,6 +275,51 @@ def _score_pose(
         score.pose_err_deg = float(np.degrees(np.arccos(c)))
         score.tip_err_mm = float(np.linalg.norm(T.apply(P_TIP_FLAG) - truth.apply(P_TIP_FLAG)))
     return score
+
+
+def _drawn_calibration(flag: FlagModel, rng: np.random.Generator) -> ProbeCalibration:
+    """The virtual probe's tip calibration, off the true tip by one draw of its std."""
+    p_tip = P_TIP_FLAG + rng.normal(0.0, TIP_CALIBRATION_STD_MM, 3)
+    cov = np.eye(3) * TIP_CALIBRATION_STD_MM**2
+    faces = []
+    for face in flag.faces:
+        R = face.T_flag_face.R
+        faces.append(
+            FaceTipCalibration(
+                face.face_id, "three_planes", face.T_flag_face.inverse().apply(p_tip),
+                R.T @ cov @ R, p_tip, cov, 0.0, (), 0.0, 0,
+            )
+        )  # fmt: skip
+    return calibrate_probe(faces, flag)
+
+
+def _score_press(
+    score: _PoseScore,
+    sim_rig: SimRig,
+    flag: FlagModel,
+    view: CampaignView,
+    detections: tuple[list, list],
+    index: int,
+) -> None:
+    """The acquisition measured as a press, with a rig and a tip calibration drawn off the
+    truth by their uncertainty (the draw seeded by the acquisition)."""
+    rng = np.random.default_rng([index, 19])
+    rig = RIG_UNCERTAINTY.perturbed(
+        sim_rig.stereo, rng.normal(0.0, 1.0, 14) * RIG_UNCERTAINTY.stds()
+    )
+    try:
+        m = measure_tip_from_detections(
+            detections[0], detections[1], rig, flag, _drawn_calibration(flag, rng),
+            rig_uncertainty=RIG_UNCERTAINTY,
+        )  # fmt: skip
+    except (EstimationError, InputError) as exc:
+        score.press, score.press_note = "failed", str(exc)
+        return
+    e = m.p_world - view.T_world_flag.apply(P_TIP_FLAG)
+    score.press = "ok" if m.accepted else "rejected"
+    score.press_note = m.reason
+    score.press_err_mm = float(np.linalg.norm(e))
+    score.press_d2 = float(e @ np.linalg.solve(m.cov, e))
 
 
 def _room_task(args) -> _RoomResult:
@@ -506,6 +599,10 @@ def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
         if s.wrong or (s.usable_by_truth and not s.usable)
     ]
     n_poses = len(scores)
+    findable = sum(s.findable for s in scores)
+    pressed = [s for s in scores if s.press != "failed"]
+    accepted_err = [s.press_err_mm for s in scores if s.press == "ok"]
+    d2 = [s.press_d2 for s in pressed]
     return {
         "poses": n_poses,
         **meta,
@@ -548,6 +645,27 @@ def _summarise(results: list, meta: dict[str, Any]) -> dict[str, Any]:
         "ms_per_stereo_pair_in_worker": float(np.mean([s.ms for s in scores])),
         "cpu_ms_per_stereo_pair_in_worker": float(np.mean([s.cpu_ms for s in scores])),
         "opencv_sb_ms_per_image": float(np.mean(sb_times)) if sb_times else float("nan"),
+        "face_recall": sum(s.found for s in scores) / findable if findable else float("nan"),
+        "faces_findable": findable,
+        "face_misses": {c: sum(s.misses.get(c, 0) for s in scores) for c in CAUSES},
+        "presses_measured": len(pressed),
+        "refused_rate": (
+            sum(s.press == "rejected" for s in pressed) / len(pressed) if pressed else float("nan")
+        ),
+        "tip_error_rms_mm": float(np.sqrt(np.mean(np.square(accepted_err))))
+        if accepted_err
+        else float("nan"),
+        "tip_error_p99_mm": float(np.percentile(accepted_err, 99))
+        if accepted_err
+        else float("nan"),
+        "tip_error_max_mm": float(np.max(accepted_err)) if accepted_err else float("nan"),
+        "tip_mahalanobis_p95": float(np.percentile(d2, 95)) if d2 else float("nan"),
+        "tip_mahalanobis_mean": float(np.mean(d2)) if d2 else float("nan"),
+        "refusals": [
+            {"pose": s.index, "reason": s.press_note, "tip_error_mm": s.press_err_mm}
+            for s in scores
+            if s.press == "rejected"
+        ],
         "render_s_per_pair": float(np.mean([s.render_s for s in scores])),
         "room_render_s": float(np.mean([res.room_s for res in results])),
         "failures": failures,

@@ -297,15 +297,16 @@ def _fuse_faces(
     """Tip, tracking and calibration covariances fused over per-face poses, and the fused
     tip's sensitivity (3, 14) to the rig's one-sigma errors.
 
-    Each pose's tip is weighted by the inverse of its tracking covariance (the corner noise
-    of faces and frames is independent). The calibration's part is propagated with the
-    same weights: one error per face for a nominal flag (shared by that face's frames), one
-    error for all faces of a measured one. The rig's error is one for all the poses: their
-    tips' sensitivities are averaged with the same weights.
+    With a nominal flag each face's tip calibration is its own (independent) error: a
+    pose's tip is weighted by the inverse of its tracking covariance plus its face's
+    calibration covariance (weights from the tracking alone let two faces seen steeply
+    from different sides amplify their calibrations' errors). With a measured flag the
+    calibration is one error shared by every face and the weights are the tracking's.
+    Every part is then propagated with the weights used: the corner noise independent
+    per pose, the calibration one error per face (shared by that face's frames), the rig
+    one error for all.
     """
-    tips, infos, sens = [], [], []
-    weight_of: dict[int, np.ndarray] = {}
-    cal_of: dict[int, np.ndarray] = {}
+    tips, weights, parts = [], [], []
     for pose in poses:
         (k,) = pose.face_ids
         if calibration.flag_measured:
@@ -314,16 +315,24 @@ def _fuse_faces(
         else:
             face = calibration.face(k)
             p_flag, cov_flag = face.p_tip_flag, face.cov_flag
-        W = np.linalg.inv(pose.point_cov(p_flag))
+        track = pose.point_cov(p_flag)
+        cal = pose.T.R @ cov_flag @ pose.T.R.T
+        W = np.linalg.inv(track if calibration.flag_measured else track + cal)
         tips.append(pose.T.apply(p_flag))
-        infos.append(W)
-        sens.append(W @ pose.point_jacobian(p_flag) @ pose.rig_sensitivity)
-        weight_of[k] = weight_of.get(k, 0) + W
-        cal_of[k] = pose.T.R @ cov_flag @ pose.T.R.T
-    S = np.linalg.inv(sum(infos))
-    p = S @ sum(W @ t for W, t in zip(infos, tips, strict=True))
-    cov_cal = S @ sum(weight_of[k] @ cal_of[k] @ weight_of[k].T for k in weight_of) @ S
-    return p, S, cov_cal, S @ sum(sens)
+        weights.append(W)
+        parts.append((k, track, cal, pose.point_jacobian(p_flag) @ pose.rig_sensitivity))
+    S = np.linalg.inv(sum(weights))
+    p = S @ sum(W @ t for W, t in zip(weights, tips, strict=True))
+    gains = [S @ W for W in weights]
+    cov_tracking = sum(A @ track @ A.T for A, (_, track, _, _) in zip(gains, parts, strict=True))
+    gain_of: dict[int, np.ndarray] = {}
+    cal_of: dict[int, np.ndarray] = {}
+    for A, (k, _, cal, _) in zip(gains, parts, strict=True):
+        gain_of[k] = gain_of.get(k, 0) + A
+        cal_of[k] = cal
+    cov_cal = sum(gain_of[k] @ cal_of[k] @ gain_of[k].T for k in gain_of)
+    rig = sum(A @ sens for A, (_, _, _, sens) in zip(gains, parts, strict=True))
+    return p, cov_tracking, cov_cal, rig
 
 
 def measure_tip_from_detections(
