@@ -38,7 +38,7 @@ from probescan.devices.world import PlannedPress, World, read_world
 from probescan.errors import HardwareError, InputError
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
-from probescan.hardware.camera import StereoCapture
+from probescan.hardware.camera import Frame, StereoCapture
 from probescan.hardware.camera_virtual import VirtualCamera
 from probescan.hardware.projector import VirtualProjector
 from probescan.hardware.trigger import TriggerEvent
@@ -294,13 +294,19 @@ class VirtualWorld:
         return [self.probe_images(k, scene) for k in range(len(presses))]
 
     # ----------------------------------------------------------------- the operator
-    def start(self, *, restart: bool = False) -> float:
-        """The operator's start on the host's clock: set when the cameras open (again at
-        each opening: a later command in the same process starts over)."""
+    def start(self) -> float:
+        """The operator's start on the host's clock: the cameras' first frame after they
+        open (no press comes before: the first pose is held while they stream)."""
         with self._lock:
-            if self.t0_s is None or restart:
+            if self.t0_s is None:
                 self.t0_s = time.monotonic()
             return self.t0_s
+
+    def stop(self) -> None:
+        """The cameras opened again: the operator starts over at their first frame (a later
+        command in the same process)."""
+        with self._lock:
+            self.t0_s = None
 
     def pose_at(self, time_s: float, n: int) -> int:
         """The pose the operator holds at ``time_s`` (host clock), 0 to n - 1."""
@@ -412,8 +418,14 @@ class WorldCamera(VirtualCamera):
     def open(self) -> None:
         if self.scan is None:
             self.runtime.press_views(self.scene)  # rendered before the operator starts
-            self.runtime.start(restart=self.side == 0)  # the left camera opens first
+            if self.side == 0:  # the left camera opens first
+                self.runtime.stop()
         super().open()
+
+    def grab(self, timeout_s: float) -> Frame:
+        if self.scan is None:
+            self.runtime.start()
+        return super().grab(timeout_s)
 
     def _press_frame(self, seq: int, time_s: float) -> np.ndarray:
         views = self.runtime.press_views(self.scene)
