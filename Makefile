@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench lock clean firmware
+.PHONY: demo test test-slow lint bench lock clean firmware web browser
 
 $(STAMP): requirements.lock pyproject.toml
 	@$(PYTHON_SYSTEM) -c 'import sys; assert sys.version_info >= (3, 11), "probescan needs Python >= 3.11"'
@@ -14,7 +14,7 @@ $(STAMP): requirements.lock pyproject.toml
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(STAMP) web
 	$(VENV)/bin/probescan demo
 
 # The trigger firmware (firmware/): installs Debian's AVR toolchain and simavr's library when
@@ -38,7 +38,40 @@ firmware:
 	fi
 	$(MAKE) -C firmware test
 
-test: $(STAMP) firmware
+# The operator page's JavaScript (probescan serve): three.js and esbuild from npm at the
+# versions of web-frontend/package-lock.json (npm ci), bundled into one static file that
+# the server serves (no CDN). Rebuilt only when the lock or the sources change; Debian's
+# nodejs and npm are installed when npm is missing.
+WEB_BUNDLE := src/probescan/web/static/operator.js
+WEB_MODULES := web-frontend/node_modules/.package-lock.json
+
+web: $(WEB_BUNDLE)
+
+$(WEB_MODULES): web-frontend/package-lock.json web-frontend/package.json
+	@if ! command -v npm >/dev/null; then \
+	  echo "installing Debian's nodejs and npm"; \
+	  $(SUDO) apt-get install -y --no-install-recommends nodejs npm \
+	    || { $(SUDO) apt-get update && $(SUDO) apt-get install -y --no-install-recommends nodejs npm; }; \
+	fi
+	cd web-frontend && npm ci --no-audit --no-fund
+	@touch $(WEB_MODULES)
+
+$(WEB_BUNDLE): $(WEB_MODULES) $(wildcard web-frontend/src/*.js)
+	cd web-frontend && npm run build
+
+# The browser the operator page's tests drive (tests/web/test_browser.py, Playwright over
+# Debian's chromium, headless; no browser download): installed when missing.
+BROWSER_PACKAGES := chromium chromium-driver
+
+browser:
+	@if [ ! -x /usr/bin/chromium ]; then \
+	  echo "installing the browser for the page's tests: $(BROWSER_PACKAGES)"; \
+	  $(SUDO) apt-get install -y --no-install-recommends $(BROWSER_PACKAGES) \
+	    || { $(SUDO) apt-get update \
+	         && $(SUDO) apt-get install -y --no-install-recommends $(BROWSER_PACKAGES); }; \
+	fi
+
+test: $(STAMP) firmware web browser
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(PY) -m pytest -m "not slow"
 

@@ -3,10 +3,11 @@
 Serves the operator's app (``probescan serve``'s, in process) over the virtual rig's
 cameras (``--cameras sim``: the hand-held probe, 1600x1200 at 15 Hz), reads the live
 WebSocket as the page does for ``--seconds`` and prints the frames received per second
-(both cameras' images shrunk to ``--display-width``, the faces detected at full
-resolution in both and the tip's pose fitted, JPEG and base64 in JSON), with the live
-thread's compute time per frame (detection, fit, drawing) and the cameras' own rate
-for comparison.
+(both cameras' images shrunk to ``--display-width`` with the faces drawn, JPEG and base64
+in JSON), with the time to
+draw and encode each frame, the detections per second (faces at full resolution in both
+images and the tip's pose, in their own thread: each frame carries the newest) and the
+cameras' own rate for comparison.
 
     python benchmarks/bench_live_view.py [--seconds 10] [--display-width 800]
 """
@@ -39,19 +40,21 @@ def main() -> None:
     sim_probe_views()  # rendered once per process, before the clock starts
     with tempfile.TemporaryDirectory() as tmp:
         rig_json, probe_json = write_virtual_probe_files(Path(tmp))
-        config = OperatorConfig(Path(tmp) / "session", rig_json, probe_json, CameraSpec("sim"),
-                                TriggerSpec("sim"), display_width_px=args.display_width)  # fmt: skip
+        config = OperatorConfig(Path(tmp) / "session", rig_json, probe_json,
+                                CameraSpec("sim"), TriggerSpec("sim"),
+                                display_width_px=args.display_width)  # fmt: skip
         operator = Operator(config)
         operator.start()
         try:
             with TestClient(create_app(operator)) as client:
                 with client.websocket_connect("/ws/live") as ws:
                     first = _next_live(ws)
-                    t0, n, compute, sizes = time.monotonic(), 0, [], []
+                    t0, n, compute, sizes, detect = time.monotonic(), 0, [], [], set()
                     while time.monotonic() - t0 < args.seconds:
                         msg = _next_live(ws)
                         n += 1
                         compute.append(msg["compute_s"])
+                        detect.add((msg["pose"].get("pair_seq"), msg["pose"].get("detect_s")))
                         sizes.append(len(msg["left"]) + len(msg["right"]))
                     elapsed = time.monotonic() - t0
         finally:
@@ -61,6 +64,9 @@ def main() -> None:
     print(f"display {args.display_width} px wide; live thread per frame: "
           f"{np.mean(compute) * 1e3:.0f} ms mean, {np.percentile(compute, 95) * 1e3:.0f} ms "
           f"95th percentile; {np.mean(sizes) / 1e3:.0f} kB of base64 JPEG per frame")
+    detect_s = [d for _, d in detect if d is not None]
+    print(f"faces and pose (full resolution, own thread): {len(detect) / elapsed:.1f} "
+          f"detections/s, {np.mean(detect_s) * 1e3:.0f} ms each")
 
 
 def _next_live(ws) -> dict:

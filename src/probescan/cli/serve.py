@@ -86,8 +86,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"probescan: serving http://{shown}:{port}/{query} (Ctrl-C stops)",
                   file=sys.stderr, flush=True)  # fmt: skip
             app = create_app(operator, token=token)
-            server = uvicorn.Server(uvicorn.Config(app, log_level="warning", ws="websockets"))
-            server.run(sockets=[sock])
+            config = uvicorn.Config(app, log_level="warning", ws="websockets-sansio")
+            try:
+                uvicorn.Server(config).run(sockets=[sock])
+            except KeyboardInterrupt:  # Ctrl-C: the server has shut down, as asked
+                pass
         finally:
             operator.close()
     finally:
