@@ -55,7 +55,7 @@ from probescan.errors import EstimationError, InputError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
 from probescan.flag.stereo import StereoDetector
-from probescan.flag.tracking import track_flag_details
+from probescan.flag.tracking import name_hidden_faces, track_flag_details
 from probescan.probe.measure import measure_tip_from_detections
 from probescan.probe.pose import RigUncertainty
 from probescan.probe.tip_calibration import FaceTipCalibration, ProbeCalibration, calibrate_probe
@@ -197,6 +197,10 @@ def _score_pose(
     detections = (detect_faces(view.left, flag), detect_faces(view.right, flag))
     try:
         tracking = track_flag_details(detections[0], detections[1], sim_rig.stereo, flag)
+        # grids whose bar was not read, named as the tracker named them, scored as faces
+        detections = name_hidden_faces(
+            *detections, sim_rig.stereo, flag, tracking.pose.T_world_flag
+        )
     except EstimationError as exc:
         tracking = None
         score.note = str(exc)

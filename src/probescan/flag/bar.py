@@ -7,7 +7,7 @@ import functools
 
 import numpy as np
 
-from probescan.flag.codes import CODE_LENGTH, decode_face_code
+from probescan.flag.codes import CODE_LENGTH, FACE_IDS, decode_face_code, face_code
 from probescan.flag.corners import bilinear
 from probescan.flag.homography import apply_homography
 from probescan.flag.layout import FaceLayout
@@ -81,3 +81,23 @@ def read_bar_early(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple
     if not np.all(dark | (level > 0.75).all(axis=1)):
         return False, None
     return True, decode_face_code(dark)
+
+
+MIN_CLEAR_CELLS = 3
+"""Bar cells that must read clearly for a bar that is not read to name candidates."""
+
+
+def bar_candidates(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple[int, ...]:
+    """The face ids whose code words agree with every bar cell that reads clearly (as
+    :func:`read_bar` reads a cell), when at least :data:`MIN_CLEAR_CELLS` do and at least
+    one does not (a bar that reads clearly in full is a code word or a decoy's).
+    Empty otherwise."""
+    level = _bar_levels(grey, H, layout)
+    if level is None:
+        return ()
+    dark = (level < 0.35).all(axis=1)
+    light = (level > 0.65).all(axis=1)
+    clear = dark | light
+    if clear.all() or clear.sum() < MIN_CLEAR_CELLS:
+        return ()
+    return tuple(k for k in FACE_IDS if np.array_equal(face_code(k)[clear], dark[clear]))

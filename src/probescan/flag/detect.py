@@ -107,7 +107,8 @@ def detect_faces(
     Returns
     -------
     list of FaceDetection
-        In face-id order; rejected faces too (``accepted`` False, with the reason). An
+        Grids whose bar was not read first (``face_id`` 0, ``candidates``), then the
+        faces in id order; rejected faces too (``accepted`` False, with the reason). An
         image without a flag gives an empty list.
 
     Raises
@@ -237,7 +238,7 @@ def _merge(found: list[FaceDetection]) -> list[FaceDetection]:
     by_id: dict[int, list[FaceDetection]] = {}
     for det in found:
         by_id.setdefault(det.face_id, []).append(det)
-    out = []
+    out = by_id.pop(0, [])  # grids whose bar was not read: each on its own
     for face_id in sorted(by_id):
         dets = sorted(by_id[face_id], key=lambda d: (d.accepted, len(d.q_px), d.quality))[::-1]
         best = dets[0]

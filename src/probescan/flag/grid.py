@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from probescan.flag.bar import read_bar, read_bar_early
+from probescan.flag.bar import bar_candidates, read_bar, read_bar_early
 from probescan.flag.corners import coarse_corners, fine_corners, saddle_polarity
 from probescan.flag.homography import (
     apply_homography,
@@ -77,10 +77,12 @@ def face_from_frame(
     """The face whose grid grows from the anchors (face mm -> pixels, 3 or more: the
     finders, or two finders and where a frame puts the third); the finders seen
     (``finder_mm``, ``finder_px``, 2 or 3) must lie where the grid's homography puts
-    them. ``min_found`` corners grown and, with ``need_clear_bar``, a bar that reads
-    clearly through the grown corners are asked before the costly sub-pixel fit. Returns
-    the detection or None, and whether the grid grew but its bar is clearly no code word
-    (a decoy face: a face of another flag, a print)."""
+    them. ``min_found`` corners grown are asked before the costly sub-pixel fit; with
+    ``need_clear_bar`` a bar that does not read clearly through the grown corners names
+    no face. A good grid whose bar is not read but whose clear cells fit some code words
+    is returned unnamed (``face_id`` 0, ``candidates``: the stereo tracker may name it).
+    Returns the detection or None, and whether the grid grew but its bar is clearly no
+    code word (a decoy face: a face of another flag, a print)."""
     layout = flag.layout
     grid_ij = layout.grid_indices()
     p_mm = layout.corners_mm(grid_ij)
@@ -97,8 +99,6 @@ def face_from_frame(
     clear, early_id = read_bar_early(grey, H, layout)
     if clear and early_id is None:
         return None, True
-    if need_clear_bar and not clear:
-        return None, False
     e_x, e_y = square_steps(H, p_mm[found], layout.square_mm)
     q_fine, fitted = fine_corners(grey, q[found], e_x, e_y)
     idx = np.flatnonzero(found)[fitted]
@@ -119,10 +119,14 @@ def face_from_frame(
     finder_err = np.linalg.norm(apply_homography(H, finder_mm) - finder_px, axis=1)
     if finder_err.max() > 0.3 * square_px:
         return None, False
-    face_id = early_id if clear else read_bar(grey, H, layout)
+    face_id = early_id if clear else (None if need_clear_bar else read_bar(grey, H, layout))
+    candidates: tuple[int, ...] = ()
     if face_id is None:
-        return None, False
-    face = flag.face(face_id)
+        # The bar's end hidden: a grid without a name, for the stereo tracker to name.
+        candidates = bar_candidates(grey, H, layout)
+        if not candidates:
+            return None, False
+    face = flag.face(face_id or candidates[0])
     known = face.corner_index(grid_ij[idx]) >= 0
     idx, q_out = idx[known], q_out[known]
     even = drop_uneven(
@@ -133,14 +137,20 @@ def face_from_frame(
     quality, accepted, reason, h_rms = _grid_quality(
         q_out, grid_ij[idx], p_mm[idx], len(face.grid_ij), layout.square_mm, limits
     )
+    if candidates:
+        if not accepted:
+            return None, False
+        reason = f"numbering bar not read (faces {', '.join(map(str, candidates))} fit it)"
+        accepted = False
     detection = FaceDetection(
-        face_id=face_id,
+        face_id=face_id or 0,
         q_px=q_out,
         grid_ij=grid_ij[idx].astype(np.int64),
         quality=quality,
         accepted=accepted,
         reason=reason,
         homography_rms_px=h_rms,
+        candidates=candidates,
         # All three finders: where the grid puts a hidden one.
         finder_px=(
             apply_homography(H, layout.finder_centres_mm())

@@ -213,7 +213,8 @@ def faces_from_pairs(
                     grey, flag, limits, f_mm[:2], np.stack([q_o, q_x]), f_mm, anchor_px,
                     min_found=min_found, need_clear_bar=True,
                 )  # fmt: skip
-                if det is not None and det.accepted and len(det.q_px) >= min_found:
+                good = det is not None and (det.accepted or bool(det.candidates))
+                if good and len(det.q_px) >= min_found:
                     faces.append(det)
         distinct = [d for k, d in enumerate(faces) if not any(
             e.face_id == d.face_id and same_place(e, d) for e in faces[:k])]  # fmt: skip

@@ -36,6 +36,12 @@ class FaceDetection:
         RMS of the corners about the best homography from the face's grid.
     finder_px : ndarray of shape (3, 2), float64
         Centres of the O, X and Y finder markers.
+    candidates : tuple of int
+        For a grid whose numbering bar could not be read (a thumb over its end):
+        ``face_id`` is 0, ``accepted`` False, and these are the ids whose code words
+        agree with the cells that read clearly; the stereo tracker names it only where
+        the flag's pose from the other faces puts one of them
+        (:func:`probescan.flag.tracking.name_hidden_faces`). Empty otherwise.
     """
 
     face_id: int
@@ -46,6 +52,7 @@ class FaceDetection:
     reason: str
     homography_rms_px: float
     finder_px: np.ndarray
+    candidates: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ dropped face is reported with the figure that condemned it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -141,6 +141,84 @@ def pair_faces(
     return pairs
 
 
+NAME_TOLERANCE_SQUARES = 0.25
+"""A grid whose bar was not read is named face k when each of its corners lies within this
+many squares of where the flag's pose from the other faces puts face k's (a grid of
+another face, a decoy or a grid one square off lies a square or more away)."""
+
+
+def name_hidden_faces(
+    detections_left: Sequence[FaceDetection],
+    detections_right: Sequence[FaceDetection],
+    rig: StereoRig,
+    flag: FlagModel,
+    T_world_flag,
+) -> tuple[list[FaceDetection], list[FaceDetection]]:
+    """Grids whose numbering bar was not read (``face_id`` 0, with ``candidates``: a
+    thumb over the bar's end), named from the flag's pose from the other faces.
+
+    A grid is named face k, and accepted, when k is one of its candidates, is not
+    accepted elsewhere in that image, and every corner of the grid lies within
+    :data:`NAME_TOLERANCE_SQUARES` of face k's model corner of the same index projected
+    with ``T_world_flag``; exactly one candidate must fit. A decoy (a print of a face,
+    its bar misprinted or hidden) lies elsewhere than the face it copies, which the pose
+    puts where the real face is.
+
+    Returns
+    -------
+    (list of FaceDetection, list of FaceDetection)
+        The detections of each image, named grids replaced.
+    """
+    out = []
+    for dets, camera, T_cam in (
+        (detections_left, rig.left, None),
+        (detections_right, rig.right, rig.T_right_left),
+    ):
+        taken = {d.face_id for d in dets if d.accepted}
+        named_list = []
+        for d in dets:
+            named = _name(d, camera, T_cam, flag, T_world_flag, taken) if d.candidates else None
+            if named is not None:
+                taken.add(named)
+                d = replace(d, face_id=named, accepted=True, reason="", candidates=())
+            named_list.append(d)
+        out.append(named_list)
+    return out[0], out[1]
+
+
+def _name(d: FaceDetection, camera, T_cam, flag: FlagModel, T_world_flag, taken) -> int | None:
+    fits = []
+    q = np.asarray(d.q_px, dtype=np.float64)
+    for k in d.candidates:
+        if k in taken:
+            continue
+        face = flag.face(k)
+        rows = face.corner_index(d.grid_ij)
+        if len(rows) == 0 or np.any(rows < 0):
+            continue
+        p = T_world_flag.apply(face.p_flag)
+        if T_cam is not None:
+            p = T_cam.apply(p)
+        if np.any(p[:, 2] <= 0):
+            continue
+        pred = camera.project(p)  # every corner of the face, for its square size
+        index = {(int(i), int(j)): n for n, (i, j) in enumerate(face.grid_ij)}
+        step = [
+            np.linalg.norm(pred[index[(i + 1, j)]] - pred[index[(i, j)]])
+            for (i, j) in index
+            if (i + 1, j) in index
+        ] + [
+            np.linalg.norm(pred[index[(i, j + 1)]] - pred[index[(i, j)]])
+            for (i, j) in index
+            if (i, j + 1) in index
+        ]
+        square_px = float(np.min(step)) if step else 0.0
+        err = np.linalg.norm(pred[rows] - q, axis=1)
+        if square_px > 0 and err.max() <= NAME_TOLERANCE_SQUARES * square_px:
+            fits.append(k)
+    return fits[0] if len(fits) == 1 else None
+
+
 def _fit(p_flag: np.ndarray, p_world: np.ndarray):
     return register_rigid(p_flag, p_world, src="flag", dst="world")
 
@@ -155,7 +233,42 @@ def track_flag_details(
     outlier_factor: float = 5.0,
     min_outlier_mm: float = 0.15,
 ) -> Tracking:
-    """The flag's pose from one stereo pair's detections, with the account of the fit.
+    """The flag's pose from one stereo pair's detections, with the account of the fit;
+    grids whose bar was not read are named from the pose of the other faces
+    (:func:`name_hidden_faces`) and the pose fitted again with them.
+
+    Parameters and errors as :func:`track_details_named`.
+    """
+    options = dict(
+        max_reprojection_px=max_reprojection_px,
+        outlier_factor=outlier_factor,
+        min_outlier_mm=min_outlier_mm,
+    )
+    tracking = track_details_named(detections_left, detections_right, rig, flag, **options)
+    if not any(d.candidates for d in (*detections_left, *detections_right)):
+        return tracking
+    left, right = name_hidden_faces(
+        detections_left, detections_right, rig, flag, tracking.pose.T_world_flag
+    )
+    if [d.face_id for d in left + right] == [
+        d.face_id for d in (*detections_left, *detections_right)
+    ]:
+        return tracking
+    return track_details_named(left, right, rig, flag, **options)
+
+
+def track_details_named(
+    detections_left: Sequence[FaceDetection],
+    detections_right: Sequence[FaceDetection],
+    rig: StereoRig,
+    flag: FlagModel,
+    *,
+    max_reprojection_px: float = 2.0,
+    outlier_factor: float = 5.0,
+    min_outlier_mm: float = 0.15,
+) -> Tracking:
+    """The flag's pose from the named faces of one stereo pair's detections, with the
+    account of the fit.
 
     Parameters
     ----------

@@ -32,6 +32,7 @@ from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
+from probescan.flag.tracking import name_hidden_faces, track_details_named
 from probescan.probe.pose import (
     FaceObservation,
     ModelUncertainty,
@@ -348,13 +349,24 @@ def measure_tip_from_detections(
     rig_uncertainty: RigUncertainty | None = None,
     model_uncertainty: ModelUncertainty | None = None,
 ) -> TipMeasurement:
-    """:func:`measure_tip` from the detector's faces in each image.
+    """:func:`measure_tip` from the detector's faces in each image; grids whose bar was
+    not read are named first from the pose of the other faces
+    (:func:`~probescan.flag.tracking.name_hidden_faces`).
 
     Raises
     ------
     EstimationError
         No face accepted in both images; the message says which faces each camera saw.
     """
+    if any(d.candidates for d in (*detections_left, *detections_right)):
+        # grids whose bar was not read, named from the pose of the other faces
+        try:
+            T = track_details_named(detections_left, detections_right, rig, flag).pose
+            detections_left, detections_right = name_hidden_faces(
+                detections_left, detections_right, rig, flag, T.T_world_flag
+            )
+        except EstimationError:
+            pass  # no named face in both images: nothing to name them from
     observations = match_detections(detections_left, detections_right)
     if not observations:
 
