@@ -242,3 +242,43 @@ def test_the_page_and_its_files_are_served(client):
     assert page.status_code == 200 and 'id="press"' in page.text
     assert client.get("/static/operator.css").headers["content-type"].startswith("text/css")
     assert client.get("/static/operator.js").status_code == 200
+
+
+def test_with_a_plan_the_feature_being_probed_and_its_live_fit(tmp_path, probe_files):
+    plan = tmp_path / "plan.yaml"
+    plan.write_text("features:\n"
+                    "  - {name: A, kind: plane, points: [1, 2, 3, 4], tip_radius_mm: 0}\n"
+                    "  - {name: B, kind: sphere, points: [5, 6, 7, 8, 9], tip_radius_mm: 0}\n")
+    op = _operator(tmp_path, probe_files, plan_yaml=plan)
+    try:
+        with TestClient(create_app(op)) as c:
+            start = c.get("/api/plan").json()
+            assert start["current"] == "A" and start["features"][0]["n_needed"] == 4
+            acq = c.post("/api/press").json()["acquisition_id"]
+            a = c.get("/api/plan").json()["features"][0]
+            assert a["n_points"] == 1 and a["fit"] is None and "4 points" in a["fit_error"]
+            # exact points on the plane z = 700 mm and on a 10 mm sphere, journalled as tips
+            plane = [(0, 0, 700), (30, 0, 700), (0, 30, 700), (20, 25, 700)]
+            centre = np.array([5.0, -3.0, 650.0])
+            dirs = np.array([(1, 0, 0), (0, 1, 0), (0, 0, -1), (-0.6, -0.8, 0), (0, -0.6, 0.8)])
+            for p in plane + [tuple(centre + 10 * d) for d in dirs]:
+                op.session.add_point(acq, p, meta={"status": "ok", "std_mm": 0.01})
+            # the press's point deleted: the plane's four exact points are dealt to A
+            c.post("/api/points/1/delete")
+            progress = c.get("/api/plan").json()
+            a, b = progress["features"]
+            assert a["point_ids"] == [2, 3, 4, 5] and b["point_ids"] == [6, 7, 8, 9, 10]
+            assert a["fit"]["form_mm"] == pytest.approx(0, abs=1e-9)
+            assert b["fit"]["radius_mm"] == pytest.approx(10, abs=1e-9)
+            assert b["fit"]["form_mm"] == pytest.approx(0, abs=1e-9)
+            assert progress["current"] is None  # complete
+            c.post("/api/undo")  # point 1 back: A's first again, off its plane
+            a, b = c.get("/api/plan").json()["features"]
+            assert a["point_ids"] == [1, 2, 3, 4] and b["point_ids"] == [5, 6, 7, 8, 9]
+            assert a["fit"]["form_mm"] > 1.0
+    finally:
+        op.close()
+
+
+def test_without_a_plan_the_plan_is_a_404(client):
+    assert client.get("/api/plan").status_code == 404

@@ -162,7 +162,32 @@ function refreshPoints() {
     });
     $("points").tBodies[0].innerHTML = rows.join("");
     drawPoints(list);
+    refreshPlan();
   });
+}
+
+// ------------------------------------------------------------------ plan
+let hasPlan = true;
+function refreshPlan() {
+  if (!hasPlan) return;
+  api("/api/plan")
+    .then((plan) => {
+      const el = $("plan");
+      el.hidden = false;
+      const items = plan.features.map((f) => {
+        if (f.from_scan) return `<li>${escapeHtml(f.name)} (${f.kind}): from the scan</li>`;
+        const cls = f.name === plan.current ? "current" : f.n_points >= f.n_needed ? "done" : "";
+        const fit = f.fit
+          ? `form ${fmt(f.fit.form_mm)} mm${f.fit.radius_mm !== null ? `, radius ${fmt(f.fit.radius_mm)} mm` : ""}`
+          : escapeHtml(f.fit_error || "");
+        return `<li class="${cls}" data-feature="${escapeHtml(f.name)}">${escapeHtml(f.name)} (${f.kind}): ${f.n_points}/${f.n_needed} points; ${fit}</li>`;
+      });
+      const head = plan.current ? `probing ${escapeHtml(plan.current)}` : "plan complete";
+      el.innerHTML = `<div>${head}</div><ul>${items.join("")}</ul>`;
+    })
+    .catch(() => {
+      hasPlan = false; // served without a plan
+    });
 }
 
 $("points").addEventListener("click", (ev) => {

@@ -15,6 +15,8 @@ One :class:`Operator` holds the devices and the session for as long as the page 
 - the **points**: a table of the session's probed points, delete, restore and undo
   journalled (:mod:`probescan.session.edits`: nothing is ever lost), CSV and PLY export of
   the points not deleted;
+- with a **plan**: which feature is being probed, its points so far and needed, its live
+  fit and form error; the next feature once it is complete;
 - the **calibration in use**: the rig and probe files, their figures and dates, with a
   warning when the probe's calibration predates the rig's.
 """
@@ -34,6 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from probescan.app.inspect import read_plan
 from probescan.app.probe_files import read_probe_calibration
 from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
 from probescan.app.rig import read_rig
@@ -44,6 +47,8 @@ from probescan.flag.records import FaceDetection
 from probescan.flag.stereo import StereoDetector
 from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.trigger import TriggerSource
+from probescan.inspection.features import fit_feature
+from probescan.inspection.plan import Plan
 from probescan.probe.measure import MeasureLimits
 from probescan.session.edits import deleted_point_ids, edit_point, point_edits, undo_last_edit
 from probescan.session.journal import (
@@ -85,6 +90,9 @@ class OperatorConfig:
         A press whose tip's predicted 3-D std is larger is rejected (the other limits:
         :class:`~probescan.probe.measure.MeasureLimits`' defaults).
     display_width_px : int
+    plan_yaml : Path, optional
+        An inspection plan (:func:`probescan.app.inspect.read_plan`): its features are
+        probed in its order, each taking the next accepted points, as many as it lists.
     """
 
     session_dir: Path
@@ -95,6 +103,7 @@ class OperatorConfig:
     flag_json: Path | None = None
     max_tip_std_mm: float = MAX_TIP_STD_MM
     display_width_px: int = DISPLAY_WIDTH_PX
+    plan_yaml: Path | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,6 +185,7 @@ class Operator:
             limits=MeasureLimits(max_tip_std_mm=config.max_tip_std_mm),
         )  # fmt: skip
         self._calibration = calibration_info(config.rig_json, config.probe_json)
+        self.plan: Plan | None = None if config.plan_yaml is None else read_plan(config.plan_yaml)
         self.stereo = stereo if stereo is not None else open_cameras(config.cameras, probe=True)
         self._lock = threading.RLock()  # the detector, the session and the press counter
         self._live_cond = threading.Condition()
@@ -445,6 +455,54 @@ class Operator:
                                                None else -1.0)) for p in pts]  # fmt: skip
         return ("\n".join(head + body) + "\n").encode("ascii")
 
+    # ------------------------------------------------------------------ plan
+    def plan_progress(self) -> dict | None:
+        """With a plan, each probed feature's points so far and needed, its live fit and
+        form (peak to valley of the fit's residuals, mm), and the feature being probed
+        (``current``: the first one still short of points; None when all are complete).
+        The accepted points not deleted are dealt to the features in the plan's order.
+        None without a plan."""
+        if self.plan is None:
+            return None
+        kept = [p for p in self.points() if not p["deleted"] and p["status"] == "ok"]
+        out, current, k = [], None, 0
+        for spec in self.plan.features:
+            need = len(spec.points) + len(spec.points_b)
+            if spec.region is not None:
+                out.append({"name": spec.name, "kind": spec.kind, "from_scan": True})
+                continue
+            mine = kept[k : k + need]
+            k += len(mine)
+            f = {"name": spec.name, "kind": spec.kind, "n_points": len(mine), "n_needed": need,
+                 "point_ids": [p["id"] for p in mine], **self._live_fit(spec, mine)}  # fmt: skip
+            if current is None and len(mine) < need:
+                current = spec.name
+            out.append(f)
+        return {"features": out, "current": current}
+
+    def _live_fit(self, spec, pts: list[dict]) -> dict:
+        if not pts:
+            return {"fit": None, "fit_error": "no point yet"}
+        p = np.array([q["p_mm"] for q in pts])
+        cov = None
+        if all(q["cov_mm2"] is not None for q in pts):
+            cov = np.array([q["cov_mm2"] for q in pts])
+        radius = spec.tip_radius_mm
+        if radius is None:
+            radius = self.measurer.calibration.tip.radius_mm
+        try:
+            feature = fit_feature(spec.kind, p, method=spec.method, cov_points=cov,
+                                  tip_radius_mm=radius, material=spec.material,
+                                  name=spec.name)  # fmt: skip
+        except ProbescanError as exc:
+            return {"fit": None, "fit_error": str(exc)}
+        r = np.asarray(feature.residuals_mm, float)
+        fit = {"form_mm": float(r.max() - r.min()) if r.size else 0.0,
+               "rms_mm": float(np.sqrt(np.mean(r**2))) if r.size else 0.0,
+               "radius_mm": _finite(feature.shape.radius_mm),
+               "warnings": list(feature.warnings)}  # fmt: skip
+        return {"fit": fit, "fit_error": None}
+
     # ------------------------------------------------------------------ state
     def calibration(self) -> dict:
         """The calibration in use (:func:`calibration_info`)."""
@@ -499,6 +557,10 @@ def calibration_info(rig_json: Path, probe_json: Path) -> dict:
             f"({rig_info['modified_utc']}): calibrate the probe again with this rig"
         )
     return {"rig": rig_info, "probe": probe_info, "warnings": warnings}
+
+
+def _finite(v) -> float | None:
+    return float(v) if v is not None and np.isfinite(v) else None
 
 
 def _rate(times: deque[float]) -> float:

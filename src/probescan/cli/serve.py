@@ -42,6 +42,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--trigger", required=True, metavar="SPEC",
                    help="sim (the page's button only) | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--flag", metavar="flag.json", help="the flag model (default: nominal)")
+    p.add_argument("--plan", metavar="plan.yaml",
+                   help="an inspection plan: its features probed in order, each with its "
+                        "live fit and form error")  # fmt: skip
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=PORT, default=8000,
                    help="port (default 8000; 0: a free one, printed)")  # fmt: skip
@@ -74,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         flag_json=None if args.flag is None else Path(args.flag),
         max_tip_std_mm=args.max_tip_std_mm,
         display_width_px=args.display_width,
+        plan_yaml=None if args.plan is None else Path(args.plan),
     )
     sock = _bind(args.host, args.port)
     try:

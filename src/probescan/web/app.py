@@ -11,6 +11,7 @@ REST (described at ``/openapi.json``, browsable at ``/docs``):
 ``POST /api/points/{id}/restore``       journalled
 ``POST /api/undo``                      the inverse of the latest delete or restore
 ``GET /api/edits``                      the journalled deletes and restores
+``GET /api/plan``                       with a plan: each feature's points, live fit, form
 ``GET /api/export.csv``, ``.ply``       the points not deleted
 ``GET /api/live/{camera}.jpg``          the newest live image of ``left`` or ``right``
 ``WS /ws/live``                         one JSON message per live frame
@@ -148,6 +149,15 @@ def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
     def edits() -> list[dict]:
         """The journalled deletes and restores, oldest first."""
         return operator.edits()
+
+    @app.get("/api/plan")
+    def plan() -> dict:
+        """With a plan: each feature's points so far and needed, its live fit and form
+        error, the feature being probed (``current``). 404 when served without a plan."""
+        progress = operator.plan_progress()
+        if progress is None:
+            raise HTTPException(404, "served without a plan (probescan serve --plan plan.yaml)")
+        return progress
 
     @app.get("/api/export.csv", response_class=Response)
     def export_csv() -> Response:
