@@ -47,7 +47,7 @@ STATIC_FILES = {
 """The page's files (``probescan/web/static``) and their media types; ``operator.js`` is
 the bundle built from ``web-frontend/`` (``make web``)."""
 
-MISSING_BUNDLE = "/* the page's bundle is not built: run 'make web' */"
+MISSING_BUNDLE = "document.body.prepend(\"the page's bundle is not built: run 'make web'\");"
 
 PointId = Annotated[int, Path(ge=1, le=2**62, description="a point's id in the session")]
 
