@@ -91,8 +91,9 @@ def test_mirrored_face_is_no_face():
 
 
 def test_a_misread_bar_gives_no_face():
-    """One bar cell painted over: the bar is no code word, so there is no face at all
-    (never another id)."""
+    """One bar cell painted over: the bar is no code word, so no face is named (never
+    another id); the grid is kept unnamed, with the ids near its word as candidates for
+    the stereo tracker to tell by the pose of the other faces."""
     H = face_homography((500, 400), rot_deg=15, tilt_deg=30)
     for face_id in FACE_IDS:
         sc = scene([(face_id, H)], size=(1000, 800), seed=face_id)
@@ -104,7 +105,9 @@ def test_a_misread_bar_gives_no_face():
         code_black = bool(face_code(face_id)[3])
         cv2.fillConvexPoly(image, np.round(corners * 16).astype(np.int32),
                            white if code_black else black, shift=4)  # fmt: skip
-        assert detect_faces(image, FLAG) == [], face_id
+        dets = detect_faces(image, FLAG)
+        assert not any(d.accepted or d.face_id for d in dets), face_id
+        assert len(dets) == 1 and face_id in dets[0].candidates
 
 
 def test_image_types_give_the_same_corners():
@@ -271,7 +274,9 @@ def test_y_marker_hidden_and_a_misread_bar_gives_no_face():
         corners = apply_h(H, cell[[0, 1, 2, 1, 2, 3, 0, 3]].reshape(4, 2))
         value = float(np.percentile(image, 99 if face_code(face_id)[2] else 1))
         cv2.fillConvexPoly(image, np.round(corners * 16).astype(np.int32), value, shift=4)
-        assert detect_faces(image, FLAG) == [], face_id
+        dets = detect_faces(image, FLAG)
+        assert not any(d.accepted or d.face_id for d in dets), face_id
+        assert len(dets) == 1 and face_id in dets[0].candidates
 
 
 def test_o_and_x_without_enough_of_their_face_give_nothing():

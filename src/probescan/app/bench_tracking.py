@@ -217,6 +217,8 @@ def _score_pose(
         image_f = image.astype(np.float32)
         right_ids: set[int] = set()
         for det in detections[which]:
+            if det.face_id == 0:  # a grid whose bar was not read, left unnamed: no face
+                continue
             score.detected += 1
             if not det.accepted:
                 continue

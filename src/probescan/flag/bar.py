@@ -101,3 +101,21 @@ def bar_candidates(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple
     if clear.all() or clear.sum() < MIN_CLEAR_CELLS:
         return ()
     return tuple(k for k in FACE_IDS if np.array_equal(face_code(k)[clear], dark[clear]))
+
+
+MAX_MISREAD_CELLS = 2
+"""Cells a clearly read bar may differ from a code word by for that face to be a candidate
+(a dark thumb over its end reads black; the code's words differ in 4 cells or more)."""
+
+
+def misread_candidates(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple[int, ...]:
+    """For a bar that reads clearly but is no code word (a decoy's misprint, or a dark
+    thumb over the bar's end): the face ids whose code words differ from it in at most
+    :data:`MAX_MISREAD_CELLS` cells. Empty when the bar does not read clearly."""
+    level = _bar_levels(grey, H, layout)
+    if level is None:
+        return ()
+    dark = (level < 0.25).all(axis=1)
+    if not np.all(dark | (level > 0.75).all(axis=1)):
+        return ()
+    return tuple(k for k in FACE_IDS if np.count_nonzero(face_code(k) != dark) <= MAX_MISREAD_CELLS)

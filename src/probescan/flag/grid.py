@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from probescan.flag.bar import bar_candidates, read_bar, read_bar_early
+from probescan.flag.bar import bar_candidates, misread_candidates, read_bar, read_bar_early
 from probescan.flag.corners import coarse_corners, fine_corners, saddle_polarity
 from probescan.flag.homography import (
     apply_homography,
@@ -97,8 +97,13 @@ def face_from_frame(
     # refined ones (its samples lie far inside the cells): decided now, a bar that is no
     # code word (decoy faces, faces of other flags) skips the costly fit.
     clear, early_id = read_bar_early(grey, H, layout)
+    misread: tuple[int, ...] = ()
     if clear and early_id is None:
-        return None, True
+        # a decoy, or a dark thumb over the bar's end: kept unnamed when the bar is near
+        # code words (only the pose of the other faces can tell which it is)
+        misread = misread_candidates(grey, H, layout)
+        if not misread:
+            return None, True
     e_x, e_y = square_steps(H, p_mm[found], layout.square_mm)
     q_fine, fitted = fine_corners(grey, q[found], e_x, e_y)
     idx = np.flatnonzero(found)[fitted]
@@ -120,8 +125,8 @@ def face_from_frame(
     if finder_err.max() > 0.3 * square_px:
         return None, False
     face_id = early_id if clear else (None if need_clear_bar else read_bar(grey, H, layout))
-    candidates: tuple[int, ...] = ()
-    if face_id is None:
+    candidates: tuple[int, ...] = misread
+    if face_id is None and not candidates:
         # The bar's end hidden: a grid without a name, for the stereo tracker to name.
         candidates = bar_candidates(grey, H, layout)
         if not candidates:
@@ -139,7 +144,7 @@ def face_from_frame(
     )
     if candidates:
         if not accepted:
-            return None, False
+            return None, bool(misread)
         reason = f"numbering bar not read (faces {', '.join(map(str, candidates))} fit it)"
         accepted = False
     detection = FaceDetection(
@@ -158,7 +163,7 @@ def face_from_frame(
             else finder_px.copy()
         ),
     )
-    return detection, False
+    return detection, bool(misread)
 
 
 def drop_outliers(p_mm: np.ndarray, q: np.ndarray, square_mm: float) -> np.ndarray:
