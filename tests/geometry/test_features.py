@@ -238,3 +238,16 @@ def test_random_partial_cylinders_and_cones_recover_their_truth():
         cone = fit_shape("cone", q @ R.T + off + rng.normal(0, 0.002, q.shape))
         sigma = np.sqrt(cone.cov_of("half_angle")[0, 0])
         assert abs(cone.shape.half_angle - psi) < 5 * sigma + 1e-7
+
+
+def test_straightness_converges_where_the_zone_is_not_a_vertex():
+    """Lines whose smallest cylinder touches fewer points than it has parameters plus one:
+    the linear programmes creep there, the quadratic polish finishes (seed 5 holds five)."""
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        axis = rng.normal(size=3)
+        R = basis(axis / np.linalg.norm(axis))
+        off = rng.uniform(-2000, 2000, 3)
+        p = off + np.outer(rng.uniform(-30, 30, 30), R[:, 2]) + rng.normal(0, 0.002, (30, 3))
+        zone = fit_shape("line", p, method="minimum-zone")
+        assert zone.form_mm <= fit_shape("line", p).form_mm

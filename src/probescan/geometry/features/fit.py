@@ -197,10 +197,12 @@ def fit_shape(
     cov = propagate(lin, G, cov_points, len(mod.PARAMS))
     if method != "lsq":
         scalar = line.distances if kind == "line" else None
+        # A line's zone is the cylinder about it: the smallest that holds the points.
+        criterion = "min-circumscribed" if kind == "line" else method
         sigma = float(np.sqrt(np.mean(lin.r**2)))
-        shape, lin, it = minimax(mod, shape, p, method, scalar)
+        shape, lin, it = minimax(mod, shape, p, criterion, scalar)
         iterations += it
-        cov = minimax_covariance(lin, method, cov_points, sigma)
+        cov = minimax_covariance(lin, criterion, cov_points, sigma)
     if kind == "line":
         residuals = line.distances(shape, p).r
         normals = np.full((len(p), 3), np.nan)

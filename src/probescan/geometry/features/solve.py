@@ -12,7 +12,7 @@ from __future__ import annotations
 from types import ModuleType
 
 import numpy as np
-from scipy.optimize import linprog
+from scipy.optimize import linprog, minimize
 
 from probescan.errors import EstimationError, IllConditionedError
 from probescan.geometry.features.shape import Linearisation, Shape
@@ -23,6 +23,13 @@ STEP_TOLERANCE = 1e-13
 MAX_CONDITION = 1e14
 """A normal matrix worse conditioned than this (after scaling) does not determine the fit."""
 CRITERIA = ("minimum-zone", "min-circumscribed", "max-inscribed")
+STALL_MM = 1e-9
+VERIFY_MM = 1e-7
+"""A minimax fit is refused when a linear step could still narrow its criterion by this."""
+STALL_ITERATIONS = 10
+"""A minimax fit whose criterion improved by less than ``STALL_MM`` over the last
+``STALL_ITERATIONS`` iterations has converged (a solution that is not a vertex of the LP,
+where sequential linear programming creeps linearly)."""
 
 
 def extent(p: np.ndarray) -> float:
@@ -174,7 +181,8 @@ def minimax(
     max-inscribed maximises ``min g``. Each iteration solves the criterion's linear
     programme on the linearised ``g`` within a trust region (the points moved at most
     ``radius`` by each parameter), accepts the step when the true criterion decreases, and
-    stops when the predicted decrease is below :data:`STEP_TOLERANCE` times the extent.
+    stops when the predicted decrease is below :data:`STEP_TOLERANCE` times the extent, or
+    when the criterion has stalled (:data:`STALL_MM`).
 
     Returns
     -------
@@ -201,12 +209,13 @@ def minimax(
     obj = _objective(g, criterion)
     radius = max(obj, tol * 1e3)
     it = 0
+    history = [obj]
     while True:
         it += 1
+        if it > STALL_ITERATIONS and history[-STALL_ITERATIONS - 1] - obj < STALL_MM:
+            break
         if it > MAX_ITERATIONS:
-            raise EstimationError(
-                f"the {criterion} {shape.kind} did not converge in {MAX_ITERATIONS} iterations"
-            )
+            break
         delta_free, predicted = _lp(g, lin.J[:, free], criterion, radius / scale[free])
         if obj - predicted <= tol:
             break
@@ -226,8 +235,23 @@ def minimax(
             shape_ = keep
         if ratio < 0.25:
             radius /= 4
+        history.append(obj)
         if radius < tol:
             break
+    shape_, lin = _polish(kind, shape_, p, criterion, linearise, free, scale)
+    g, _ = split(lin)
+    # The check: linear programmes' steps within small regions find no better zone.
+    obj = _objective(g, criterion)
+    for reach in (1e-3, 1e-5):
+        step_free, _ = _lp(g, lin.J[:, free], criterion, reach * extent(p) / scale[free])
+        delta = np.zeros(k)
+        delta[free] = step_free
+        gain = obj - _objective(split(linearise(kind.step(shape_, delta, p), p))[0], criterion)
+        if gain > VERIFY_MM:
+            raise EstimationError(
+                f"the {criterion} {shape.kind} did not converge (a step still narrows it by "
+                f"{gain:.2g} mm)"
+            )
     if size is not None:
         c = float(lin.J[0, size])
         target = {"minimum-zone": (g.max() + g.min()) / 2, "min-circumscribed": g.max(),
@@ -237,6 +261,63 @@ def minimax(
         shape_ = kind.step(shape_, delta, p)
         lin = linearise(shape_, p)
     return shape_, lin, it
+
+
+def _polish(kind, shape: Shape, p: np.ndarray, criterion: str, linearise, free, scale):
+    """Sequential quadratic programming (SLSQP) from the linear programmes' solution.
+
+    Where the Chebyshev solution is not a vertex of the linearised problem (fewer active
+    points than parameters plus one: the zone touches a curved valley), linear steps only
+    creep towards it; a few quasi-Newton steps on the exact constraints finish it. The
+    result is kept only where it improves the criterion.
+    """
+    size = kind.SIZE
+    k = len(scale)
+
+    def g_at(theta: np.ndarray) -> tuple[Shape, Linearisation, np.ndarray]:
+        delta = np.zeros(k)
+        delta[free] = theta / scale[free]
+        new = kind.step(shape, delta, p)
+        lin = linearise(new, p)
+        g = lin.r if size is None else lin.r - float(lin.J[0, size]) * _size_of(new, size)
+        return new, lin, g
+
+    _, lin0, g0 = g_at(np.zeros(len(free)))
+    obj0 = _objective(g0, criterion)
+    unit = max(abs(obj0), 1e-12)
+    nf = len(free)
+    if criterion == "minimum-zone":
+        x0 = np.r_[np.zeros(nf), g0.min(), g0.max()]
+
+        def fun(x):
+            return (x[-1] - x[-2]) / unit
+
+        def cons(x):
+            g = g_at(x[:nf])[2]
+            return np.r_[x[-1] - g, g - x[-2]] / unit
+    elif criterion == "min-circumscribed":
+        x0 = np.r_[np.zeros(nf), g0.max()]
+
+        def fun(x):
+            return x[-1] / unit
+
+        def cons(x):
+            return (x[-1] - g_at(x[:nf])[2]) / unit
+    else:
+        x0 = np.r_[np.zeros(nf), g0.min()]
+
+        def fun(x):
+            return -x[-1] / unit
+
+        def cons(x):
+            return (g_at(x[:nf])[2] - x[-1]) / unit
+
+    res = minimize(fun, x0, constraints=[{"type": "ineq", "fun": cons}], method="SLSQP",
+                   options={"ftol": 1e-15, "maxiter": 100})  # fmt: skip
+    new, lin, g = g_at(res.x[:nf])
+    if _objective(g, criterion) < obj0:
+        return new, lin
+    return shape, lin0
 
 
 def _size_of(shape: Shape, size: int) -> float:
