@@ -146,6 +146,24 @@ def test_bad_requests_get_a_clear_4xx(client, method, path, body, status):
     assert "detail" in r.json()
 
 
+def test_another_origin_and_another_host_are_refused(client, tmp_path, probe_files):
+    evil = {"Origin": "http://evil.example"}
+    assert client.post("/api/press", headers=evil).status_code == 403
+    assert client.get("/api/points", headers=evil).status_code == 403
+    with pytest.raises(Exception):  # noqa: B017 (closed by the server: 1008)
+        with client.websocket_connect("/ws/live", headers=evil) as ws:
+            ws.receive_json()
+    assert client.get("/api/points", headers={"Origin": "http://testserver"}).status_code == 200
+    assert client.get("/api/points").json() == []  # the refused press pressed nothing
+    op = _operator(tmp_path / "h", probe_files)
+    try:
+        with TestClient(create_app(op, hosts=["127.0.0.1"]), base_url="http://127.0.0.1") as c:
+            assert c.get("/api/state").status_code == 200
+            assert c.get("/api/state", headers={"Host": "rebound.example"}).status_code == 400
+    finally:
+        op.close()
+
+
 def test_a_body_that_is_not_json_is_a_422(client):
     r = client.post("/api/points/1/delete", content=b"{not json",
                     headers={"content-type": "application/json"})  # fmt: skip

@@ -89,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
             query = f"?token={token}" if token is not None else ""
             print(f"probescan: serving http://{shown}:{port}/{query} (Ctrl-C stops)",
                   file=sys.stderr, flush=True)  # fmt: skip
-            app = create_app(operator, token=token)
+            hosts = None if token is not None else [host, "localhost", "127.0.0.1", "::1"]
+            app = create_app(operator, token=token, hosts=hosts)
             config = uvicorn.Config(app, log_level="warning", ws="websockets-sansio")
             try:
                 uvicorn.Server(config).run(sockets=[sock])

@@ -1,6 +1,6 @@
 """The operator's page: a FastAPI app over :class:`probescan.app.operator.Operator`.
 
-REST (described at ``/openapi.json``, browsable at ``/docs``):
+REST (described at ``/openapi.json``):
 
 ======================================  ================================================
 ``GET /api/state``                      session, counts, the last press, live health
@@ -19,7 +19,8 @@ REST (described at ``/openapi.json``, browsable at ``/docs``):
 
 Bad requests get a 4xx with ``{"detail": ...}``: 404 no such route, point or camera, 405
 wrong method, 409 a point already in the state asked, or nothing to undo, 422 a
-malformed value, 401 a missing or wrong token, 503 a device failing. The page's files
+malformed value, 401 a missing or wrong token, 403 a request from another origin's page,
+400 a ``Host`` that is not the served address's, 503 a device failing. The page's files
 are served from a fixed table read at start: no path sent by a client reaches the file
 system. Served on an address other than the loopback, every request needs the token
 (``Authorization: Bearer TOKEN``, or ``?token=TOKEN`` for the page and the WebSocket).
@@ -29,13 +30,16 @@ from __future__ import annotations
 
 import base64
 import hmac
+from collections.abc import Sequence
 from importlib import resources
 from typing import Annotated
+from urllib.parse import urlsplit
 
 from fastapi import FastAPI, HTTPException, Path, Request, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, Field
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from probescan.app.operator import LiveFrame, Operator
 from probescan.errors import HardwareError, InputError, ProbescanError
@@ -58,7 +62,9 @@ class EditBody(BaseModel):
     note: str = Field("", max_length=500)
 
 
-def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
+def create_app(
+    operator: Operator, *, token: str | None = None, hosts: Sequence[str] | None = None
+) -> FastAPI:
     """The operator's app over a started :class:`Operator`.
 
     Parameters
@@ -66,13 +72,28 @@ def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
     operator : Operator
     token : str, optional
         When given, every request must carry it (served beyond the loopback).
+    hosts : sequence of str, optional
+        The only ``Host`` headers answered (400 otherwise): the served address's names, so
+        that a web site whose name is made to resolve to 127.0.0.1 gets nothing.
+
+    A request sent by a page of another origin (its ``Origin`` header naming another
+    host than its ``Host``) is refused (403): another site open in the operator's browser
+    cannot press, delete or read the live view.
     """
     app = FastAPI(
         title="probescan operator",
         description="Live view, presses and the session's probed points.",
         version="1",
+        docs_url=None,  # FastAPI's API browsers load their scripts from a CDN
+        redoc_url=None,
     )
+    if hosts is not None:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(hosts))
     static = _static_files()
+
+    def same_origin(headers) -> bool:
+        origin = headers.get("origin")
+        return origin is None or urlsplit(origin).netloc == headers.get("host", "")
 
     def authorised(headers, query) -> bool:
         if token is None:
@@ -85,6 +106,9 @@ def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
 
     @app.middleware("http")
     async def check_token(request: Request, call_next):
+        if not same_origin(request.headers):
+            return JSONResponse({"detail": "a request from a page of another origin"},
+                                status_code=403)  # fmt: skip
         if not authorised(request.headers, request.query_params):
             return JSONResponse({"detail": "a token is needed (Authorization: Bearer TOKEN "
                                  "or ?token=TOKEN)"}, status_code=401)  # fmt: skip
@@ -184,7 +208,7 @@ def create_app(operator: Operator, *, token: str | None = None) -> FastAPI:
 
     @app.websocket("/ws/live")
     async def live(ws: WebSocket) -> None:
-        if not authorised(ws.headers, ws.query_params):
+        if not (same_origin(ws.headers) and authorised(ws.headers, ws.query_params)):
             await ws.close(code=1008)
             return
         await ws.accept()
