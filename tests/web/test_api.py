@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import os
+import re
 import sqlite3
 from urllib.parse import quote
 
@@ -27,6 +28,8 @@ def _operator(tmp_path, probe_files, **kw) -> Operator:
                             TriggerSpec("sim"), **kw)  # fmt: skip
     op = Operator(config)
     op.start()
+    # the first live frame (before it, the live image is a 503: nothing to show yet)
+    assert op.wait_live(0, 120.0) is not None, op.live_error
     return op
 
 
@@ -170,22 +173,36 @@ def test_a_body_that_is_not_json_is_a_422(client):
     assert r.status_code == 422
 
 
-@settings(max_examples=60, deadline=None,
+_JSONISH = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
+    lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
+    max_leaves=8,
+)
+_ROUTES = ["/api/state", "/api/calibration", "/api/press", "/api/points",
+           "/api/points/{point_id}/delete", "/api/points/{point_id}/restore", "/api/undo",
+           "/api/edits", "/api/plan", "/api/export.csv", "/api/export.ply",
+           "/api/live/{camera}.jpg", "/static/{name}", "/openapi.json", "/"]  # fmt: skip
+
+
+@settings(max_examples=100, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
 @given(
-    segment=st.text(min_size=1, max_size=40),
-    action=st.sampled_from(["delete", "restore"]),
-    body=st.one_of(st.none(), st.dictionaries(st.text(max_size=10), st.recursive(
-        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
-        lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
-        max_leaves=6), max_size=4)),
+    route=st.sampled_from(_ROUTES),
+    segment=st.one_of(st.text(min_size=1, max_size=40), st.integers().map(str),
+                      st.sampled_from(["1", "left", "operator.js", "..", "%00"])),
+    method=st.sampled_from(["GET", "POST", "PUT", "DELETE", "PATCH"]),
+    query=st.dictionaries(st.text(min_size=1, max_size=8), st.text(max_size=20), max_size=3),
+    body=st.one_of(st.none(), _JSONISH, st.binary(max_size=64)),
 )  # fmt: skip
-def test_any_point_request_is_answered_without_a_server_error(client, segment, action, body):
-    # NaN and Infinity written as Python's json writes them: not JSON, still no 500
-    content = b"" if body is None else json.dumps(body).encode()
-    r = client.post(f"/api/points/{quote(segment, safe='')}/{action}", content=content,
-                    headers={"content-type": "application/json"})  # fmt: skip
-    assert 400 <= r.status_code < 500, (r.status_code, r.text)
+def test_any_request_is_answered_without_a_server_error(client, route, segment, method,
+                                                        query, body):  # fmt: skip
+    """Every route, with any segment where it takes one, any method, query and body (JSON,
+    NaN and Infinity included as Python writes them, or bytes): never a 5xx."""
+    path = re.sub(r"\{[a-z_]+\}", quote(segment, safe=""), route)
+    content = body if isinstance(body, bytes) else b"" if body is None else json.dumps(body)
+    r = client.request(method, path, params=query, content=content,
+                       headers={"content-type": "application/json"})  # fmt: skip
+    assert r.status_code < 500, (method, path, r.status_code, r.text)
 
 
 def test_the_openapi_description_lists_the_api(client):
