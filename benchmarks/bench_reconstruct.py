@@ -73,20 +73,23 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _timed_reconstruct(left: DecodedMaps, right: DecodedMaps, rig, repeat: int) -> dict:
-    """Cold run, then the best of ``repeat`` warm runs (by total), with the peak memory."""
+def _timed_reconstruct(
+    left: DecodedMaps, right: DecodedMaps, rig, repeat: int, workers: int | None = None
+) -> dict:
+    """Cold run, then the best of ``repeat`` warm runs (by total), with the peak memory,
+    on ``workers`` threads (the default where None)."""
     t0 = time.perf_counter()
-    result = reconstruct(left, right, rig)
+    result = reconstruct(left, right, rig, workers=workers)
     cold = time.perf_counter() - t0
     rss0 = _maxrss_mib()
     tracemalloc.start()
-    reconstruct(left, right, rig)
+    reconstruct(left, right, rig, workers=workers)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     runs = []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
-        result = reconstruct(left, right, rig)
+        result = reconstruct(left, right, rig, workers=workers)
         runs.append((time.perf_counter() - t0, dict(result.timings_s), time.process_time() - c0))
     total, steps, cpu = min(runs, key=lambda r: r[0])
     return {
@@ -235,8 +238,7 @@ def bench_paper_rig(repeat: int, workers: list[int]) -> dict:
     (left, right), coords = plane_maps(sim, noise_px=0.02)
     out: dict = {"maps": {}, "scan": {}}
     for k in workers:
-        matching.WORKERS = k
-        timed = _timed_reconstruct(left, right, sim.stereo, repeat)
+        timed = _timed_reconstruct(left, right, sim.stereo, repeat, workers=k)
         result = timed.pop("result")
         error = (result.cloud.p - POINT) @ NORMAL
         out["maps"][k] = {
@@ -249,13 +251,12 @@ def bench_paper_rig(repeat: int, workers: list[int]) -> dict:
     sequence = default_sequence(sim)
     cams = scan_images(coords, sequence)
     for k in workers:
-        matching.WORKERS = k
         runs = []
         for _ in range(repeat):
             t0, c0 = time.perf_counter(), time.process_time()
             maps = [decode(images, sequence) for images in cams]
             t1 = time.perf_counter()
-            result = reconstruct(maps[0], maps[1], sim.stereo)
+            result = reconstruct(maps[0], maps[1], sim.stereo, workers=k)
             t2 = time.perf_counter()
             runs.append((t2 - t0, t1 - t0, dict(result.timings_s), time.process_time() - c0))
         total, decode_s, steps, cpu = min(runs, key=lambda r: r[0])

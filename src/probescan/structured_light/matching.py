@@ -43,20 +43,29 @@ _UNDISTORT_LONG = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 # step of 1e-3 px leaves 1e-5 px at most
 _NEWTON_CONVERGED_PX = 1e-3
 _CHUNK = 32_768  # points per pass: the arrays of a chunk stay in the CPU's cache
-WORKERS = min(2, os.cpu_count() or 1)
-"""Threads over the chunks (numpy releases the GIL in its loops). On a busy machine one
-thread can be faster: set ``matching.WORKERS = 1``."""
 
 
-def in_chunks(n: int, work: Callable[[slice], None]) -> None:
-    """Run ``work(part)`` over cache-sized slices of ``range(n)``, on :data:`WORKERS`
-    threads; each call writes its own slice of preallocated outputs."""
+def resolve_workers(workers: int | None) -> int:
+    """The threads a ``workers=`` argument asks for: ``None`` is two where the CPU has
+    two cores or more, else one (numpy releases the GIL in its loops; on a busy machine
+    one thread can be faster: pass ``workers=1``)."""
+    if workers is None:
+        return min(2, os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, not {workers}")
+    return workers
+
+
+def in_chunks(n: int, work: Callable[[slice], None], workers: int | None = None) -> None:
+    """Run ``work(part)`` over cache-sized slices of ``range(n)``, on ``workers`` threads
+    (:func:`resolve_workers`); each call writes its own slice of preallocated outputs."""
     parts = [slice(start, min(n, start + _CHUNK)) for start in range(0, n, _CHUNK)]
-    if WORKERS <= 1 or len(parts) < 2 * WORKERS:
+    workers = resolve_workers(workers)
+    if workers <= 1 or len(parts) < 2 * workers:
         for part in parts:
             work(part)
         return
-    with ThreadPoolExecutor(WORKERS) as pool:
+    with ThreadPoolExecutor(workers) as pool:
         for _ in pool.map(work, parts):  # re-raises a worker's exception
             pass
 
@@ -153,7 +162,9 @@ def _undistort(camera: Camera, q: np.ndarray, criteria: tuple) -> np.ndarray:
     return x.reshape(-1, 2)
 
 
-def ideal_coordinates(camera: Camera, q_px: np.ndarray) -> np.ndarray:
+def ideal_coordinates(
+    camera: Camera, q_px: np.ndarray, *, workers: int | None = None
+) -> np.ndarray:
     """Ideal (undistorted) normalised coordinates of pixels, fast, for many points.
 
     The coordinates of every pixel centre are computed once per camera model (OpenCV's
@@ -169,6 +180,8 @@ def ideal_coordinates(camera: Camera, q_px: np.ndarray) -> np.ndarray:
     camera : Camera
     q_px : ndarray of shape (N, 2), float64, pixels
         Distorted pixel positions inside the image (``0 <= x <= w - 1``, same for y).
+    workers : int, optional
+        Threads (:func:`resolve_workers`).
 
     Returns
     -------
@@ -184,7 +197,7 @@ def ideal_coordinates(camera: Camera, q_px: np.ndarray) -> np.ndarray:
     def work(part: slice) -> None:
         out[part] = _bilinear_points(planes, w, h, q[part])
 
-    in_chunks(q.shape[0], work)
+    in_chunks(q.shape[0], work, workers)
     return out
 
 
@@ -250,6 +263,7 @@ def match_two_direction(
     max_condition: float = 50.0,
     max_residual_px: float = 0.01,
     max_iterations: int = 12,
+    workers: int | None = None,
 ) -> Matches:
     """Match every valid left pixel to the right sub-pixel point with the same (u, v).
 
@@ -279,6 +293,8 @@ def match_two_direction(
         to within this (evaluated before the last Newton step, below 1e-3 px).
     max_iterations : int
         Evaluations of the patches; one or two are usual.
+    workers : int, optional
+        Threads (:func:`resolve_workers`).
 
     Returns
     -------
@@ -312,7 +328,7 @@ def match_two_direction(
             x[failed], y[failed] = xf, yf
             failed = failed[np.isnan(xf)]
 
-    in_chunks(idx.size, work)
+    in_chunks(idx.size, work, workers)
     accept = np.isfinite(x)
     idx = idx[accept]
     q_left = np.empty((idx.size, 2))

@@ -19,7 +19,6 @@ import numpy as np
 from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.triangulation import Triangulation
-from probescan.structured_light import matching
 from probescan.structured_light.cloud import PointCloud, grid_outliers, spacing_outliers
 from probescan.structured_light.decode import DecodedMaps
 from probescan.structured_light.matching import (
@@ -32,6 +31,7 @@ from probescan.structured_light.matching import (
     match_one_direction,
     match_two_direction,
     pixel_ideal_coordinates,
+    resolve_workers,
 )
 from probescan.structured_light.smoothing import smooth_maps
 
@@ -138,6 +138,7 @@ def reconstruct(
     min_cluster_points: int = 100,
     full_scale: float | None = None,
     smoothing_window_px: int = SMOOTHING_WINDOW_PX,
+    workers: int | None = None,
 ) -> Reconstruction:
     """Match, triangulate, grade and filter one scan.
 
@@ -174,6 +175,9 @@ def reconstruct(
         windows of this side first (:func:`~.smoothing.smooth_maps`; pixels whose window
         crosses an edge or a hole are dropped); 1 matches the raw maps. The default,
         :data:`SMOOTHING_WINDOW_PX`, divides the point noise by about 3.
+    workers : int, optional
+        Threads for the smoothing, matching, undistortion and triangulation
+        (:func:`~.matching.resolve_workers`: two where the CPU has them by default).
 
     Returns
     -------
@@ -202,10 +206,12 @@ def reconstruct(
 
     start = time.perf_counter()
     if chosen == "two-direction":
-        decoded_left, decoded_right = _smooth_both(decoded_left, decoded_right, smoothing_window_px)
+        decoded_left, decoded_right = _smooth_both(
+            decoded_left, decoded_right, smoothing_window_px, workers
+        )
         timings["smoothing"] = time.perf_counter() - start
         start = time.perf_counter()
-        matches = match_two_direction(decoded_left, decoded_right)
+        matches = match_two_direction(decoded_left, decoded_right, workers=workers)
     elif chosen == "codes":
         matches = match_codes(decoded_left, decoded_right)
     elif chosen == "one-direction":
@@ -218,8 +224,8 @@ def reconstruct(
     if chosen == "two-direction":  # whole left pixels: their rays without interpolation
         x_left = pixel_ideal_coordinates(rig.left, matches.grid_index)
     else:
-        x_left = ideal_coordinates(rig.left, matches.q_left_px)
-    x_right = ideal_coordinates(rig.right, matches.q_right_px)
+        x_left = ideal_coordinates(rig.left, matches.q_left_px, workers=workers)
+    x_right = ideal_coordinates(rig.right, matches.q_right_px, workers=workers)
     undistorting = time.perf_counter() - start
 
     start = time.perf_counter()
@@ -228,7 +234,7 @@ def reconstruct(
     timings["epipolar"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    tri = triangulate_ideal(rig, x_left, x_right)
+    tri = triangulate_ideal(rig, x_left, x_right, workers=workers)
     timings["triangulating"] = undistorting + time.perf_counter() - start
 
     start = time.perf_counter()
@@ -328,11 +334,11 @@ def _texture_agreement(left: DecodedMaps, right: DecodedMaps, matches: Matches) 
 
 
 def _smooth_both(
-    left: DecodedMaps, right: DecodedMaps, window_px: int
+    left: DecodedMaps, right: DecodedMaps, window_px: int, workers: int | None
 ) -> tuple[DecodedMaps, DecodedMaps]:
-    """:func:`~.smoothing.smooth_maps` of both cameras, one thread each where
-    :data:`.matching.WORKERS` allows (numpy and OpenCV release the GIL)."""
-    if matching.WORKERS < 2:
+    """:func:`~.smoothing.smooth_maps` of both cameras, one thread each where ``workers``
+    allows (numpy and OpenCV release the GIL)."""
+    if resolve_workers(workers) < 2:
         return smooth_maps(left, window_px=window_px), smooth_maps(right, window_px=window_px)
     with ThreadPoolExecutor(2) as pool:
         done = pool.map(lambda m: smooth_maps(m, window_px=window_px), (left, right))
@@ -523,7 +529,11 @@ def _warnings(
 
 # ----------------------------------------------------------------------------- triangulation
 def triangulate_optimal(
-    rig: StereoRig, q_left_px: np.ndarray, q_right_px: np.ndarray
+    rig: StereoRig,
+    q_left_px: np.ndarray,
+    q_right_px: np.ndarray,
+    *,
+    workers: int | None = None,
 ) -> Triangulation:
     """Triangulate many correspondences at the minimum of the reprojection error, fast.
 
@@ -543,6 +553,8 @@ def triangulate_optimal(
     rig : StereoRig
     q_left_px, q_right_px : ndarray of shape (N, 2), float64, pixels
         Corresponding (distorted) pixels of the left and right cameras.
+    workers : int, optional
+        Threads (:func:`~.matching.resolve_workers`).
 
     Returns
     -------
@@ -556,12 +568,17 @@ def triangulate_optimal(
     qr = np.asarray(q_right_px, dtype=np.float64)
     if ql.ndim != 2 or ql.shape[1] != 2 or ql.shape != qr.shape:
         raise InputError("q_left_px, q_right_px", f"shapes {ql.shape} and {qr.shape}")
-    return triangulate_ideal(rig, ideal_coordinates(rig.left, ql), ideal_coordinates(rig.right, qr))
+    x_left = ideal_coordinates(rig.left, ql, workers=workers)
+    x_right = ideal_coordinates(rig.right, qr, workers=workers)
+    return triangulate_ideal(rig, x_left, x_right, workers=workers)
 
 
-def triangulate_ideal(rig: StereoRig, x_left: np.ndarray, x_right: np.ndarray) -> Triangulation:
+def triangulate_ideal(
+    rig: StereoRig, x_left: np.ndarray, x_right: np.ndarray, *, workers: int | None = None
+) -> Triangulation:
     """:func:`triangulate_optimal` from ideal normalised coordinates (N, 2) of both cameras
-    (undistorted, on the z = 1 planes), in chunks that stay in the CPU's cache."""
+    (undistorted, on the z = 1 planes), in chunks that stay in the CPU's cache, on
+    ``workers`` threads (:func:`~.matching.resolve_workers`)."""
     n = x_left.shape[0]
     p = np.empty((n, 3))
     reproj = np.empty((n, 2))
@@ -573,7 +590,7 @@ def triangulate_ideal(rig: StereoRig, x_left: np.ndarray, x_right: np.ndarray) -
             constants, x_left[part], x_right[part], p[part], reproj[part], valid[part]
         )
 
-    in_chunks(n, work)
+    in_chunks(n, work, workers)
     p[~valid] = np.nan
     reproj[~valid] = np.nan
     for array in (p, reproj, valid):
