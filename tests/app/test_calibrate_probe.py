@@ -26,12 +26,12 @@ def test_pivoting_finds_the_tip(pivot_world, tmp_path):
     w = f"sim:{pivot_world / 'w.json'}"
     seen = []
     result = calibrate_pivot(pivot_world / "rig.json", w, w, 14, tmp_path / "probe.json",
-                             on_press=seen.append)  # fmt: skip
+                             on_press=seen.append, compare_truth=True)  # fmt: skip
     assert len(seen) == 14
     # presses where no face is in both cameras are reported, not fatal
     assert all(r.reason for r in seen if not r.faces)
     done = [f for f in result.faces if "error" not in f]
-    assert done and all(f["n_poses"] >= 10 for f in done)
+    assert done and all(f["n_poses"] >= 10 and f["tip_error_mm"] < 0.15 for f in done)
     cal = read_probe_calibration(tmp_path / "probe.json")
     for face in cal.faces:
         assert np.linalg.norm(face.p_tip_flag - P_TIP_FLAG) < 0.15  # 0.035 mm at this seed
@@ -57,11 +57,12 @@ def test_three_planes_find_the_tip_face_by_face(tmp_path):
     w = f"sim:{tmp_path / 'w.json'}"
     steps = []
     result = calibrate_planes(tmp_path / "rig.json", w, w, w, tmp_path / "probe.json",
-                              faces=(7,), on_step=steps.append)  # fmt: skip
+                              faces=(7,), on_step=steps.append, compare_truth=True)  # fmt: skip
     assert sum("put the plate" in s for s in steps) == 3
     (face,) = result.faces
     assert min(face["plane_points"]) > 20_000  # 300 x 320 px regions of interest
     assert max(face["plane_rms_mm"]) < 0.01 and face["angle_deg"] > 40
+    assert face["tip_error_mm"] < 0.05  # the command's own comparison with the truth
     (cal,) = read_probe_calibration(tmp_path / "probe.json").faces
     assert np.linalg.norm(cal.p_tip_flag - P_TIP_FLAG) < 0.05  # 0.010 mm at seed 0
     with pytest.raises(InputError, match="no face \\[9\\]"):

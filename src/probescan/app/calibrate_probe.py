@@ -107,6 +107,15 @@ class TipCalibrationResult:
         }
 
 
+def _truth(cameras, compare_truth: bool):
+    if not compare_truth:
+        return None
+    truth = devices.virtual_truth(cameras)
+    if truth is None:
+        raise InputError("--compare-truth", "the truth is known on the virtual devices only")
+    return truth
+
+
 def _check_size(image: np.ndarray, cam, side: str, rig_path) -> None:
     h, w = image.shape[:2]
     if (w, h) != tuple(cam.image_size):
@@ -126,6 +135,7 @@ def calibrate_pivot(
     min_poses: int = MIN_POSES,
     idle_timeout_s: float | None = None,
     on_press: Callable[[PressReport], None] | None = None,
+    compare_truth: bool = False,
 ) -> TipCalibrationResult:
     """Pivot calibration from ``presses`` presses; writes ``out`` (probe.json).
 
@@ -143,6 +153,8 @@ def calibrate_pivot(
         Presses a face must be seen in to be calibrated.
     on_press : callable, optional
         Called with each :class:`PressReport`.
+    compare_truth : bool
+        Add each face's ``tip_error_mm`` against the virtual probe's true tip.
 
     Raises
     ------
@@ -155,7 +167,9 @@ def calibrate_pivot(
     """
     rig = load_rig(rig_path)
     flag: FlagModel = nominal_flag() if flag_path is None else load_flag_model(flag_path)
-    stereo = devices.open_cameras(parse_cameras(cameras), scene="pivot")
+    cam_spec = parse_cameras(cameras)
+    truth = _truth(cam_spec, compare_truth)
+    stereo = devices.open_cameras(cam_spec, scene="pivot")
     trig = devices.open_trigger(parse_trigger(trigger), count=presses)
     poses: dict[int, list] = {}
     reports = []
@@ -194,6 +208,8 @@ def calibrate_pivot(
         info.update(pivot_rms_mm=cal.rms_mm, tip_std_mm=float(np.sqrt(np.trace(cal.cov_flag))),
                     rotation_span_deg=cal.angle_deg,
                     p_tip_flag_mm=[float(v) for v in cal.p_tip_flag])  # fmt: skip
+        if truth is not None:
+            info["tip_error_mm"] = float(np.linalg.norm(cal.p_tip_flag - truth.p_tip_flag))
     if not faces:
         why = "; ".join(f"face {i['face']}: {i['error']}" for i in infos) or "no face seen"
         raise EstimationError(f"no face could be calibrated by pivoting: {why}")
@@ -234,6 +250,7 @@ def calibrate_planes(
     exposure_s: float | None = None,
     on_step: Step | None = None,
     timeout_s: float | None = None,
+    compare_truth: bool = False,
 ) -> TipCalibrationResult:
     """The three-plane tip calibration, face by face; writes ``out`` (probe.json).
 
@@ -254,6 +271,9 @@ def calibrate_planes(
         As :func:`probescan.app.scan.scan`.
     on_step : callable, optional
         ``on_step(text)``: the step the operator is asked to do, or what it gave.
+    compare_truth : bool
+        Add each face's ``tip_error_mm`` against the virtual probe's true tip (virtual
+        devices only).
 
     Raises
     ------
@@ -271,6 +291,7 @@ def calibrate_planes(
     if unknown:
         raise InputError("--faces", f"the flag has no face {unknown}")
     cam_spec, proj_spec = parse_cameras(cameras), parse_projector(projector)
+    truth = _truth(cam_spec, compare_truth)
     confirm = devices.open_confirm(parse_trigger(trigger), timeout_s=timeout_s)
     tell = on_step or (lambda text: None)
     sequence = scanner_sequence(*_projector_geometry(cam_spec, proj_spec))
@@ -321,6 +342,8 @@ def calibrate_planes(
         info.update(rms_mm=cal.rms_mm, std_mm=cal.std_mm, angle_deg=cal.angle_deg,
                     plane_rms_mm=[pl.rms_mm for pl in cal.planes],
                     p_tip_flag_mm=[float(v) for v in cal.p_tip_flag])  # fmt: skip
+        if truth is not None:
+            info["tip_error_mm"] = float(np.linalg.norm(cal.p_tip_flag - truth.p_tip_flag))
         tell(f"face {face_id}: planes RMS {', '.join(f'{r:.4f}' for r in info['plane_rms_mm'])} "
              f"mm, tip std {cal.std_mm:.4f} mm")  # fmt: skip
     if not calibrated:

@@ -57,6 +57,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     pl.add_argument("--whole-frames", action="store_true",
                     help="scan the plates in whole frames (no regions of interest)")  # fmt: skip
     pl.add_argument("--flag", metavar="flag.json", help="the flag model (default: nominal)")
+    pl.add_argument("--compare-truth", action="store_true",
+                    help="each tip against the virtual probe's true tip")  # fmt: skip
     pl.add_argument("--timeout", type=SECONDS, metavar="S",
                     help="give up a step after S seconds without a press")  # fmt: skip
     pl.add_argument("-o", "--output", required=True, type=output_file, metavar="probe.json")
@@ -85,6 +87,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     piv.add_argument("--min-poses", type=int_range(4, 10_000), default=10, metavar="N",
                      help="presses a face must be seen in (default 10)")  # fmt: skip
     piv.add_argument("--flag", metavar="flag.json", help="the flag model (default: nominal)")
+    piv.add_argument("--compare-truth", action="store_true",
+                     help="each tip against the virtual probe's true tip")  # fmt: skip
     piv.add_argument("--timeout", type=SECONDS, metavar="S",
                      help="stop after S seconds without a press")  # fmt: skip
     piv.add_argument("-o", "--output", required=True, type=output_file, metavar="probe.json")
@@ -116,6 +120,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     fl.set_defaults(run=run_flag)
 
 
+def _truth_cell(face: dict) -> str:
+    return f"{face['tip_error_mm']:.4f}" if "tip_error_mm" in face else "-"
+
+
 def _faces(text: str) -> tuple[int, ...]:
     try:
         faces = tuple(int(v) for v in text.split(","))
@@ -133,21 +141,22 @@ def run_planes(args: argparse.Namespace) -> int:
     result = calibrate_planes(args.rig, args.cameras, args.projector, args.trigger, args.output,
                               faces=args.faces, flag_path=args.flag,
                               roi_radius_mm=None if args.whole_frames else args.roi_mm,
-                              on_step=on_step, timeout_s=args.timeout)  # fmt: skip
+                              on_step=on_step, timeout_s=args.timeout,
+                              compare_truth=args.compare_truth)  # fmt: skip
     if args.json:
         print_json(result.to_dict())
         return 0
     table = Table(title="tip calibration, three planes per face", title_justify="left")
     for column in ("face", "plane points", "plane fit RMS, mm", "tip std, mm",
-                   "smallest angle, deg", ""):  # fmt: skip
+                   "smallest angle, deg", "tip error (truth), mm", ""):  # fmt: skip
         table.add_column(column, justify="left" if column in ("face", "") else "right")
     for f in result.faces:
         if "error" in f:
-            table.add_row(str(f["face"]), "", "", "", "", f["error"])
+            table.add_row(str(f["face"]), "", "", "", "", "", f["error"])
             continue
         table.add_row(str(f["face"]), " / ".join(map(str, f["plane_points"])),
                       " / ".join(f"{r:.4f}" for r in f["plane_rms_mm"]), f"{f['std_mm']:.4f}",
-                      f"{f['angle_deg']:.1f}", "")  # fmt: skip
+                      f"{f['angle_deg']:.1f}", _truth_cell(f), "")  # fmt: skip
     console = stdout_console()
     console.print(table)
     console.print(f"wrote {args.output}")
@@ -162,19 +171,22 @@ def run_pivot(args: argparse.Namespace) -> int:
 
     result = calibrate_pivot(args.rig, args.cameras, args.trigger, args.presses, args.output,
                              flag_path=args.flag, min_poses=args.min_poses,
-                             idle_timeout_s=args.timeout, on_press=on_press)  # fmt: skip
+                             idle_timeout_s=args.timeout, on_press=on_press,
+                             compare_truth=args.compare_truth)  # fmt: skip
     if args.json:
         print_json(result.to_dict())
         return 0
     table = Table(title="tip calibration by pivoting", title_justify="left")
-    for column in ("face", "poses", "pivot RMS, mm", "tip std, mm", "rotation span, deg", ""):
+    for column in ("face", "poses", "pivot RMS, mm", "tip std, mm", "rotation span, deg",
+                   "tip error (truth), mm", ""):  # fmt: skip
         table.add_column(column, justify="left" if column in ("face", "") else "right")
     for f in result.faces:
         if "error" in f:
-            table.add_row(str(f["face"]), str(f["n_poses"]), "", "", "", f["error"])
+            table.add_row(str(f["face"]), str(f["n_poses"]), "", "", "", "", f["error"])
             continue
         table.add_row(str(f["face"]), str(f["n_poses"]), f"{f['pivot_rms_mm']:.4f}",
-                      f"{f['tip_std_mm']:.4f}", f"{f['rotation_span_deg']:.1f}", "")  # fmt: skip
+                      f"{f['tip_std_mm']:.4f}", f"{f['rotation_span_deg']:.1f}", _truth_cell(f),
+                      "")  # fmt: skip
     console = stdout_console()
     console.print(table)
     console.print(f"wrote {args.output}")

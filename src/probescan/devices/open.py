@@ -349,6 +349,11 @@ def open_confirm(spec: TriggerSpec, *, timeout_s: float | None = None) -> Callab
     return confirm
 
 
+def virtual_truth(cameras: CameraSpec) -> VirtualWorld | None:
+    """The virtual world behind ``cameras`` (its truth), None for real cameras."""
+    return world_runtime(cameras.world) if cameras.kind == "sim" else None
+
+
 def true_rig(world: str | None) -> StereoRig:
     """The rig a virtual world renders with (its truth)."""
     return world_runtime(world).true_rig

@@ -53,7 +53,7 @@ from probescan.sim.case_study import (
     windowed_rig,
 )
 from probescan.sim.objects import default_object
-from probescan.sim.probe_geometry import Grip
+from probescan.sim.probe_geometry import P_TIP_FLAG, Grip
 from probescan.sim.rig import SimRig, paper_rig
 from probescan.sim.scan import render_pattern_images, render_scan
 from probescan.structured_light.decode import decode
@@ -113,6 +113,11 @@ class VirtualWorld:
         if self.case_study is not None:
             return self.case_study.scene_objects
         return tuple(self.test_object.scene_objects)
+
+    @property
+    def p_tip_flag(self) -> np.ndarray:
+        """The virtual probe's true tip in the flag frame, mm."""
+        return P_TIP_FLAG.copy()
 
     @functools.cached_property
     def part_mesh(self) -> trimesh.Trimesh:
