@@ -27,7 +27,7 @@ ALLOWED["devices"] = set(PURE_ORDER) | {"hardware", "sim"}
 ALLOWED["app"] = set(PURE_ORDER) | {"devices", "hardware", "session"}
 ALLOWED["cli"] = {"app"}
 ALLOWED["web"] = {"app"}
-LEAVES = {"errors"}
+LEAVES = {"errors", "_lazy"}  # imported by any layer: they import nothing of ours
 
 SIM_STUDIES = {
     "app/bench_tracking.py",

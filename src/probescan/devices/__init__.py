@@ -8,4 +8,22 @@ serial:PATH``) and never learn which they got. The virtual back-ends implement t
 Protocols as the hardware (:class:`~probescan.hardware.camera.FrameSource`,
 :class:`~probescan.hardware.projector.Projector`,
 :class:`~probescan.hardware.trigger.TriggerSource`).
+The names below are imported on first use (the simulator with the virtual devices).
 """
+
+from probescan._lazy import attach
+
+__getattr__, __dir__, __all__ = attach(
+    __name__,
+    {
+        "boards": ["BoardBench"],
+        "case_study": ["CaseStudyBench"],
+        "open": ["Scanner", "open_cameras", "open_projector", "open_scanner", "open_trigger"],
+        "plan": ["new_world"],
+        "spec": [
+            "CameraSpec", "ProjectorSpec", "TriggerSpec", "parse_cameras", "parse_projector",
+            "parse_trigger",
+        ],
+        "world": ["PlannedPress", "Timing", "World", "read_world", "write_world"],
+    },
+)  # fmt: skip
