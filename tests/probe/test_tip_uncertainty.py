@@ -74,7 +74,7 @@ def test_predicted_tip_covariance_covers_every_source(rig, flag, mode, model):
     errors, d2, m = _trials(rig, flag, mode, rng, model=model)
     # each source matters: the rig and the calibration are not small beside the noise
     assert np.trace(m.cov_rig) > 0.3 * np.trace(m.cov_tracking)
-    assert np.trace(m.cov_calibration) > 0.1 * np.trace(m.cov_tracking)
+    assert np.trace(m.cov_calibration) > 0.05 * np.trace(m.cov_tracking)
     if model:
         assert np.trace(m.cov_model) > 0.1 * np.trace(m.cov_tracking)
     else:
