@@ -58,6 +58,22 @@ def rig_to_dict(rig: StereoRig, *, metadata: Mapping[str, Any] | None = None) ->
     -------
     dict
         Plain dicts, lists, floats and ints only.
+
+    Examples
+    --------
+    A rig saved as JSON and read back (``probescan rig show`` prints such a file):
+
+    >>> import json
+    >>> import numpy as np
+    >>> from probescan.camera import Camera, StereoRig, rig_from_dict, rig_to_dict
+    >>> from probescan.geometry import RigidTransform
+    >>> K = np.array([[800.0, 0, 319.5], [0, 800, 239.5], [0, 0, 1]])
+    >>> camera = Camera(K, np.zeros(5), (640, 480))
+    >>> T_right_left = RigidTransform(np.eye(3), [-100.0, 0, 0], "cam_right", "cam_left")
+    >>> text = json.dumps(rig_to_dict(StereoRig(camera, camera, T_right_left)))
+    >>> rig = rig_from_dict(json.loads(text), source="rig.json")
+    >>> rig.baseline_mm, rig.right.image_size
+    (100.0, (640, 480))
     """
     extra = dict(metadata or {})
     clash = sorted(set(extra) & set(_RESERVED_KEYS))

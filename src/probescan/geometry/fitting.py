@@ -203,6 +203,16 @@ def fit_plane(p: np.ndarray) -> Plane:
         Fewer than 4 points.
     IllConditionedError
         Collinear points, or a cloud as thick as it is wide.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from probescan.geometry import fit_plane
+    >>> rng = np.random.default_rng(0)
+    >>> p = np.c_[rng.uniform(-50, 50, (200, 2)), 5 + 0.01 * rng.standard_normal(200)]
+    >>> plane = fit_plane(p)
+    >>> np.abs(plane.normal).round(3), bool(0.008 < plane.rms_mm < 0.012)
+    (array([0., 0., 1.]), True)
     """
     p = _as_points(p, "p", 4, "a plane fit")
     return _make_plane(p, np.ones(p.shape[0], dtype=bool))
@@ -328,6 +338,16 @@ def fit_sphere(p: np.ndarray) -> Sphere:
         Fewer than 5 points, or no convergence.
     IllConditionedError
         Points that do not determine a sphere (coplanar, for example).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from probescan.geometry import fit_sphere
+    >>> d = np.random.default_rng(0).standard_normal((50, 3))
+    >>> d /= np.linalg.norm(d, axis=1, keepdims=True)
+    >>> sphere = fit_sphere(np.array([1.0, 2.0, 3.0]) + 12.5 * d)
+    >>> sphere.centre.round(9), round(sphere.radius_mm, 9)
+    (array([1., 2., 3.]), 12.5)
     """
     p = _as_points(p, "p", 5, "a sphere fit")
     n = p.shape[0]

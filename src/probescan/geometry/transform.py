@@ -32,6 +32,17 @@ class RigidTransform:
         The frame points are mapped to (the ``a`` of ``T_a_b``).
     src : str
         The frame points are mapped from (the ``b`` of ``T_a_b``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from probescan.geometry import RigidTransform
+    >>> T_world_part = RigidTransform.from_rt([0, 0, np.pi / 2, 10, 0, 0], "world", "part")
+    >>> T_world_part.apply([1.0, 0.0, 0.0]).round(12)
+    array([10.,  1.,  0.])
+    >>> T_part_part = T_world_part.inverse() @ T_world_part  # frames must chain
+    >>> T_part_part.apply([[1.0, 2.0, 3.0]]).round(12)
+    array([[1., 2., 3.]])
     """
 
     R: np.ndarray

@@ -196,6 +196,31 @@ def measure_tip(
         A calibration from another flag model.
     EstimationError
         No face seen in both cameras, or none of them calibrated.
+
+    Examples
+    --------
+    The paper's rig sees a nominal flag whose tip, 160 mm below it, touches (10, 20, 700) mm;
+    its corners carry 0.02 px of noise, and every face is calibrated exactly:
+
+    >>> import numpy as np
+    >>> from probescan.flag import nominal_flag
+    >>> from probescan.probe import (
+    ...     FaceTipCalibration, calibrate_probe, measure_tip, observe_flag, pose_with_tip_at)
+    >>> from probescan.sim.rig import paper_rig
+    >>> rig, flag = paper_rig().stereo, nominal_flag()
+    >>> p_tip_flag, cov = np.array([0.0, 0.0, -160.0]), np.eye(3) * 1e-8
+    >>> calibration = calibrate_probe([
+    ...     FaceTipCalibration(face.face_id, "three_planes",
+    ...                        face.T_flag_face.inverse().apply(p_tip_flag), cov,
+    ...                        p_tip_flag, cov, 0.0, (), 60.0, 0)
+    ...     for face in flag.faces], flag)
+    >>> p_true = np.array([10.0, 20.0, 700.0])
+    >>> T_world_flag = pose_with_tip_at(p_true, p_tip_flag, np.array([0.0, -1.0, -1.3]), 2.0)
+    >>> corners = observe_flag(rig, flag, T_world_flag, sigma_px=0.02, rng=np.random.default_rng(0))
+    >>> tip = measure_tip(corners, rig, flag, calibration, sigma_px=0.02)
+    >>> error_mm = np.linalg.norm(tip.p_world - p_true)
+    >>> tip.accepted, len(tip.face_ids) >= 2, bool(error_mm < 4 * tip.std_mm < 0.05)
+    (True, True, True)
     """
     check_calibration(calibration, flag)
     if not observations:

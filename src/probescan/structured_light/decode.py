@@ -125,6 +125,24 @@ def decode(
         The number of images differs from the sequence's frames, or the images are not
         2-D arrays of one size and one dtype (uint8 or uint16); the message names the
         image at fault.
+
+    Examples
+    --------
+    A camera that sees the projector at 0.9 of its pixel pitch, offset by (2.3, 1.7)
+    projector pixels, decodes those coordinates to a few thousandths of a pixel:
+
+    >>> import numpy as np
+    >>> from probescan.structured_light import decode, frame_intensity, phase_shift_graycode
+    >>> sequence = phase_shift_graycode(64, 48, period_px=8.0)
+    >>> len(sequence.frames)
+    26
+    >>> y, x = np.mgrid[0:40, 0:60].astype(float)
+    >>> u, v = 0.9 * x + 2.3, 0.9 * y + 1.7
+    >>> images = [np.uint8(np.rint(30 + 200 * frame_intensity(f, u, v))) for f in sequence.frames]
+    >>> maps = decode(images, sequence)
+    >>> error_px = max(np.abs(maps.u - u).max(), np.abs(maps.v - v).max())
+    >>> bool(maps.valid.all()), bool(error_px < 0.01)
+    (True, True)
     """
     images = _checked_images(images, sequence, names)
     dtype = images[0].dtype

@@ -179,6 +179,23 @@ def fit_shape(
     IllConditionedError
         Points that do not determine the element (collinear points for a plane, coplanar
         ones for a sphere...).
+
+    Examples
+    --------
+    A circle of 20 mm radius probed at 8 points in the plane z = 2 mm, by least squares
+    and as the smallest circle that contains the points:
+
+    >>> import numpy as np
+    >>> from probescan.geometry import fit_shape
+    >>> t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    >>> p = np.c_[20 * np.cos(t), 20 * np.sin(t), np.full(8, 2.0)]
+    >>> p[0, 0] += 0.05  # one point 0.05 mm outside
+    >>> lsq = fit_shape("circle", p)
+    >>> lsq.shape.kind, lsq.shape.point.round(2) + 0.0, round(lsq.shape.radius_mm, 2)
+    ('circle', array([0.01, 0.  , 2.  ]), 20.01)
+    >>> outer = fit_shape("circle", p, method="min-circumscribed")
+    >>> bool(np.all(outer.residuals_mm <= 1e-9)), bool(outer.shape.radius_mm > lsq.shape.radius_mm)
+    (True, True)
     """
     if kind not in KINDS:
         raise InputError("kind", f"unknown feature kind {kind!r} (one of {', '.join(KINDS)})")
