@@ -38,7 +38,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--session", required=True, metavar="DIR", help="the session folder")
     p.add_argument("--cameras", required=True, metavar="SPEC",
                    help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
-    p.add_argument("--trigger", required=True, metavar="SPEC", help="sim[:WORLD] | keyboard | serial:PATH")
+    p.add_argument("--trigger", required=True, metavar="SPEC",
+                   help="sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--count", type=PRESSES, metavar="N", help="stop after N presses")
     p.add_argument("--timeout", type=SECONDS, metavar="S",
                    help="stop after S seconds without a press")  # fmt: skip
