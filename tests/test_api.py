@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib
 import json
 import pkgutil
+import re
 import subprocess
 import sys
 import tomllib
@@ -84,3 +85,14 @@ def test_top_level_names_the_version_and_the_sub_packages():
         probescan.__all__
     )
     assert isinstance(probescan.geometry, types.ModuleType)
+
+
+def test_the_readme_names_what_exists():
+    """Each `probescan.X` the README names imports, and the names it gives after it resolve."""
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    named = re.findall(r"`(probescan\.[a-z_.]+)`(?: \(([^)]*)\))?", text)
+    assert any(module == "probescan.probe" for module, _ in named)
+    for module, names in named:
+        package = importlib.import_module(module)
+        for attr in re.findall(r"`([A-Za-z_]+)`", names):
+            assert attr in package.__all__, f"README: {module}.{attr}"
