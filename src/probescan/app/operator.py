@@ -5,10 +5,11 @@ One :class:`Operator` holds the devices and the session for as long as the page 
 - the **live view**: one thread takes each new pair from the cameras and draws on both
   images, shrunk to the display width, the faces of the newest detection (green
   accepted, red rejected, face ids); each :class:`LiveFrame` is JPEG-encoded once for
-  every viewer. A second thread detects the flag's faces in the newest pair at full
-  resolution and fits the tip as a press would (the pose's quality: would a press now be
-  accepted, and why not), as fast as it can: the images keep the cameras' rate and the
-  faces drawn are at most one detection old (each frame says how old);
+  every viewer. A second thread has a process of its own detect the flag's faces in the
+  newest pair at full resolution and fit the tip as a press would (the pose's quality:
+  would a press now be accepted, and why not), as fast as it can: the images keep the
+  cameras' rate and the faces drawn are at most one detection old (each frame says how
+  old);
 - a **press** (the page's button, or the trigger named on the command line): the pair of
   the press's moment, measured, stored and journalled as ``probescan probe`` does (the
   frames, the outcome in the acquisition's meta, the tip with its covariance as a point);
@@ -26,9 +27,12 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import multiprocessing
 import threading
 import time
 from collections import deque
+from concurrent.futures import CancelledError, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -42,6 +46,7 @@ from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras
 from probescan.app.rig import read_rig
 from probescan.devices.spec import CameraSpec, TriggerSpec
 from probescan.errors import InputError, ProbescanError
+from probescan.flag.detect import detect_faces
 from probescan.flag.overlay import overlay
 from probescan.flag.records import FaceDetection
 from probescan.flag.stereo import StereoDetector
@@ -140,12 +145,12 @@ class LiveFrame:
 
 @dataclass(frozen=True, eq=False)
 class _Detected:
-    """The faces found in a live pair and what a press on it would give."""
+    """The faces found in a live pair and what a press on it would give (:func:`_pose`)."""
 
     seq: int
     time_s: float
     found: tuple[list[FaceDetection], list[FaceDetection]]
-    outcome: object
+    pose: dict
     compute_s: float
 
 
@@ -159,6 +164,47 @@ class _Recording:
     def detect(self, left: np.ndarray, right: np.ndarray):
         self.found = self.detector.detect(left, right)
         return self.found
+
+
+class _OneAfterTheOther:
+    """Both images detected in this process, left then right."""
+
+    def __init__(self, flag):
+        self.flag = flag
+
+    def detect(self, left: np.ndarray, right: np.ndarray):
+        return detect_faces(left, self.flag), detect_faces(right, self.flag)
+
+
+_live: dict = {}
+"""The live detection process's measurer and detector (:func:`_init_live_process`)."""
+
+
+def _init_live_process(probe_json, rig_json, flag_json, max_tip_std_mm: float) -> None:
+    limits = MeasureLimits(max_tip_std_mm=max_tip_std_mm)
+    _live["measurer"] = m = load_measurer(probe_json, rig_json, flag_json, limits=limits)
+    # one process, one core: the other is left to drawing the live images and to presses
+    _live["detector"] = _OneAfterTheOther(m.flag)
+
+
+def _live_analyse(left: np.ndarray, right: np.ndarray):
+    """In the live detection process: the faces in both images and the pose's summary."""
+    return _analysed(_live["measurer"], _Recording(_live["detector"]), left, right)
+
+
+def _analysed(measurer: TipMeasurer, recording: _Recording, left, right):
+    outcome = measurer.measure(left, right, recording)
+    return recording.found, _pose(outcome)
+
+
+def _pose(outcome) -> dict:
+    """What a press would give: ``status``, ``reason``, with a tip ``std_mm`` and
+    ``faces`` (those used)."""
+    pose = {"status": outcome.status, "reason": outcome.reason}
+    m = outcome.measurement
+    if m is not None:
+        pose.update(std_mm=float(m.std_mm), faces=[int(f) for f in m.face_ids])
+    return pose
 
 
 class Operator:
@@ -198,6 +244,7 @@ class Operator:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._trigger: TriggerSource | None = None
+        self._pool: ProcessPoolExecutor | None = None
         self._presses = 0
         self.version = 0  # +1 at every change of the points (a press, an edit)
         self.last_press: dict | None = None
@@ -218,6 +265,11 @@ class Operator:
         """Start the cameras' capture thread, the live view and the trigger's thread."""
         if self.stereo.pair_by == "timestamp":
             self.stereo.start()
+        c = self.config
+        self._pool = ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context("spawn"), initializer=_init_live_process,
+            initargs=(c.probe_json, c.rig_json, c.flag_json, c.max_tip_std_mm),
+        )  # fmt: skip
         self._spawn(self._live_loop, "operator-live")
         self._spawn(self._detect_loop, "operator-detect")
         if self.config.trigger.kind != "sim":
@@ -237,6 +289,8 @@ class Operator:
         for cond in (self._live_cond, self._detect_cond):
             with cond:
                 cond.notify_all()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
         for t in self._threads:
             t.join(timeout=5)
         try:
@@ -281,9 +335,15 @@ class Operator:
                     continue
                 done, pair = self._newest
             t0 = time.perf_counter()
-            with self._lock:
-                found, outcome = self._analyse(pair)
-            result = _Detected(done, pair.time_s, found, outcome, time.perf_counter() - t0)
+            try:
+                found, pose = self._pool.submit(
+                    _live_analyse, pair.left.image, pair.right.image
+                ).result()
+            except (BrokenProcessPool, CancelledError, RuntimeError) as exc:
+                if not self._stop.is_set():
+                    self.live_error = f"the live detection stopped: {exc or type(exc).__name__}"
+                return
+            result = _Detected(done, pair.time_s, found, pose, time.perf_counter() - t0)
             with self._detect_cond:
                 self._detected = result
                 self._detections.append(time.monotonic())
@@ -308,12 +368,8 @@ class Operator:
             ]  # fmt: skip
         pose: dict = {"status": "waiting", "reason": "detecting the flag"}
         if detected is not None:
-            o = detected.outcome
-            pose = {"status": o.status, "reason": o.reason, "detect_s": detected.compute_s,
+            pose = {**detected.pose, "detect_s": detected.compute_s,
                     "age_s": pair.time_s - detected.time_s, "pair_seq": detected.seq}  # fmt: skip
-            if o.measurement is not None:
-                m = o.measurement
-                pose.update(std_mm=float(m.std_mm), faces=[int(f) for f in m.face_ids])
         return LiveFrame(seq, pair.time_s, jpeg, faces, pose, time.perf_counter() - t0)
 
     def detection_rate_hz(self) -> float:
