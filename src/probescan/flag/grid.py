@@ -228,7 +228,9 @@ def _grow_grid(
         wave = np.flatnonzero((wave_of == k) & ~tried)
         tried[wave] = True
         pred, e_x, e_y = predict_with_steps(H, p_mm[wave], square_mm)
-        step = np.minimum(np.linalg.norm(e_x, axis=1), np.linalg.norm(e_y, axis=1))
+        # The nearest other corner: along a grid step or, where the face is foreshortened
+        # along a diagonal (its squares acute rhombi), along a diagonal of the squares.
+        step = np.min([np.linalg.norm(e, axis=1) for e in (e_x, e_y, e_x + e_y, e_x - e_y)], axis=0)
         if not np.all(np.isfinite(step)) or step.min() < 3.0:
             return None if k == 0 else q
         half = int(np.clip(np.round(0.35 * step.min()), 2, 12))
