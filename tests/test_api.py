@@ -96,3 +96,24 @@ def test_the_readme_names_what_exists():
         package = importlib.import_module(module)
         for attr in re.findall(r"`([A-Za-z_]+)`", names):
             assert attr in package.__all__, f"README: {module}.{attr}"
+
+
+@pytest.mark.parametrize(
+    ("module", "opener", "blocked", "message"),
+    [
+        ("probescan.hardware.projector", "_sdl", "sdl2", "pip install 'probescan[projector]'"),
+        (
+            "probescan.hardware.camera_genicam",
+            "_harvester",
+            "harvesters.core",
+            "pip install 'probescan[genicam]'",
+        ),
+    ],
+)
+def test_a_missing_hardware_package_is_named_on_use(monkeypatch, module, opener, blocked, message):
+    """The hardware back-ends import without their packages; opening one names the extra."""
+    from probescan.errors import HardwareError
+
+    monkeypatch.setitem(sys.modules, blocked, None)  # import raises ImportError
+    with pytest.raises(HardwareError, match=re.escape(message)):
+        getattr(importlib.import_module(module), opener)()
