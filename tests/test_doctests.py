@@ -13,6 +13,7 @@ MODULES = [
     "probescan.geometry.features.fit",
     "probescan.geometry.fitting",
     "probescan.geometry.transform",
+    "probescan.inspection.features",
     "probescan.probe.measure",
     "probescan.structured_light.decode",
 ]

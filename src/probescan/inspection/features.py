@@ -308,6 +308,19 @@ def fit_feature(
         As :func:`~probescan.geometry.features.fit_shape`; also a ball without a material
         side, a ball on a line, and a maximum-inscribed fit of points that span less than
         half a turn.
+
+    Examples
+    --------
+    A bore of 10 mm radius probed at 12 points with a 1.5 mm ball: the ball centres lie on
+    a circle of 8.5 mm, the bore's surface one ball radius beyond them:
+
+    >>> import numpy as np
+    >>> from probescan.inspection import fit_feature
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> centres = np.c_[8.5 * np.cos(t), 8.5 * np.sin(t), np.full(12, -3.0)]
+    >>> bore = fit_feature("circle", centres, tip_radius_mm=1.5, material="outside")
+    >>> round(bore.shape.radius_mm, 9), bore.warnings
+    (10.0, ())
     """
     if kind not in KINDS:
         raise InputError("kind", f"unknown feature kind {kind!r} (one of {', '.join(KINDS)})")
