@@ -22,7 +22,7 @@ from probescan.hardware.camera import (
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
 from probescan.hardware.camera_replay import ReplayCamera
-from probescan.hardware.camera_virtual import VirtualCamera
+from probescan.hardware.camera_virtual import VirtualCamera, genlock
 from probescan.hardware.virtual_clock import VirtualClock
 
 
@@ -205,6 +205,24 @@ def test_virtual_camera_deterministic_timestamps_and_missed_frames():
     assert clock.now() == pytest.approx(10.55)
     with pytest.raises(CameraTimeoutError):
         cam.grab(0.01)  # next frame 0.1 s away
+
+
+def test_genlocked_virtual_cameras_pair_however_late_the_second_opens():
+    clock = VirtualClock(5.0)
+    left, right = genlock(_virtual("left", clock), _virtual("right", clock))
+    stereo = StereoCapture(left, right, tolerance_s=0.002)
+    right.open()
+    clock.sleep(0.037)  # a loaded host between the two opens
+    left.open()
+    pair = stereo.grab()
+    assert pair.left.timestamp_s == pair.right.timestamp_s == pytest.approx(5.0)
+    assert pair.left.seq == pair.right.seq == 0
+    # without the common trigger the same delay puts every pair 37 ms apart
+    a, b = _virtual("left", clock), _virtual("right", clock)
+    a.open()
+    clock.sleep(0.037)
+    b.open()
+    assert abs(a.grab(1.0).timestamp_s - b.grab(1.0).timestamp_s) == pytest.approx(0.037)
 
 
 def test_stereo_pairs_by_timestamp_dropping_the_older_frame():

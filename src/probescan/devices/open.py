@@ -40,7 +40,7 @@ from probescan.flag.model import nominal_flag
 from probescan.hardware.camera import Frame, StereoCapture
 from probescan.hardware.camera_genicam import GenICamCamera
 from probescan.hardware.camera_opencv import OpenCVCamera
-from probescan.hardware.camera_virtual import VirtualCamera
+from probescan.hardware.camera_virtual import VirtualCamera, genlock
 from probescan.hardware.projector import Projector, SDLProjector
 from probescan.hardware.trigger import (
     KeyboardTrigger,
@@ -152,7 +152,7 @@ def open_cameras(
                 period_s=SIM_PERIOD_S,
             )
 
-        return StereoCapture(cam(0, "left"), cam(1, "right"), tolerance_s=0.002)
+        return StereoCapture(*genlock(cam(0, "left"), cam(1, "right")), tolerance_s=0.002)
     if spec.kind == "opencv":
         a, b = spec.indices
         return StereoCapture(

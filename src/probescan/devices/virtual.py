@@ -39,7 +39,7 @@ from probescan.errors import HardwareError, InputError
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
 from probescan.hardware.camera import Frame, StereoCapture
-from probescan.hardware.camera_virtual import VirtualCamera
+from probescan.hardware.camera_virtual import VirtualCamera, genlock
 from probescan.hardware.projector import VirtualProjector
 from probescan.hardware.trigger import TriggerEvent
 from probescan.hardware.virtual_clock import VirtualClock
@@ -529,7 +529,7 @@ def world_cameras(
     cams = [WorldCamera(runtime, side, scene, projector, windows) for side in (0, 1)]
     if isinstance(projector, WorldProjector):
         projector.cameras.extend(cams)
-    return StereoCapture(*cams, tolerance_s=0.002)
+    return StereoCapture(*genlock(*cams), tolerance_s=0.002)
 
 
 def scan_reconstruct(

@@ -66,9 +66,14 @@ class VirtualCamera:
         self._t0: float | None = None
         self._next = 0
 
+    genlock: VirtualCamera | None = None
+    """A camera this one shares its trigger with (:func:`genlock`): the one opened second
+    takes the first one's frame times, as two cameras on one trigger line do."""
+
     def open(self) -> None:
         if self._t0 is None:
-            self._t0 = self._clock()
+            peer = self.genlock
+            self._t0 = peer._t0 if peer is not None and peer._t0 is not None else self._clock()
             self._next = 0
 
     def grab(self, timeout_s: float) -> Frame:
@@ -98,6 +103,19 @@ class VirtualCamera:
 
     def close(self) -> None:
         self._t0 = None
+
+
+def genlock(left: VirtualCamera, right: VirtualCamera) -> tuple[VirtualCamera, VirtualCamera]:
+    """Put two virtual cameras on one trigger: whichever opens second exposes its frames at
+    the first one's times, so a stereo pair's timestamps agree exactly however long the
+    host took between the two opens (a loaded machine).
+
+    Returns
+    -------
+    (left, right), the same cameras.
+    """
+    left.genlock, right.genlock = right, left
+    return left, right
 
 
 def pattern_lit_render(
