@@ -65,3 +65,6 @@ def test_noise_estimate_with_flat_areas(flat_share):
 def test_noise_estimate_of_a_clean_image_is_the_rounding():
     image = np.full((400, 400), 128, np.uint8)
     assert noise_sigma(image) == pytest.approx(1 / np.sqrt(12))
+    # a clean black-and-white print: the only steps are its edges
+    stripes = np.where((np.arange(400) // 7) % 2 == 0, 0, 255).astype(np.uint8)
+    assert noise_sigma(np.tile(stripes, (400, 1))) == pytest.approx(1 / np.sqrt(12))

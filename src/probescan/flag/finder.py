@@ -113,8 +113,10 @@ def noise_sigma(grey: np.ndarray) -> float:
     ``|N(0, 2 sigma^2)|``), over a subsample of the rows, leaving out the steps inside
     exactly flat stretches (three equal steps of 0 in a row: a saturated or uniform area,
     which says nothing of the noise and would make the median 0) and steps between two
-    pixels at the image's extreme values (clipped). On integer images the result is at
-    least the rounding's own noise (``1 / sqrt(12)`` of a level).
+    pixels at the image's extreme values (clipped). The result is at least the rounding's
+    own noise on integer images (``1 / sqrt(12)`` of a level; 0 for float images), and
+    that floor where the steps left are edges, not noise (their median over a quarter of
+    the grey range: a clean binary print).
     """
     h, w = grey.shape
     sub = grey[:: max(1, h // 64), :: max(1, w // 1024)].astype(np.float32)
@@ -129,7 +131,10 @@ def noise_sigma(grey: np.ndarray) -> float:
     floor = 1.0 / np.sqrt(12.0) if np.issubdtype(grey.dtype, np.integer) else 0.0
     if steps.size == 0:
         return floor
-    return max(float(np.median(steps)) / 0.954, floor)
+    median = float(np.median(steps))
+    if median > 0.25 * (hi - lo):  # the steps left are edges (a clean binary print)
+        return floor
+    return max(median / 0.954, floor)
 
 
 def binarise(
