@@ -204,3 +204,42 @@ def test_the_figures_respond_to_the_noise_and_the_seed(tmp_path):
     assert noisy["predicted_std_mean_mm"] > 1.4 * base["predicted_std_mean_mm"]
     assert other["hidden_error_rms_mm"] != base["hidden_error_rms_mm"]
     assert other["hidden_error_rms_mm"] < 3.0 * base["hidden_error_rms_mm"] + 0.01
+
+
+def test_a_refused_press_is_taken_again_until_accepted_within_the_bound():
+    """The virtual operator retakes a refused acquisition from another pose until it is
+    accepted, at most ``retries`` times; the tries and the refusals are reported."""
+    from types import SimpleNamespace
+
+    from probescan.app.case_study import take_until_accepted
+
+    # point 0 accepted at once; point 1 refused on its first two poses (one face in
+    # view); point 2 refused on every pose
+    accepted_from = {0: 0, 1: 2, 2: 99}
+
+    def take(target):
+        ok = target.pose >= accepted_from[target.index % 1000]
+        m = SimpleNamespace(accepted=ok)
+        return m, "ok" if ok else "rejected: tip std 0.03 mm > 0.02 mm", [7], [7], (2, 2)
+
+    def hold_again(target, index):
+        return SimpleNamespace(index=index, pose=target.pose + 1)
+
+    def renumbered(target, index):
+        return SimpleNamespace(index=index, pose=target.pose)
+
+    plan = [SimpleNamespace(index=i, pose=0) for i in range(3)]
+    plan, measured, tries, failures = take_until_accepted(
+        plan, take, hold_again, renumbered, retries=4
+    )
+    assert [p.index for p in plan] == [0, 1, 2]
+    assert tries == [1, 3, 5]
+    assert [m[0].accepted for m in measured] == [True, True, False]
+    assert [len(f) for f in failures] == [0, 2, 4]
+    assert all(f.startswith("rejected: tip std") for f in failures[1])
+    # no retakes allowed: the refusals stand
+    _, measured, tries, _ = take_until_accepted(
+        [SimpleNamespace(index=i, pose=0) for i in range(3)], take, hold_again, renumbered,
+        retries=0,
+    )
+    assert tries == [1, 1, 1] and [m[0].accepted for m in measured] == [True, False, False]

@@ -100,8 +100,10 @@ class CaseStudyConfig:
     plate_binning : float
         Binning of the cameras in the plate scans of the tip calibration.
     retries : int
-        An acquisition that fails or is rejected is taken again with the probe held
-        another way, at most this many times (the operator's live feedback).
+        An acquisition that fails or is refused is taken again with the probe held
+        another way until it is accepted, at most this many times (the operator's live
+        feedback: one flag face in both cameras gives a tip std above the limit, a pose
+        showing two faces is accepted); what is still refused after them is reported.
     clutter : bool
         Put the probing in a cluttered room (posters, decoys on the wall, tools).
     workers : int
@@ -117,7 +119,7 @@ class CaseStudyConfig:
     clutter: bool = True
     static_realism: str = "static"
     plate_binning: float = 1.0
-    retries: int = 2
+    retries: int = 6
     workers: int = max(1, min(2, os.cpu_count() or 1))
 
 
@@ -311,6 +313,65 @@ def measure_pair(
     return m, ("ok" if m.accepted else f"rejected: {m.reason}"), ids_l, ids_r, grids
 
 
+def take_until_accepted(
+    plan: list,
+    take: Callable[[Any], tuple],
+    hold_again: Callable[[Any, int], Any],
+    renumbered: Callable[[Any, int], Any],
+    *,
+    retries: int,
+    workers: int = 1,
+) -> tuple[list, list[tuple], list[int], list[list[str]]]:
+    """Take every target's acquisition, then take each failed or refused one again with
+    the probe held another way until it is accepted, at most ``retries`` times (the
+    operator on the live feedback; the limits are not loosened).
+
+    Parameters
+    ----------
+    plan : list of Target
+    take : callable
+        ``take(target)``: the result of :func:`measure_pair` for one acquisition.
+    hold_again : callable
+        ``hold_again(target, index)``: the same point held another way, numbered
+        ``index`` (a retake's renders are seeded by it).
+    renumbered : callable
+        ``renumbered(target, index)``: the target numbered ``index`` again.
+    retries : int
+        Retakes allowed per target (0: none).
+    workers : int
+        Acquisitions taken at once.
+
+    Returns
+    -------
+    plan : list of Target
+        The targets as last held, numbered as planned.
+    measured : list of tuple
+        The last result of each.
+    tries : list of int
+        Acquisitions taken of each (1: no retake).
+    failures : list of list of str
+        The statuses of each target's refused takes, in order.
+    """
+    plan = list(plan)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        measured = list(pool.map(take, plan))
+    tries = [1] * len(plan)
+    failures: list[list[str]] = [[] for _ in plan]
+    for _round in range(retries):
+        again = [i for i, r in enumerate(measured) if r[0] is None or not r[0].accepted]
+        if not again:
+            break
+        for i in again:
+            failures[i].append(measured[i][1])
+            plan[i] = hold_again(plan[i], plan[i].index + 1000 * tries[i])
+            tries[i] += 1
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for i, r in zip(again, pool.map(take, [plan[i] for i in again]), strict=True):
+                measured[i] = r
+        plan = [renumbered(p, p.index % 1000) for p in plan]
+    return plan, measured, tries, failures
+
+
 def run_case_study(
     out_dir: str | os.PathLike,
     rig: StereoRig,
@@ -411,29 +472,16 @@ def run_case_study(
     def one(target):
         r = measure_pair(*bench.acquisition(target), rig, flag, cal)
         done[0] += 1
-        _tick(progress, f"probing {len(plan)} points", done[0], len(plan))
+        retaken = done[0] - len(plan)
+        step = f"probing {len(plan)} points" + (f", {retaken} retaken" if retaken > 0 else "")
+        _tick(progress, step, min(done[0], len(plan)), len(plan))
         return r
 
-    with ThreadPoolExecutor(max_workers=config.workers) as pool:
-        measured = list(pool.map(one, plan))
-    # the operator's live feedback: a rejected or failed acquisition is taken again with
-    # the probe held another way (at most config.retries times)
-    tries = [1] * len(plan)
-    failures: list[list[str]] = [[] for _ in plan]
     rng = np.random.default_rng(config.seed + 313)
-    for _round in range(config.retries):
-        again = [i for i, r in enumerate(measured) if r[0] is None or not r[0].accepted]
-        if not again:
-            break
-        for i in again:
-            failures[i].append(measured[i][1])
-            plan[i] = bench.hold_again(plan[i], rng, plan[i].index + 1000 * tries[i])
-            tries[i] += 1
-        done[0] = 0
-        with ThreadPoolExecutor(max_workers=config.workers) as pool:
-            for i, r in zip(again, pool.map(one, [plan[i] for i in again]), strict=True):
-                measured[i] = r
-        plan = [bench.renumbered(p, p.index % 1000) for p in plan]
+    plan, measured, tries, failures = take_until_accepted(
+        plan, one, lambda target, index: bench.hold_again(target, rng, index),
+        bench.renumbered, retries=config.retries, workers=config.workers,
+    )  # fmt: skip
     timings["probing"] = time.perf_counter() - t0
 
     # 4. inspection
@@ -498,6 +546,8 @@ def run_case_study(
         n_hidden_planned=config.n_hidden,
         n_failed=len(plan) - len(ok),
         n_retaken=sum(t > 1 for t in tries),
+        n_retakes=sum(t - 1 for t in tries),
+        max_tries=max(tries, default=0),
         mean_distance_mm=float(d_vis.mean()) if len(d_vis) else nan,
         std_distance_mm=float(d_vis.std(ddof=1)) if len(d_vis) > 1 else nan,
         max_abs_distance_mm=float(np.abs(d_vis).max()) if len(d_vis) else nan,

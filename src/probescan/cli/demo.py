@@ -242,8 +242,9 @@ def print_case_study(console, result: DemoResult) -> None:
          f"{m['acquisitions_with_face_pct']:.0f} ({m['acquisitions']} acquisitions)", "", ""),
         ("good-quality grids among those found, %", f"{PAPER['good_grids_pct']:.0f}",
          _mm(m["good_grids_pct"], 1), "", ""),
-        ("points taken again after a rejection (live feedback)", "-", str(m["n_retaken"]),
-         "", ""),
+        ("points taken again after a rejection (live feedback)", "-",
+         f"{m['n_retaken']} ({m['n_retakes']} retakes, at most {m['max_tries']} tries; "
+         f"{m['n_failed']} still refused)", "", ""),
         ("tip calibration: worst plane fit RMS, mm", "-", _mm(m["tip_calibration_rms_mm"]),
          "", ""),
         ("tip calibration: tip error against the truth, RMS mm", "-",
