@@ -102,7 +102,7 @@ def test_disk_full_stops_probing_with_a_clear_error(tmp_path, monkeypatch, capsy
 )
 def test_camera_specs(text, expected):
     spec = parse_cameras(text)
-    assert (spec.kind, spec.indices, spec.cti_file) == expected
+    assert (spec.kind, spec.devices, spec.cti_file) == expected
 
 
 @pytest.mark.parametrize("text", ["opencv:1,1", "opencv:0", "uvc:0,1", "genicam:", "sim:"])

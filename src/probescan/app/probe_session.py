@@ -45,6 +45,7 @@ from probescan.devices.open import (  # noqa: F401 (the probing loop's devices, 
     sim_probe_views,
 )
 from probescan.devices.spec import (  # noqa: F401
+    CAMERAS_HELP,
     CameraSpec,
     TriggerSpec,
     parse_cameras,

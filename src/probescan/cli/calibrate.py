@@ -10,6 +10,7 @@ from rich.table import Table
 
 from probescan.app.calibrate import BOARDS, board_spec, calibrate_cameras
 from probescan.app.capture import CapturedPair, capture_board_pairs, open_board_devices
+from probescan.app.probe_session import CAMERAS_HELP
 from probescan.app.rig import save_rig
 from probescan.cli.common import (
     UsageError,
@@ -42,7 +43,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--left", nargs="+", metavar="GLOB", help="left images")
     p.add_argument("--right", nargs="+", metavar="GLOB", help="right images")
     p.add_argument("--cameras", metavar="SPEC",
-                   help="capture: sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                   help="capture: " + CAMERAS_HELP)  # fmt: skip
     p.add_argument("--trigger", metavar="SPEC",
                    help="capture: sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--views", type=int_range(3, 500), metavar="N",

@@ -14,6 +14,7 @@ from probescan.app.calibrate_probe import (
     calibrate_pivot,
     calibrate_planes,
 )
+from probescan.app.probe_session import CAMERAS_HELP
 from probescan.cli.common import (
     PRESSES,
     SECONDS,
@@ -46,7 +47,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     pl.add_argument("--rig", required=True, metavar="rig.json", help="the calibrated rig")
     pl.add_argument("--cameras", required=True, metavar="SPEC",
-                    help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                    help=CAMERAS_HELP)  # fmt: skip
     pl.add_argument("--projector", required=True, metavar="SPEC", help="sim[:WORLD] | sdl:DISPLAY")
     pl.add_argument("--trigger", required=True, metavar="SPEC",
                     help="sim[:WORLD] | keyboard | serial:PATH (after each step)")  # fmt: skip
@@ -79,7 +80,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     piv.add_argument("--rig", required=True, metavar="rig.json", help="the calibrated rig")
     piv.add_argument("--cameras", required=True, metavar="SPEC",
-                     help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                     help=CAMERAS_HELP)  # fmt: skip
     piv.add_argument("--trigger", required=True, metavar="SPEC",
                      help="sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     piv.add_argument("--presses", required=True, type=PRESSES, metavar="N",
@@ -107,7 +108,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     fl.add_argument("--rig", required=True, metavar="rig.json", help="the calibrated rig")
     fl.add_argument("--cameras", required=True, metavar="SPEC",
-                    help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                    help=CAMERAS_HELP)  # fmt: skip
     fl.add_argument("--trigger", required=True, metavar="SPEC",
                     help="sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     fl.add_argument("--presses", required=True, type=PRESSES, metavar="N", help="views to take")

@@ -7,6 +7,7 @@ import json
 import sys
 
 from probescan.app.probe_session import (
+    CAMERAS_HELP,
     NOT_MEASURED,
     MeasureLimits,
     ProbeAcquisition,
@@ -37,7 +38,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--session", required=True, metavar="DIR", help="the session folder")
     p.add_argument("--cameras", required=True, metavar="SPEC",
-                   help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                   help=CAMERAS_HELP)  # fmt: skip
     p.add_argument("--trigger", required=True, metavar="SPEC",
                    help="sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--count", type=PRESSES, metavar="N", help="stop after N presses")
@@ -85,8 +86,7 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(_line(a)), flush=True)
             return
         r = a.record
-        print(f"acquisition {r.id}: trigger {a.event.seq} ({a.event.source}), pair "
-              f"{a.delay_s * 1e3:+.0f} ms from the press, skew {a.pair.skew_s * 1e3:.1f} ms, "
+        print(f"acquisition {r.id}: trigger {a.event.seq} ({a.event.source}), {_timing(a)}, "
               f"frames {' '.join(f.path for f in r.frames)}; {_feedback(a)}",
               flush=True)  # fmt: skip
 
@@ -101,6 +101,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"probescan: {n} acquisition(s) stored in {args.session}{tail}",
           file=sys.stderr)  # fmt: skip
     return 0
+
+
+def _timing(a: ProbeAcquisition) -> str:
+    """When the pair was taken: a free-running pair's distance from the press and skew (on
+    the host's clock); a triggered pair's frame number (its stamps are on two camera
+    clocks: their difference means nothing)."""
+    if not a.host_clock:
+        return f"pair triggered by the press (frame {a.pair.left.seq})"
+    return f"pair {a.delay_s * 1e3:+.0f} ms from the press, skew {a.pair.skew_s * 1e3:.1f} ms"
 
 
 def _feedback(a: ProbeAcquisition) -> str:
@@ -126,8 +135,8 @@ def _line(a: ProbeAcquisition) -> dict:
         "trigger_seq": a.event.seq,
         "time": a.event.time_s,
         "source": a.event.source,
-        "delay_s": a.delay_s,
-        "skew_s": a.pair.skew_s,
+        "delay_s": a.delay_s if a.host_clock else None,
+        "skew_s": a.pair.skew_s if a.host_clock else None,
         "frames": [f.path for f in r.frames],
         "measured": a.measured,
         **_measurement(a),

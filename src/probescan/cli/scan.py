@@ -9,6 +9,7 @@ from typing import Any
 
 from rich.table import Table
 
+from probescan.app.probe_session import CAMERAS_HELP
 from probescan.app.scan import SCAN_OBJECTS, open_scanner, scan, scan_sim
 from probescan.cli.common import (
     BINNING,
@@ -42,7 +43,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--rig", metavar="rig.json", help="the calibrated rig")
     p.add_argument("--cameras", metavar="SPEC",
-                   help="sim[:WORLD] | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                   help=CAMERAS_HELP)  # fmt: skip
     p.add_argument("--projector", metavar="SPEC", help="sim[:WORLD] | sdl:DISPLAY")
     p.add_argument(
         "--sequence", metavar="seq.json", help="the sequence (default: the scanner's)"

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from probescan.app.operator import DISPLAY_WIDTH_PX, MAX_TIP_STD_MM, Operator, OperatorConfig
-from probescan.app.probe_session import parse_cameras, parse_trigger
+from probescan.app.probe_session import CAMERAS_HELP, parse_cameras, parse_trigger
 from probescan.cli.common import add_debug_option, int_range, positive_float
 from probescan.errors import HardwareError, InputError
 
@@ -38,7 +38,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", required=True, metavar="rig.json", help="the calibrated rig")
     p.add_argument("--probe", required=True, metavar="probe.json", help="the tip calibration")
     p.add_argument("--cameras", required=True, metavar="SPEC",
-                   help="sim | opencv:IDX,IDX | genicam:CTI_FILE")  # fmt: skip
+                   help=CAMERAS_HELP)  # fmt: skip
     p.add_argument("--trigger", required=True, metavar="SPEC",
                    help="sim (the page's button only) | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--flag", metavar="flag.json", help="the flag model (default: nominal)")

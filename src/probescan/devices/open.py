@@ -8,11 +8,14 @@ Camera set-ups:
   or with ``scene="probe"`` at the hand-held probe (:func:`sim_probe_views`).
 - ``sim:WORLD``: the cameras of the world described by the file ``WORLD``, seeing what
   the workflow's ``scene`` puts in front of them (:mod:`probescan.devices.virtual`).
-- ``opencv:IDX,IDX``: two UVC cameras, free-running; the pair nearest the press's
-  arrival time is taken from the ring buffer.
-- ``genicam:CTI_FILE``: the first two cameras of a GenTL producer, hardware-triggered by
-  one pulse on their ``Line0`` inputs; each press takes the next triggered pair, paired
-  by frame number.
+- ``opencv:LEFT,RIGHT[,KEY=VALUE...]``: two UVC cameras, free-running, with the spec's
+  size, frame rate, pixel format and exposure; pairs within half a frame interval (or the
+  spec's tolerance), the pair nearest the press's arrival time taken from the ring buffer.
+- ``genicam:CTI_FILE[,KEY=VALUE...]``: two cameras of a GenTL producer through one
+  Harvester, chosen by serial number (``left=``, ``right=``; without them the producer's
+  first two, in an order that is not stable: logged), fired by the host at each press
+  (``trigger=software``) or by one pulse on their input line (``trigger=Line0``); paired
+  by the device's frame number.
 """
 
 from __future__ import annotations
@@ -25,7 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from probescan.camera.model import StereoRig
-from probescan.devices.spec import CameraSpec, ProjectorSpec, TriggerSpec
+from probescan.devices.spec import (
+    V4L2_EXPOSURE_STEP_US,
+    CameraSpec,
+    ProjectorSpec,
+    TriggerSpec,
+)
 from probescan.devices.virtual import (
     SCENES,
     VirtualWorld,
@@ -154,17 +162,31 @@ def open_cameras(
 
         return StereoCapture(*genlock(cam(0, "left"), cam(1, "right")), tolerance_s=0.002)
     if spec.kind == "opencv":
-        a, b = spec.indices
-        return StereoCapture(
-            OpenCVCamera(a, name="left"), OpenCVCamera(b, name="right"), tolerance_s=0.02
-        )
-    cti = spec.cti_file
-    return StereoCapture(
-        GenICamCamera(cti, index=0, name="left"),
-        GenICamCamera(cti, index=1, name="right"),
-        pair_by="sequence",
-        timeout_s=5.0,
-    )
+        return _opencv_cameras(spec)
+    return _genicam_cameras(spec)
+
+
+def _opencv_cameras(spec: CameraSpec) -> StereoCapture:
+    width, height = spec.size if spec.size is not None else (None, None)
+    exposure = None if spec.exposure_us is None else spec.exposure_us / V4L2_EXPOSURE_STEP_US
+    cams = [OpenCVCamera(device, name=name, width=width, height=height, fps=spec.fps,
+                         exposure=exposure, fourcc=spec.fourcc, timestamps=spec.timestamps)
+            for device, name in zip(spec.devices, ("left", "right"), strict=True)]  # fmt: skip
+    return StereoCapture(*cams, tolerance_s=spec.tolerance_s)
+
+
+def _genicam_cameras(spec: CameraSpec) -> StereoCapture:
+    software = spec.trigger == "software"
+    kw = dict(trigger="software" if software else "hardware", exposure_us=spec.exposure_us,
+              pixel_format=spec.pixel_format)  # fmt: skip
+    if not software:
+        kw["trigger_line"] = spec.trigger
+    cams = []
+    for k, name in enumerate(("left", "right")):
+        # by index the producer's order decides, and the back-end warns of it
+        which = {"serial": spec.serials[k]} if spec.serials else {"index": k}
+        cams.append(GenICamCamera(spec.cti_file, name=name, **which, **kw))
+    return StereoCapture(*cams, pair_by="sequence", timeout_s=5.0)
 
 
 def open_trigger(spec: TriggerSpec, *, count: int | None = None) -> TriggerSource:
@@ -282,18 +304,24 @@ def open_scanner(
     if windows is not None:
         sides = (stereo.left, stereo.right)
         cams = [CroppedCamera(c, w) for c, w in zip(sides, windows, strict=True)]
-        stereo = StereoCapture(*cams, pair_by=stereo.pair_by, tolerance_s=stereo.tolerance_s,
+        stereo = StereoCapture(*cams, pair_by=stereo.pair_by, tolerance_s=cameras.tolerance_s,
                                timeout_s=stereo.timeout_s)  # fmt: skip
     return Scanner(proj, stereo)
 
 
 class CroppedCamera:
     """A camera's frames cropped to a window (x0, y0, x1, y1), end exclusive: a region of
-    interest for a back-end that reads out whole frames."""
+    interest for a back-end that reads out whole frames. Everything else is the source's
+    (its frame interval ``period_s``, a software trigger's ``fire`` and ``drop_stale``)."""
 
     def __init__(self, source, window: tuple[int, int, int, int]):
         self.source, self.window = source, tuple(int(v) for v in window)
         self.name = source.name
+
+    def __getattr__(self, name: str):
+        if name == "source":  # not set yet (copying)
+            raise AttributeError(name)
+        return getattr(self.source, name)
 
     def open(self) -> None:
         self.source.open()
