@@ -4,6 +4,7 @@ tests/hardware/fake_v4l2.py and fake_gentl.py)."""
 
 from __future__ import annotations
 
+import json
 import logging
 
 import cv2
@@ -11,6 +12,7 @@ import pytest
 from fake_gentl import FakeCameraDevice, FakeGenTLProducer
 from fake_v4l2 import FakeV4L2Capture
 
+from probescan.cli.main import main
 from probescan.devices.open import open_cameras
 from probescan.devices.spec import parse_cameras
 from probescan.errors import InputError
@@ -159,3 +161,19 @@ def test_bad_option_is_one_error_naming_it(text, problem):
     with pytest.raises(InputError, match="--cameras") as info:
         parse_cameras(text)
     assert problem in str(info.value)
+
+
+def test_probe_prints_no_skew_for_a_triggered_pair(tmp_path, cti, monkeypatch, capsys):
+    producer = _producer(VirtualClock(), ("A", "B"))
+    monkeypatch.setattr(camera_genicam, "_harvester", producer.harvester)
+    argv = ["probe", "--cameras", f"genicam:{cti},left=A,right=B", "--trigger", "sim",
+            "--count", "2"]  # fmt: skip
+    assert main([*argv, "--session", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(", frames")[0] for line in out] == [
+        f"acquisition {k}: trigger {k} (sim), pair triggered by the press (frame {k})"
+        for k in (1, 2)
+    ]
+    assert main([*argv, "--session", str(tmp_path / "j"), "--json"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(x["skew_s"], x["delay_s"]) for x in lines] == [(None, None)] * 2
