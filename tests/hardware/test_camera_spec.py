@@ -13,10 +13,11 @@ from fake_gentl import FakeCameraDevice, FakeGenTLProducer
 from fake_v4l2 import FakeV4L2Capture
 
 from probescan.cli.main import main
-from probescan.devices.open import open_cameras
+from probescan.devices.open import CroppedCamera, open_cameras
 from probescan.devices.spec import parse_cameras
 from probescan.errors import InputError
 from probescan.hardware import camera_genicam, camera_opencv
+from probescan.hardware.camera import StereoCapture
 from probescan.hardware.camera_opencv import SELECT_TIMEOUT_ENV, fourcc_text
 from probescan.hardware.virtual_clock import VirtualClock
 
@@ -177,3 +178,24 @@ def test_probe_prints_no_skew_for_a_triggered_pair(tmp_path, cti, monkeypatch, c
     assert main([*argv, "--session", str(tmp_path / "j"), "--json"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [(x["skew_s"], x["delay_s"]) for x in lines] == [(None, None)] * 2
+
+
+def test_cropped_cameras_keep_their_frame_rate_and_software_trigger(cti, monkeypatch, v4l2):
+    uvc = open_cameras(parse_cameras("opencv:0,1,size=1280x720,fps=15,fourcc=MJPG"))
+    cropped = StereoCapture(*(CroppedCamera(c, (0, 0, 64, 48)) for c in (uvc.left, uvc.right)))
+    cropped.open()
+    try:  # the pairing tolerance still comes from the frame rate
+        assert cropped.tolerance_s == pytest.approx(0.5 / 15, rel=1e-6)
+    finally:
+        cropped.close()
+    producer = _producer(VirtualClock(), ("A", "B"))
+    monkeypatch.setattr(camera_genicam, "_harvester", producer.harvester)
+    fired = open_cameras(parse_cameras(f"genicam:{cti},left=A,right=B"))
+    cropped = StereoCapture(*(CroppedCamera(c, (0, 0, 4, 2)) for c in (fired.left, fired.right)),
+                            pair_by="sequence")  # fmt: skip
+    cropped.open()
+    try:  # the host still fires both at the press
+        pair = cropped.pair_of_press(0.0)
+        assert pair.left.image.shape == (2, 4) and (pair.left.seq, pair.right.seq) == (1, 1)
+    finally:
+        cropped.close()
