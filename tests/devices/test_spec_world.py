@@ -44,8 +44,8 @@ def test_projector_and_trigger_specs():
 
 
 def test_world_round_trip_keeps_every_pose_exactly(tmp_path):
-    world = new_world("sphere", binning=8, seed=3, board_views=2, poses=2)
-    assert len(world.board_poses) == 2 and len(world.plan) == 2
+    world = new_world("sphere", binning=8, scan_binning=2, seed=3, board_views=2, poses=2)
+    assert len(world.board_poses) == 2 and len(world.plan) == 2 and world.scan_binning == 2
     write_world(tmp_path / "w.json", world)
     again = read_world(tmp_path / "w.json")
     assert again.to_dict() == world.to_dict()
@@ -65,6 +65,8 @@ def test_world_round_trip_keeps_every_pose_exactly(tmp_path):
         ('{"format": "probescan.world", "version": 1, "part": "cube"}', "unknown part 'cube'"),
         ('{"format": "probescan.world", "version": 1, "part": "sphere", "binning": 0.5}',
          "binning must be 1 or more"),
+        ('{"format": "probescan.world", "version": 1, "part": "sphere", "scan_binning": 0}',
+         "scan_binning must be 1 or more"),
         ('{"format": "probescan.world", "version": 1, "part": "sphere",'
          ' "plan": [{"R": [1, 2], "t": [0, 0, 0]}]}', "malformed world"),
     ],

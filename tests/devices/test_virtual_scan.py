@@ -104,3 +104,33 @@ def test_a_rigid_fit_of_the_true_part_where_the_part_fixes_it(plane_scan, tmp_pa
     assert abs(a["mean_mm"] - d["mean_mm"]) < 0.005 and abs(a["std_mm"] - d["std_mm"]) < 0.005
     assert a["alignment_rms_mm"] < 0.05
     assert "distance_to_truth_aligned" in r.to_dict()
+
+
+def test_a_scan_at_the_worlds_scan_binning_takes_the_rig_binned_to_match(tmp_path):
+    """``scan_binning`` 2 on an 800x600 rig: the scan's cameras read out 400x300, exactly
+    the 400x300 rig's renders; the full-size rig is refused without ``binning`` and
+    binned (written as DIR/rig.json) with it."""
+    import cv2
+
+    from probescan.app.reconstruct import load_any_rig
+
+    world = World(part="plane", binning=2, scan_binning=2, seed=4)
+    scanner = virtual_scanner(world)
+    rig = scanner.truth.true_rig
+    assert rig.left.image_size == (800, 600)
+    save_rig(tmp_path / "rig.json", rig)
+    with pytest.raises(InputError, match="gives 400x300 frames, the rig's left camera is 800x600"):
+        scan(tmp_path / "rig.json", scanner, tmp_path / "refused")
+    result = scan(tmp_path / "rig.json", virtual_scanner(world), tmp_path / "scan",
+                  compare_truth=True, binning=2)  # fmt: skip
+    assert result.image_size == (400, 300)
+    assert result.to_dict()["camera_binning"] == 2 and result.to_dict()["files"]["rig"]
+    written = load_any_rig(tmp_path / "scan" / "rig.json")
+    np.testing.assert_allclose(written.left.K, rig.binned(2).left.K)
+    sim_rig = paper_rig(binning=4)
+    sequence = default_sequence(sim_rig)
+    truth = render_scan(sim_rig, [default_object("plane", sim_rig)], sequence, seed=4)
+    left = cv2.imread(str(tmp_path / "scan" / "left" / "image_03.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(left, truth.left[3])
+    d = result.distance
+    assert d["n_points"] > 20000 and abs(d["mean_mm"]) < 0.005 and d["rms_mm"] < 0.03

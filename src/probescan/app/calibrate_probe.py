@@ -251,6 +251,7 @@ def calibrate_planes(
     on_step: Step | None = None,
     timeout_s: float | None = None,
     compare_truth: bool = False,
+    binning: float = 1.0,
 ) -> TipCalibrationResult:
     """The three-plane tip calibration, face by face; writes ``out`` (probe.json).
 
@@ -274,6 +275,9 @@ def calibrate_planes(
     compare_truth : bool
         Add each face's ``tip_error_mm`` against the virtual probe's true tip (virtual
         devices only).
+    binning : float
+        The cameras read out binned by this factor in the plate scans (as
+        :func:`probescan.app.scan.scan`); the flag's views are full-size.
 
     Raises
     ------
@@ -318,8 +322,10 @@ def calibrate_planes(
             continue
         est = estimate_static_pose([obs], rig, flag)
         guess = est.T.apply(NOMINAL_TIP_FLAG_MM)
-        windows = None if roi_radius_mm is None else regions_of_interest(rig, guess, roi_radius_mm)
-        rig_scan = rig if windows is None else rig.cropped(windows)
+        rig_plate = rig.binned(binning)
+        windows = (None if roi_radius_mm is None
+                   else regions_of_interest(rig_plate, guess, roi_radius_mm))  # fmt: skip
+        rig_scan = rig_plate if windows is None else rig_plate.cropped(windows)
         clouds = []
         for i in range(1, PLATES + 1):
             tell(f"face {face_id}: put the plate against the tip, orientation {i} of {PLATES}")

@@ -86,7 +86,7 @@ class ScanResult:
     part : str or None
         The virtual world's part (None for real devices).
     world : dict or None
-        ``seed``, ``noise_scale``, ``binning`` of the virtual world.
+        ``seed``, ``noise_scale``, ``binning``, ``scan_binning`` of the virtual world.
     seconds : dict of str to float
         ``capture``, ``write_images``, ``reconstruct`` (load, decode, match, write),
         ``compare``.
@@ -102,6 +102,7 @@ class ScanResult:
     seconds: dict[str, float] = field(default_factory=dict)
     format: str = SCAN_FORMAT
     distance_aligned: dict[str, float] | None = None
+    binning: float = 1.0
 
     @property
     def object_name(self) -> str | None:
@@ -124,6 +125,7 @@ class ScanResult:
         out.update(
             {
                 "image_size": list(self.image_size),
+                "camera_binning": self.binning,
                 "n_frames": self.n_frames,
                 "n_points": len(r.cloud),
                 "n_matches": r.n_matches,
@@ -142,7 +144,7 @@ class ScanResult:
         out["warnings"] = list(self.warnings)
         files = {"left": "left/image_*.png", "right": "right/image_*.png",
                  "sequence": "sequence.json", "cloud": "cloud.ply"}  # fmt: skip
-        if self.format == SIM_SCAN_FORMAT:
+        if self.format == SIM_SCAN_FORMAT or self.binning != 1.0:
             files["rig"] = "rig.json"
         out["files"] = files
         return out
@@ -249,6 +251,7 @@ def scan(
     exposure_s: float | None = None,
     compare_truth: bool = False,
     max_compare_points: int | None = 50_000,
+    binning: float = 1.0,
     progress: Progress | None = None,
     _format: str = SCAN_FORMAT,
 ) -> ScanResult:
@@ -276,6 +279,11 @@ def scan(
         the rig's world (its left camera); the truth is placed by the true left camera.
     max_compare_points : int, optional
         Compare an evenly spaced sample of this many points (None: all).
+    binning : float
+        The cameras read out binned by this factor (set on the cameras; on the virtual
+        world its ``scan_binning``): the rig, calibrated at full size, is binned to match
+        (:meth:`~probescan.camera.model.StereoRig.binned`) and written as DIR/rig.json,
+        the rig the scan is reconstructed with.
     progress : callable, optional
         ``progress(step, done, total)``.
 
@@ -293,6 +301,8 @@ def scan(
     if compare_truth and scanner.truth is None:
         raise InputError("--compare-truth", "the truth is known on the virtual devices only")
     rig = load_any_rig(rig_path)
+    if binning != 1.0:
+        rig = rig.binned(binning)
     if sequence is None:
         sequence = scanner_sequence(scanner.projector.size, scanner.camera_px_per_projector_px)
     elif not isinstance(sequence, PatternSequence):
@@ -305,6 +315,10 @@ def scan(
     exposure = _first(exposure_s, scanner.exposure_s, DEFAULT_EXPOSURE_S)
     out = Path(out_dir)
     folders = _prepare_folders(out)
+    rig_used = rig_path
+    if binning != 1.0:
+        rig_used = out / "rig.json"
+        save_rig(rig_used, rig, metadata={"source": f"{rig_path} binned {binning:g}x"})
     seconds: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -331,7 +345,7 @@ def scan(
     seconds["write_images"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    rec = reconstruct_files(rig_path, sequence, str(folders["left"] / "image_*.png"),
+    rec = reconstruct_files(rig_used, sequence, str(folders["left"] / "image_*.png"),
                             str(folders["right"] / "image_*.png"), out / "cloud.ply",
                             progress=progress).reconstruction  # fmt: skip
     seconds["reconstruct"] = time.perf_counter() - t0
@@ -342,7 +356,8 @@ def scan(
     if scanner.truth is not None:
         w = scanner.truth.world
         part = w.part
-        world = {"seed": w.seed, "noise_scale": w.noise_scale, "binning": w.binning}
+        world = {"seed": w.seed, "noise_scale": w.noise_scale, "binning": w.binning,
+                 "scan_binning": w.scan_binning}
     if compare_truth:
         t0 = time.perf_counter()
         _tick(progress, "comparing with the truth", 0, 1)
@@ -353,7 +368,8 @@ def scan(
         aligned = _aligned_to_truth(rec.cloud.p, scanner.truth, max_compare_points)
         seconds["compare"] = time.perf_counter() - t0
     h, w = pairs[0].left.image.shape[:2]
-    result = ScanResult(out, rec, distance, (w, h), n, part, world, seconds, _format, aligned)
+    result = ScanResult(out, rec, distance, (w, h), n, part, world, seconds, _format, aligned,
+                        binning)
     text = json.dumps(result.to_dict(), indent=2, allow_nan=False)
     _write(out / "scan.json", (text + "\n").encode("utf-8"))
     return result

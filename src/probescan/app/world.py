@@ -22,6 +22,7 @@ def make_world(
     *,
     part: str = "case-study",
     binning: float = 1.0,
+    scan_binning: float = 1.0,
     seed: int = 0,
     noise_scale: float = 1.0,
     realism: str = "quick",
@@ -43,7 +44,8 @@ def make_world(
         A bad part or count, a plan that cannot be placed, a file that cannot be written.
     """
     timing = Timing() if press_interval_s is None else Timing(press_interval_s=press_interval_s)
-    world = new_world(part, binning=binning, seed=seed, noise_scale=noise_scale,
+    world = new_world(part, binning=binning, scan_binning=scan_binning, seed=seed,
+                      noise_scale=noise_scale,
                       realism=realism, clutter=clutter, board_views=board_views,
                       points=points, poses=poses, pivot=pivot, timing=timing,
                       progress=progress)  # fmt: skip
@@ -66,6 +68,7 @@ def show_world(path: str | os.PathLike) -> dict[str, Any]:
     d = world.to_dict()
     rig = true_rig(str(path))
     d["image_size"] = list(rig.left.image_size)
+    d["scan_image_size"] = list(rig.binned(world.scan_binning).left.image_size)
     d["board_poses"] = len(world.board_poses)
     d["presses"] = len(world.plan)
     d["presses_hidden"] = sum(p.hidden for p in world.plan)

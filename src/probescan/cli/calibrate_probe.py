@@ -16,6 +16,7 @@ from probescan.app.calibrate_probe import (
 )
 from probescan.app.probe_session import CAMERAS_HELP
 from probescan.cli.common import (
+    BINNING,
     PRESSES,
     SECONDS,
     add_debug_option,
@@ -58,6 +59,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     pl.add_argument("--whole-frames", action="store_true",
                     help="scan the plates in whole frames (no regions of interest)")  # fmt: skip
     pl.add_argument("--flag", metavar="flag.json", help="the flag model (default: nominal)")
+    pl.add_argument("--binning", type=BINNING, default=1.0, metavar="B",
+                    help="the cameras read out binned by B in the plate scans (a world "
+                    "made with --scan-binning B); the flag's views are full-size")  # fmt: skip
     pl.add_argument("--compare-truth", action="store_true",
                     help="each tip against the virtual probe's true tip")  # fmt: skip
     pl.add_argument("--timeout", type=SECONDS, metavar="S",
@@ -143,7 +147,8 @@ def run_planes(args: argparse.Namespace) -> int:
                               faces=args.faces, flag_path=args.flag,
                               roi_radius_mm=None if args.whole_frames else args.roi_mm,
                               on_step=on_step, timeout_s=args.timeout,
-                              compare_truth=args.compare_truth)  # fmt: skip
+                              compare_truth=args.compare_truth,
+                              binning=args.binning)  # fmt: skip
     if args.json:
         print_json(result.to_dict())
         return 0

@@ -73,7 +73,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         type=BINNING,
         default=1.0,
         metavar="B",
-        help="--sim: camera binning (1: 1600x1200, 4: 400x300 for a quick look)",
+        help="camera binning (--sim: 1 1600x1200, 4 400x300 for a quick look; with "
+        "--rig: the cameras read out binned, the rig is binned to match and written as "
+        "DIR/rig.json; a world made with --scan-binning B)",
     )
     p.add_argument(
         "--compare-points",
@@ -119,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                 exposure_s=None if args.exposure_ms is None else args.exposure_ms / 1e3,
                 compare_truth=args.compare_truth,
                 max_compare_points=args.compare_points or None,
+                binning=args.binning,
                 progress=progress,
             )
     print_warnings(result.warnings)

@@ -39,6 +39,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
                      "propeller blade on its fixture)")  # fmt: skip
     new.add_argument("--binning", type=BINNING, default=1.0, metavar="B",
                      help="camera binning of the paper rig (1: 1600x1200)")  # fmt: skip
+    new.add_argument("--scan-binning", type=BINNING, default=1.0, metavar="B",
+                     help="the cameras' further binning in scans of the part and of the tip "
+                     "calibration's plates (2: 800x600 on the full-size rig); scan and "
+                     "calibrate-probe planes then take --binning B")  # fmt: skip
     add_world_options(new, seed_help="seeds the poses, the plan and the noise")
     new.add_argument("--realism", choices=REALISMS, default="quick",
                      help="the probe's and board's renders (quick: 1 ray a pixel, 3x3 on "
@@ -80,7 +84,8 @@ def _points(text: str) -> tuple[int, int]:
 
 def run_new(args: argparse.Namespace) -> int:
     with progress_on_stderr() as progress:
-        make_world(args.output, part=args.part, binning=args.binning, seed=args.seed,
+        make_world(args.output, part=args.part, binning=args.binning,
+                   scan_binning=args.scan_binning, seed=args.seed,
                    noise_scale=args.noise_scale, realism=args.realism, clutter=args.clutter,
                    board_views=args.board_views, points=args.points, poses=args.poses,
                    pivot=args.pivot,
@@ -99,7 +104,9 @@ def _print(summary: dict, as_json: bool, tail: str) -> int:
         return 0
     console = stdout_console()
     w, h = summary["image_size"]
-    console.print(f"part {summary['part']} on the paper rig ({w}x{h} cameras), seed "
+    sw, sh = summary["scan_image_size"]
+    scans = f", {sw}x{sh} in scans" if (sw, sh) != (w, h) else ""
+    console.print(f"part {summary['part']} on the paper rig ({w}x{h} cameras{scans}), seed "
                   f"{summary['seed']}, noise x{summary['noise_scale']:g}, {summary['realism']} "
                   f"renders{', cluttered room' if summary['clutter'] else ''}")  # fmt: skip
     console.print(f"{summary['board_poses']} board pose(s); probing plan of "

@@ -347,7 +347,7 @@ def virtual_scanner(world: World) -> Scanner:
 def _world_scanner(runtime: VirtualWorld, scene: str, windows) -> Scanner:
     proj = WorldProjector(runtime)
     stereo = world_cameras(runtime, scene, proj, windows)
-    sim_rig = runtime.sim_rig
+    sim_rig = runtime.scan_sim_rig
     ratio = float(sim_rig.left.camera.K[0, 0] / sim_rig.projector.camera.K[0, 0])
     t = runtime.world.timing
     return Scanner(proj, stereo, runtime.clock.now, runtime.clock.sleep,

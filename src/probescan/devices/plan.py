@@ -22,6 +22,7 @@ def new_world(
     part: str = "case-study",
     *,
     binning: float = 1.0,
+    scan_binning: float = 1.0,
     seed: int = 0,
     noise_scale: float = 1.0,
     realism: str = "quick",
@@ -41,6 +42,8 @@ def new_world(
         One of :data:`~probescan.devices.world.PARTS`.
     binning : float
         Camera binning of the paper rig (1: 1600x1200).
+    scan_binning : float
+        The cameras' further binning in scans (the part, the tip calibration's plates).
     seed, noise_scale, realism, clutter, timing
         As the :class:`~probescan.devices.world.World` fields.
     board_views : int
@@ -65,7 +68,8 @@ def new_world(
     if (any(points) or pivot) and part != "case-study":
         raise InputError("--points", "the probing plan's points and the pivot's divot are on "
                          "the case study's part")  # fmt: skip
-    world = World(part=part, binning=binning, seed=seed, noise_scale=noise_scale,
+    world = World(part=part, binning=binning, scan_binning=scan_binning, seed=seed,
+                  noise_scale=noise_scale,
                   realism=realism, clutter=clutter, timing=timing or Timing())  # fmt: skip
     sim_rig = paper_rig(binning=binning)
     flag = nominal_flag()

@@ -137,14 +137,23 @@ class VirtualWorld:
         return self.test_object.truth.distance_mm(p_world)
 
     # ----------------------------------------------------------------- renders
+    @functools.cached_property
+    def scan_sim_rig(self) -> SimRig:
+        """The rig of the scans: the cameras further binned by the world's
+        ``scan_binning`` (the same poses and projector)."""
+        b = self.world.scan_binning
+        return self.sim_rig if b == 1.0 else paper_rig(binning=self.world.binning * b)
+
     def scan_scene(self, scene: str, windows=None) -> ScanScene:
         """What a scan of ``scene`` sees: ``part`` (the world's part) or ``plate:F:I``
         (the tip calibration's plate ``I`` (1 to 3) against the tip of the probe clamped
-        for face ``F``), through the cameras' ``windows`` (x0, y0, x1, y1) or whole."""
+        for face ``F``), through the cameras' ``windows`` (x0, y0, x1, y1, pixels of the
+        scan's binned cameras) or whole."""
         key = (scene, None if windows is None else tuple(map(tuple, windows)))
         with self._lock:
             if key not in self._scan_scenes:
-                sim = self.sim_rig if windows is None else windowed_rig(self.sim_rig, windows)
+                scan_rig = self.scan_sim_rig
+                sim = scan_rig if windows is None else windowed_rig(scan_rig, windows)
                 if scene == "part":
                     objects, seed = self.part_objects, self.world.seed
                 else:

@@ -2,15 +2,16 @@
 
 One file describes everything the virtual rig's devices need so that separate invocations
 of separate commands see the same world: the rig's truth (the paper rig and its camera
-binning), the room (clutter or only the lamp), the part on its fixture, the operator's
-hand and the probe's pose at each press (the plan), the board's pose at each press of a
-camera calibration, the devices' timing, and the seeds. Poses are in the virtual rig's
+binning, and the binning its cameras read out with in a scan), the room (clutter or only
+the lamp), the part on its fixture, the operator's hand and the probe's pose at each press
+(the plan), the board's pose at each press of a camera calibration, the devices' timing,
+and the seeds. Poses are in the virtual rig's
 true world frame (``world``: the rig's, not the calibrated left camera's), mm.
 
 Format ``probescan.world``, version 1 (docs/formats.md)::
 
     {"format": "probescan.world", "version": 1,
-     "part": "case-study", "binning": 1.0, "seed": 0, "noise_scale": 1.0,
+     "part": "case-study", "binning": 1.0, "scan_binning": 1.0, "seed": 0, "noise_scale": 1.0,
      "realism": "quick", "clutter": false,
      "timing": {"camera_period_s": .., "exposure_s": .., "projector_latency_s": ..,
                 "press_interval_s": ..},
@@ -102,10 +103,16 @@ class PlannedPress:
 @dataclass(frozen=True, eq=False)
 class World:
     """A virtual world (module docstring); read and written by :func:`read_world` and
-    :func:`write_world`, made by :func:`new_world`."""
+    :func:`write_world`, made by :func:`new_world`.
+
+    ``binning`` is the paper rig's camera binning for every view (1: 1600x1200);
+    ``scan_binning`` further bins the cameras in scans (the part and the tip
+    calibration's plates: 2 reads out 800x600 of the full-size rig), as a scanner set to
+    bin its cameras for speed does; the flag's and the board's views stay at ``binning``."""
 
     part: str = "case-study"
     binning: float = 1.0
+    scan_binning: float = 1.0
     seed: int = 0
     noise_scale: float = 1.0
     realism: str = "quick"
@@ -120,8 +127,10 @@ class World:
             raise InputError("world", f"unknown part {self.part!r}; known: {', '.join(PARTS)}")
         if self.realism not in REALISMS:
             raise InputError("world", f"realism {self.realism!r} is not one of quick, realistic")
-        if not (self.binning >= 1.0) or not np.isfinite(self.binning):
-            raise InputError("world", f"binning must be 1 or more, got {self.binning}")
+        for name in ("binning", "scan_binning"):
+            b = getattr(self, name)
+            if not (b >= 1.0) or not np.isfinite(b):
+                raise InputError("world", f"{name} must be 1 or more, got {b}")
         if not (self.noise_scale >= 0.0):
             raise InputError("world", f"noise_scale must be >= 0, got {self.noise_scale}")
         t = self.timing
@@ -141,6 +150,7 @@ class World:
             "version": WORLD_VERSION,
             "part": self.part,
             "binning": self.binning,
+            "scan_binning": self.scan_binning,
             "seed": self.seed,
             "noise_scale": self.noise_scale,
             "realism": self.realism,
@@ -226,6 +236,7 @@ def read_world(path: str | os.PathLike) -> World:
         world = World(
             part=str(data["part"]),
             binning=float(data.get("binning", 1.0)),
+            scan_binning=float(data.get("scan_binning", 1.0)),
             seed=int(data.get("seed", 0)),
             noise_scale=float(data.get("noise_scale", 1.0)),
             realism=str(data.get("realism", "quick")),
