@@ -181,7 +181,8 @@ _JSONISH = st.recursive(
 _ROUTES = ["/api/state", "/api/calibration", "/api/press", "/api/points",
            "/api/points/{point_id}/delete", "/api/points/{point_id}/restore", "/api/undo",
            "/api/edits", "/api/plan", "/api/export.csv", "/api/export.ply",
-           "/api/live/{camera}.jpg", "/static/{name}", "/openapi.json", "/"]  # fmt: skip
+           "/api/live/{camera}.jpg", "/api/check/sphere", "/static/{name}", "/openapi.json",
+           "/"]  # fmt: skip
 
 
 @settings(max_examples=100, deadline=None,
@@ -317,3 +318,31 @@ def test_with_a_plan_the_feature_being_probed_and_its_live_fit(tmp_path, probe_f
 
 def test_without_a_plan_the_plan_is_a_404(client):
     assert client.get("/api/plan").status_code == 404
+
+
+def test_the_sphere_check_compares_a_reference_sphere_with_its_diameter(tmp_path, probe_files):
+    op = _operator(tmp_path, probe_files)
+    try:
+        with TestClient(create_app(op)) as c:
+            body = {"diameter_mm": 25.0, "n_points": 6}
+            assert c.post("/api/check/sphere", json=body).status_code == 409  # no points
+            acq = c.post("/api/press").json()["acquisition_id"]
+            # six tips on a 12.5 mm radius sphere (a sharp tip: the contact points)
+            centre = np.array([10.0, 20.0, 600.0])
+            dirs = np.array([(1, 0, 0), (0, 1, 0), (0, 0, -1), (-1, 0, 0), (0, -1, 0),
+                             (0.6, 0, -0.8)])  # fmt: skip
+            cov = np.eye(3) * 1e-4
+            for d in dirs:
+                op.session.add_point(acq, centre + 12.5 * d, cov_mm2=cov,
+                                     meta={"status": "ok", "std_mm": 0.017})  # fmt: skip
+            out = c.post("/api/check/sphere", json=body).json()
+            assert out["point_ids"] == [2, 3, 4, 5, 6, 7]
+            assert out["diameter_mm"] == pytest.approx(25.0, abs=1e-9)
+            assert abs(out["error_mm"]) < 1e-9 and out["form_mm"] == pytest.approx(0, abs=1e-9)
+            assert 0 < out["diameter_std_mm"] < 0.1 and out["within_3_std"]
+            off = c.post("/api/check/sphere", json={"diameter_mm": 26.0, "n_points": 6}).json()
+            assert off["error_mm"] == pytest.approx(-1.0, abs=1e-9) and not off["within_3_std"]
+            for bad in ({"diameter_mm": -1}, {"diameter_mm": 25, "n_points": 2}, {}):
+                assert c.post("/api/check/sphere", json=bad).status_code == 422
+    finally:
+        op.close()

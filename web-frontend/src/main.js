@@ -95,6 +95,25 @@ function loadCalibration() {
   });
 }
 
+$("check").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  const body = { diameter_mm: Number($("check-d").value), n_points: Number($("check-n").value) };
+  api("/api/check/sphere", {
+    method: "POST",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body),
+  })
+    .then((r) => {
+      const verdict = r.within_3_std ? "within 3 std" : "OUTSIDE 3 std: check the calibration";
+      $("check-result").textContent =
+        `diameter ${fmt(r.diameter_mm)} mm (error ${fmt(r.error_mm)} +- ${fmt(r.diameter_std_mm)}` +
+        ` mm, form ${fmt(r.form_mm)} mm): ${verdict}`;
+    })
+    .catch((e) => {
+      $("check-result").textContent = `error: ${e.message}`;
+    });
+});
+
 // ------------------------------------------------------------------ presses
 let audio = null;
 function beep() {

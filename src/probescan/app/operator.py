@@ -559,6 +559,48 @@ class Operator:
                "warnings": list(feature.warnings)}  # fmt: skip
         return {"fit": fit, "fit_error": None}
 
+    # ------------------------------------------------------------------ quick check
+    def sphere_check(self, diameter_mm: float, n_points: int) -> dict:
+        """The calibration's quick check: a reference sphere of known ``diameter_mm``
+        probed with the last ``n_points`` accepted points not deleted.
+
+        Returns
+        -------
+        dict
+            ``diameter_mm`` (fitted, at the contact surface: the ball compensated),
+            ``error_mm`` (fitted minus nominal), ``diameter_std_mm`` (its predicted std,
+            from the points' covariances), ``form_mm`` (peak to valley of the residuals),
+            ``point_ids``, ``within_3_std`` (whether the error is within three predicted
+            stds), ``warnings``.
+
+        Raises
+        ------
+        InputError
+            Fewer accepted points than asked, or a fit that cannot be made (the message
+            says why: fewer than 5 points, points on one side only...).
+        """
+        kept = [p for p in self.points() if not p["deleted"] and p["status"] == "ok"]
+        if len(kept) < n_points:
+            raise InputError("sphere check", f"needs {n_points} accepted points, the session "
+                             f"has {len(kept)}")  # fmt: skip
+        pts = kept[len(kept) - n_points :]
+        p = np.array([q["p_mm"] for q in pts])
+        cov = np.array([q["cov_mm2"] for q in pts]) if all(q["cov_mm2"] for q in pts) else None
+        try:
+            f = fit_feature("sphere", p, cov_points=cov, material="inside", name="reference",
+                            tip_radius_mm=self.measurer.calibration.tip.radius_mm)  # fmt: skip
+        except ProbescanError as exc:
+            raise InputError("sphere check", str(exc)) from None
+        d = 2.0 * float(f.shape.radius_mm)
+        d_std = 2.0 * float(f.std.get("radius_mm", float("nan")))
+        r = np.asarray(f.residuals_mm, float)
+        error = d - float(diameter_mm)
+        return {"diameter_mm": d, "nominal_mm": float(diameter_mm), "error_mm": error,
+                "diameter_std_mm": _finite(d_std), "form_mm": float(r.max() - r.min()),
+                "point_ids": [q["id"] for q in pts],
+                "within_3_std": bool(np.isfinite(d_std) and abs(error) <= 3 * d_std),
+                "warnings": list(f.warnings)}  # fmt: skip
+
     # ------------------------------------------------------------------ state
     def calibration(self) -> dict:
         """The calibration in use (:func:`calibration_info`)."""

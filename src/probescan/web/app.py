@@ -12,6 +12,7 @@ REST (described at ``/openapi.json``):
 ``POST /api/undo``                      the inverse of the latest delete or restore
 ``GET /api/edits``                      the journalled deletes and restores
 ``GET /api/plan``                       with a plan: each feature's points, live fit, form
+``POST /api/check/sphere``              a reference sphere's diameter and form, checked
 ``GET /api/export.csv``, ``.ply``       the points not deleted
 ``GET /api/live/{camera}.jpg``          the newest live image of ``left`` or ``right``
 ``WS /ws/live``                         one JSON message per live frame
@@ -54,6 +55,13 @@ the bundle built from ``web-frontend/`` (``make web``)."""
 MISSING_BUNDLE = "document.body.prepend(\"the page's bundle is not built: run 'make web'\");"
 
 PointId = Annotated[int, Path(ge=1, le=2**62, description="a point's id in the session")]
+
+
+class SphereCheck(BaseModel):
+    """A reference sphere's nominal diameter and how many of the last points probed it."""
+
+    diameter_mm: float = Field(gt=0, le=1e4, allow_inf_nan=False)
+    n_points: int = Field(8, ge=5, le=1000)
 
 
 class EditBody(BaseModel):
@@ -182,6 +190,13 @@ def create_app(
         if progress is None:
             raise HTTPException(404, "served without a plan (probescan serve --plan plan.yaml)")
         return progress
+
+    @app.post("/api/check/sphere")
+    def sphere_check(body: SphereCheck) -> dict:
+        """The calibration's quick check: the last ``n_points`` accepted points fitted as
+        the reference sphere, its diameter against ``diameter_mm`` (error, predicted std,
+        form). 409 with fewer points than asked or no fit."""
+        return operator.sphere_check(body.diameter_mm, body.n_points)
 
     @app.get("/api/export.csv", response_class=Response)
     def export_csv() -> Response:
