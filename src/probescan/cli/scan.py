@@ -153,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
     table.add_row("capture / reconstruct s", f"{s['capture']:.1f} / {s['reconstruct']:.2f}")
     console = stdout_console()
     console.print(table)
-    files = ", ".join(summary["files"].get(k, k) for k in ("sequence", "cloud"))
+    files = ", ".join(summary["files"][k] for k in ("sequence", "rig", "cloud")
+                      if k in summary["files"])
     console.print(f"wrote {summary['output']}/ (left/, right/, {files}, scan.json)")
     return 0
 
