@@ -1,4 +1,4 @@
-"""The grid-quality rules of session 5: equidistance in pixels on short steps, one
+"""The grid-quality rules: equidistance in pixels on short steps, one
 uneven corner dropped rather than the face, and a triplet screen that one covered
 square does not fool."""
 

@@ -63,7 +63,7 @@ TARGETS = {
     "baseline_error_mm": 0.05,
     "holdout_rms_mm": 0.03,
 }
-"""Acceptance targets of the demo with the default realistic noise (issue: foundation)."""
+"""Acceptance targets of the demo with the default realistic noise."""
 
 
 @dataclass(frozen=True)

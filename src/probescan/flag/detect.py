@@ -55,8 +55,8 @@ _RATIO_SLACK = 3.5
 _MIN_SIN_ANGLE = np.sin(np.deg2rad(25.0))
 _MODULE_SLACK = 2.5
 # Triplets kept for the screen, most plausible first. The screen is vectorised and cheap;
-# 200 (session 2) cut real faces in cluttered rooms once the ratio slack was 3.5 (300-450
-# triplets pass the geometric checks there).
+# in cluttered rooms 300-450 triplets pass the geometric checks with the ratio slack of
+# 3.5, so a cap of a few hundred would cut real faces.
 _MAX_TRIPLETS = 2000
 # Of the 3 x 3 squares nearest O, how many must show the chessboard's colour for a
 # triplet to be grown: 8, so that a thumb or the probe's shaft over one of them does not

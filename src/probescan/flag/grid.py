@@ -40,15 +40,15 @@ class QualityLimits:
     spacing_px : float
         ... unless that step's error in the image is within this many pixels (the
         looser of the two holds): on a far or steep face's short steps (5 px) 3 % is
-        0.15 px, corner noise rather than a misplaced corner. 0.3 px as
-        ``line_rms_px`` (session 5). A step that fails both first costs the corner at
+        0.15 px, corner noise rather than a misplaced corner. 0.3 px, as
+        ``line_rms_px``. A step that fails both first costs the corner at
         its end that is worst (:func:`drop_uneven`), not the face.
     min_corner_fraction : float
-        Share of the face's corners that must be found: 0.4 (0.6 before session 4, 0.5
-        in session 4). On the virtual rig's 1000-pose tracking campaign the faces the
-        higher shares rejected were partly under the thumb with all their found corners
-        right; at 0.4 (12 of 30 corners) two more acquisitions were usable whose only
-        shared face was half hidden, with no wrong id or index (docs/flag.md).
+        Share of the face's corners that must be found: 0.4. On the virtual rig's 1000-pose
+        tracking campaign the faces that higher shares (0.5, 0.6) reject are partly under
+        the thumb with all their found corners right; at 0.4 (12 of 30 corners) the
+        acquisitions whose only shared face is half hidden are usable, with no wrong id or
+        index (docs/flag.md).
     min_corner_fraction_pair : float
         The same for a face found from two finders (the third hidden): its frame is a
         guess until the grid confirms it, so more of the grid must confirm it.
