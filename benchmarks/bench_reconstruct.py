@@ -10,8 +10,8 @@ at 700 mm whose (u, v) maps are computed from the projector's model (noise 0.02
 projector px), reconstructed from those maps (smoothing, matching in two directions,
 triangulating, filtering: no decoding); and the same scan as images (the scanner's
 sequence for the rig, ``app.scan.default_sequence``: 16 steps, 8 px period, 50 frames per
-camera, 8-bit with 1 grey level of noise) decoded then reconstructed. The issue's "full
-two-direction reconstruct of a 1600x1200 scan" is read as the second, images in, cloud
+camera, 8-bit with 1 grey level of noise) decoded then reconstructed. A "full
+two-direction reconstruct of a 1600x1200 scan" is the second, images in, cloud
 out (what ``probescan reconstruct`` does, less reading the files and writing the PLY);
 the first is its reconstruction part alone.
 

@@ -1,5 +1,5 @@
-"""The main job end to end on the full-size virtual paper rig, against the issues' targets:
-the stereo calibration (the foundation issue) and the case study (issue 5) on one quick run."""
+"""The main job end to end on the full-size virtual paper rig, against its targets: the
+stereo calibration and the case study on one quick run."""
 
 from __future__ import annotations
 

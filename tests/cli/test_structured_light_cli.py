@@ -550,7 +550,7 @@ def _gray_argv(folder, out, *extra):
 
 
 def test_gray_code_cloud_emptied_by_a_filter_is_an_error(capsys, gray_capture, tmp_path):
-    """The issue's failure: integer codes at about one camera pixel per projector pixel and
+    """The failure: integer codes at about one camera pixel per projector pixel and
     the grid filter remove every point; that is an error naming the step, nothing written."""
     out_file = tmp_path / "cloud.ply"
     argv = _gray_argv(gray_capture, out_file, "--no-stripe-edges", "--outlier-filter", "grid")

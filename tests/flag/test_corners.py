@@ -123,7 +123,7 @@ def _board_render(H, rng, *, size=(640, 512), ss=4, blur_px=0.6, noise=5.0, jpeg
 
 
 def test_cornersubpix_agreement_is_bounded_by_its_own_error():
-    """Why the issue's "agree with cornerSubPix within 0.05 px" is no accuracy figure:
+    """Why "agree with cornerSubPix within 0.05 px" is no accuracy figure:
     on renders made like the real 640 x 512 set (squares of ~21 px, blur 0.6 px, noise
     5 DN, JPEG; with these, ours against cornerSubPix 11 x 11 and cornerSubPix 7 x 7
     against 11 x 11 differ as on the real images, 0.09 px), cornerSubPix is itself
@@ -171,8 +171,8 @@ def test_refined_corners_on_real_chessboards(real_data_dir):
     Ours and cornerSubPix (11 x 11, the set's reference) agree without bias (a pixel-
     convention slip would show as ~0.5 px); their median disagreement is 0.096 px (0.085
     with cornerSubPix's window at 15 x 15, nearest our fit's disc), at the level of
-    cornerSubPix against itself with another window (7 x 7: 0.078 px), so the issue's
-    0.05 px median is not met; the renders of the test above show why (cornerSubPix's
+    cornerSubPix against itself with another window (7 x 7: 0.078 px), so a
+    0.05 px median is not reached; the renders of the test above show why (cornerSubPix's
     own error). Ours is the more self-consistent: it moves 0.017 px with a smaller fit
     disc, and fits the neighbours' homography better."""
     folder = real_data_dir / "stereo-chessboard-640x512"

@@ -41,7 +41,7 @@ def _truth_error(maps, truth):
 
 
 def test_the_grid_filter_empties_such_a_cloud_and_says_which_step(capture):
-    """The issue's failure: on a sparse projector grid the grid filter removes every point;
+    """The failure: on a sparse projector grid the grid filter removes every point;
     the result says so, naming the step (the files' workflow refuses to write it)."""
     rig, _, codes, _ = capture
     with pytest.warns(UserWarning) as caught:  # and the filter_removed warnings

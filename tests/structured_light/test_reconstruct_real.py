@@ -55,7 +55,7 @@ def test_slmaster_bust_noise(bust):
     """Noise <= 0.015 mm by the measure of docs/reconstruction.md and by the README's."""
     _, result = bust
     noise = local_noise(result.cloud.p, k=24, radius_mm=2.0, degree=2, sample=100_000)
-    assert noise.median_mm <= 0.0095  # 0.0087 mm here (the issue: 0.015)
+    assert noise.median_mm <= 0.0095  # 0.0087 mm here (required: <= 0.015)
     assert noise.index.size > 90_000
     # the README's estimate: robust second differences of Z along the rectified rows
     rows, cols = result.cloud.grid_shape

@@ -47,7 +47,7 @@ from probescan.sim.rig import paper_rig
 Progress = Callable[[str, int, int], None]
 
 TARGETS_MM = {"PF_mm": 0.03, "PS_mm": 0.02, "SD_mm": 0.03, "F_mm": 0.05}
-"""The issue's targets: PF, |PS|, |SD| and F at most these (mm)."""
+"""The acceptance targets: PF, |PS|, |SD| and F at most these (mm)."""
 
 KINDS = ("sphere", "dumbbell", "plane")
 BAR_MARGIN_MM = 3.0

@@ -71,7 +71,7 @@ PAPER = {
 """The paper's figures (§3.1 and §4)."""
 
 TARGETS = {"mean_abs_distance_mm": 0.05, "std_distance_mm": 0.03, "hidden_error_rms_mm": 0.05}
-"""The issue's targets with the default realistic noise."""
+"""The case study's targets with the default realistic noise."""
 
 ROI_RADIUS_MM = 28.0
 """Half-size of the region of interest read out around the tip in a plane scan."""

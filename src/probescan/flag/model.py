@@ -10,7 +10,7 @@ the printed surface: x to the right and y down as printed and seen from outside,
 points into the flag (as a calibration board's frame does); the outward normal is -z.
 
 A :class:`FlagModel` holds, per face, every chessboard corner in the flag frame. The
-default model is the nominal (as designed) geometry; a measured model (the probe issue's
+default model is the nominal (as designed) geometry; a measured model (the probe's
 bundle adjustment) replaces the corners and face poses, so nothing downstream may assume
 the nominal geometry: use ``FaceModel.p_flag`` and ``T_flag_face``.
 """
