@@ -200,7 +200,7 @@ def test_the_figures_respond_to_the_noise_and_the_seed(tmp_path):
     base, noisy, other = figures(0, 1.0), figures(0, 3.0), figures(1, 1.0)
     assert noisy["std_distance_mm"] > base["std_distance_mm"]
     assert noisy["hidden_error_rms_mm"] > base["hidden_error_rms_mm"]
-    # docs/demo.md: 0.0175 -> 0.030 mm at seed 0 (the tracking noise is not all sensor noise)
+    # not 3x: the tracking noise is not all sensor noise
     assert noisy["predicted_std_mean_mm"] > 1.4 * base["predicted_std_mean_mm"]
     assert other["hidden_error_rms_mm"] != base["hidden_error_rms_mm"]
     assert other["hidden_error_rms_mm"] < 3.0 * base["hidden_error_rms_mm"] + 0.01
