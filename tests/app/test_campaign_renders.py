@@ -25,7 +25,9 @@ _TIMED = {
 
 def _figures(doc: dict) -> dict:
     """The campaign's figures without its timings (which differ run to run)."""
-    return {k: v for k, v in doc.items() if k not in _TIMED}
+    figures = {k: v for k, v in doc.items() if k not in _TIMED}
+    # as JSON text: a figure with no sample (NaN) then equals itself
+    return json.loads(json.dumps(figures, sort_keys=True), parse_constant=str)
 
 
 @pytest.fixture(scope="module")
