@@ -11,7 +11,9 @@ all views of both cameras (:mod:`probescan.camera.board_shape`: a printed board 
 flat, and a flat model bends the focal lengths and the baseline to absorb its shape),
 re-calibrating each camera on the shaped board, then ``cv2.stereoCalibrate`` twice:
 with the intrinsics fixed, and jointly (intrinsics, distortion and the rig refined
-together from the mono values).
+together from the mono values). The kept solution's parameter covariance comes from the
+joint fit's Jacobian and residual variance (:mod:`probescan.camera.rig_covariance`;
+for the fixed-intrinsics solution it is the joint fit's information at that solution).
 
 The joint solution is the one kept: it is the maximum-likelihood estimate of the whole
 rig (one board pose per pair, seen by both cameras, instead of one per image), so it
@@ -41,6 +43,7 @@ from probescan.camera.boards import BoardSpec, ChessboardSpec
 from probescan.camera.calibration_report import CameraReport, StereoCalibration, camera_report
 from probescan.camera.detection import BoardDetection, _grid_symmetries, detect_board
 from probescan.camera.model import Camera, StereoRig
+from probescan.camera.rig_covariance import rig_covariance
 from probescan.errors import EstimationError, IllConditionedError, InputError
 from probescan.geometry.transform import RigidTransform
 
@@ -288,6 +291,10 @@ def calibrate_stereo(
         chosen.right,
         RigidTransform(chosen.R, chosen.t, "cam_right", "cam_left"),
     )
+    try:
+        covariance = rig_covariance(rig, obj, q_left, q_right, chosen.rvecs, chosen.tvecs)
+    except EstimationError:
+        covariance = None
     _report(progress, "calibrating", 1, 1)
     return StereoCalibration(
         rig=rig,
@@ -302,6 +309,7 @@ def calibrate_stereo(
         stereo_mode=mode,
         board_shape=shape,
         board_flatness_pv_mm=shape.peak_to_valley_mm(spec),
+        rig_covariance=covariance,
     )
 
 
@@ -579,6 +587,8 @@ class _StereoFit:
     t: np.ndarray
     rms: float
     per_pair: np.ndarray  # (V,)
+    rvecs: tuple[np.ndarray, ...]  # (V,) board poses in the left camera
+    tvecs: tuple[np.ndarray, ...]
 
 
 def _stereo(obj, q_left, q_right, cam_l: Camera, cam_r: Camera, size, flags) -> _StereoFit:
@@ -590,7 +600,7 @@ def _stereo(obj, q_left, q_right, cam_l: Camera, cam_r: Camera, size, flags) -> 
         )  # fmt: skip
     except cv2.error as exc:
         raise EstimationError(f"stereo calibration failed in OpenCV: {exc.msg}") from exc
-    rms, K1, d1, K2, d2, R, t, *_, per_view = out
+    rms, K1, d1, K2, d2, R, t, _, _, rvecs, tvecs, per_view = out
     per_view = np.asarray(per_view, dtype=np.float64).reshape(-1, 2)
     return _StereoFit(
         left=Camera(K1, d1.reshape(-1)[: cam_l.dist.size], cam_l.image_size),
@@ -599,6 +609,8 @@ def _stereo(obj, q_left, q_right, cam_l: Camera, cam_r: Camera, size, flags) -> 
         t=t.reshape(3),
         rms=float(rms),
         per_pair=np.sqrt(np.mean(per_view**2, axis=1)),
+        rvecs=tuple(np.asarray(v, dtype=np.float64).reshape(3) for v in rvecs),
+        tvecs=tuple(np.asarray(v, dtype=np.float64).reshape(3) for v in tvecs),
     )
 
 

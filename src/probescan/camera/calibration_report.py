@@ -15,6 +15,7 @@ import numpy as np
 from probescan.camera.board_shape import FLAT, BoardShape
 from probescan.camera.detection import BoardDetection
 from probescan.camera.model import Camera, StereoRig
+from probescan.camera.rig_covariance import RigCovariance
 
 _INTRINSIC_NAMES = (
     "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6",
@@ -121,6 +122,9 @@ class StereoCalibration:
         The board's estimated bow and twist (flat when not estimated).
     board_flatness_pv_mm : float
         Its peak-to-valley deviation over the inner corners, mm.
+    rig_covariance : RigCovariance or None
+        The covariance of the rig's parameters from the stereo fit
+        (:mod:`probescan.camera.rig_covariance`); None where the fit does not give one.
     """
 
     rig: StereoRig
@@ -135,6 +139,7 @@ class StereoCalibration:
     stereo_mode: str
     board_shape: BoardShape = FLAT
     board_flatness_pv_mm: float = 0.0
+    rig_covariance: RigCovariance | None = None
 
     def to_dict(self) -> dict:
         """Figures as plain JSON-ready types (the rig itself is saved by rig_io)."""

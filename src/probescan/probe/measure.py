@@ -14,8 +14,9 @@ RigUncertainty`) and, for a measured flag, the flag model's (:class:`~probescan.
 ModelUncertainty`) are propagated through the pose fit to the tip (``cov_rig``,
 ``cov_model``): biases too, shared by every point measured with that rig and that flag.
 
-An acquisition whose predicted tip uncertainty (all four parts), fit residual or corner
-count fails the limits is returned with ``accepted=False`` and the reason, naming the
+An acquisition whose predicted tip uncertainty (all parts but the rig's, which is one
+error shared by every point measured with that rig: no retake lowers it), fit residual or
+corner count fails the limits is returned with ``accepted=False`` and the reason, naming the
 faces used and the angle at which each camera saw them: the operator's live feedback.
 One that cannot give a tip at all (no face in both cameras, only uncalibrated faces)
 raises :class:`~probescan.errors.EstimationError` with the reason.
@@ -53,10 +54,12 @@ class MeasureLimits:
     Parameters
     ----------
     max_tip_std_mm : float
-        Largest predicted 3-D standard deviation of the tip, ``sqrt(trace(cov))`` (corner
-        noise, tip calibration, rig, flag model): 0.02 mm, the operator's limit. One face
-        at 0.1 px of corner noise gives about 0.1 mm 160 mm from the flag, two faces about
-        half; at the virtual rig's 0.025 px, one steep face about 0.03 mm.
+        Largest predicted 3-D standard deviation of the press,
+        :attr:`TipMeasurement.std_press_mm` (corner noise, tip calibration, flag model:
+        all but the rig's part, one error shared by every point measured with that rig,
+        which no retake changes): 0.02 mm, the operator's limit. One face at 0.1 px of
+        corner noise gives about 0.1 mm 160 mm from the flag, two faces about half; at
+        the virtual rig's 0.025 px, one steep face about 0.03 mm.
     max_fit_rms_mm : float
         Largest RMS distance of the triangulated corners to the posed flag model (about
         0.06 mm at 0.1 px of corner noise on the paper's rig, mostly in depth: a larger
@@ -126,6 +129,17 @@ class TipMeasurement:
     def std_mm(self) -> float:
         """3-D standard deviation, ``sqrt(trace(cov))``, mm."""
         return float(np.sqrt(np.trace(self.cov)))
+
+    @property
+    def std_press_mm(self) -> float:
+        """3-D standard deviation without the rig's part, ``sqrt(trace(cov - cov_rig))``,
+        mm: what :class:`MeasureLimits` holds the press to."""
+        return float(np.sqrt(np.trace(self.cov_tracking + self.cov_calibration + self.cov_model)))
+
+    @property
+    def std_rig_mm(self) -> float:
+        """3-D standard deviation from the rig calibration alone, mm (0 without one)."""
+        return float(np.sqrt(np.trace(self.cov_rig)))
 
     @property
     def std_tracking_mm(self) -> float:
@@ -264,7 +278,7 @@ def measure_tip(
     fit_rms = max(p.fit_rms_mm for p in poses)
     reproj = float(np.sqrt(sum(p.reprojection_rms_px**2 * p.n_corners for p in poses) / n_corners))
     problems = []
-    std = float(np.sqrt(np.trace(cov_tracking + cov_cal + cov_rig + cov_model)))
+    std = float(np.sqrt(np.trace(cov_tracking + cov_cal + cov_model)))  # the rig's is shared
     if n_corners < limits.min_corners:
         problems.append(f"{n_corners} corners (need {limits.min_corners})")
     if std > limits.max_tip_std_mm:

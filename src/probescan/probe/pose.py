@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from probescan.camera.model import Camera, StereoRig
+from probescan.camera.model import StereoRig
+from probescan.camera.rig_covariance import perturb_rig
 from probescan.camera.stereo import triangulate_pixels
 from probescan.errors import EstimationError, IllConditionedError
 from probescan.flag.model import FlagModel
@@ -31,17 +32,23 @@ _H_ROT = 1e-6
 _H_TRANS = 1e-4
 MIN_CORNERS = 6
 _MAX_ITERATIONS = 20
-# Central-difference steps of the rig's parameters: px for the intrinsics.
+# Central-difference steps of the rig's parameters: px for the intrinsics, and the
+# distortion coefficients'.
 _H_PX = 1e-3
+_H_DIST = 1e-6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RigUncertainty:
-    """Standard deviations (1 sigma, independent) of the rig calibration's parameters.
+    """The uncertainty of the rig calibration's parameters: independent standard
+    deviations (1 sigma), or the calibration's full covariance.
 
     The rig's error is one draw shared by every acquisition measured with it (a bias, as
     the tip calibration's); its effect on a pose is propagated through the pose fit
-    (:func:`fit_pose`).
+    (:func:`fit_pose`). The parameters are those of
+    :func:`probescan.camera.rig_covariance.rig_parameter_names`: each camera's fx, fy,
+    cx, cy, the rotation and translation of ``T_right_left``, then (with a covariance)
+    each camera's distortion coefficients.
 
     Parameters
     ----------
@@ -53,40 +60,50 @@ class RigUncertainty:
         Of each component of ``T_right_left``'s rotation (a small rotation vector).
     translation_mm : float
         Of each component of ``T_right_left``'s translation.
+    cov : ndarray of shape (P, P), optional
+        The calibration's covariance of all P parameters (14, or 14 plus both cameras'
+        distortion terms; :class:`~probescan.camera.rig_covariance.RigCovariance`),
+        correlations included; it replaces the four stds. :meth:`from_covariance`.
     """
 
     focal_px: float = 0.0
     principal_px: float = 0.0
     rotation_rad: float = 0.0
     translation_mm: float = 0.0
+    cov: np.ndarray | None = None
+
+    @classmethod
+    def from_covariance(cls, cov: np.ndarray) -> RigUncertainty:
+        """The uncertainty of a calibration's covariance (P, P), P = 14 or more."""
+        cov = np.array(cov, dtype=np.float64)
+        if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or cov.shape[0] < 14:
+            raise ValueError(f"a rig covariance is P x P with P >= 14, got {cov.shape}")
+        cov = 0.5 * (cov + cov.T)
+        cov.setflags(write=False)
+        return cls(cov=cov)
 
     def stds(self) -> np.ndarray:
-        """(14,): left fx fy cx cy, right fx fy cx cy, rotation (3), translation (3)."""
+        """(P,): left fx fy cx cy, right fx fy cx cy, rotation (3), translation (3), then
+        with a covariance the distortion terms."""
+        if self.cov is not None:
+            return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
         intr = [self.focal_px, self.focal_px, self.principal_px, self.principal_px]
         return np.array(
             intr + intr + [self.rotation_rad] * 3 + [self.translation_mm] * 3, dtype=np.float64
         )
 
+    def factor(self) -> np.ndarray:
+        """(P, P) ``L`` with ``L L^T`` the parameters' covariance: one column per
+        independent one-sigma error (diagonal for independent stds)."""
+        if self.cov is None:
+            return np.diag(self.stds())
+        w, U = np.linalg.eigh(self.cov)
+        return U * np.sqrt(np.clip(w, 0.0, None))
+
     def perturbed(self, rig: StereoRig, theta: np.ndarray) -> StereoRig:
-        """The rig with its parameters moved by ``theta`` (14,), in the order of
-        :meth:`stds` (the rotation as ``Exp(theta[8:11]) R``)."""
-        theta = np.asarray(theta, dtype=np.float64)
-
-        def cam(c: Camera, d: np.ndarray) -> Camera:
-            K = c.K.copy()
-            K[0, 0] += d[0]
-            K[1, 1] += d[1]
-            K[0, 2] += d[2]
-            K[1, 2] += d[3]
-            return Camera(K, c.dist, c.image_size)
-
-        T = rig.T_right_left
-        R = Rotation.from_rotvec(theta[8:11]).as_matrix() @ T.R
-        return StereoRig(
-            cam(rig.left, theta[:4]),
-            cam(rig.right, theta[4:8]),
-            RigidTransform(R, T.t + theta[11:14], T.dst, T.src),
-        )
+        """The rig with its parameters moved by ``theta`` (14 or P, in the order of
+        :meth:`stds`; the rotation as ``Exp(theta[8:11]) R``)."""
+        return perturb_rig(rig, theta)
 
     @property
     def is_zero(self) -> bool:
@@ -207,10 +224,11 @@ class PoseEstimate:
         The corner noise the covariance was scaled with.
     sigma_px_estimated : float
         The corner noise the residuals show, ``sqrt(|r|^2 / (4 M - 6))``.
-    rig_sensitivity : ndarray of shape (6, 14), float64
-        The pose's small motion ``(omega, tau)`` per one-sigma error of each rig
-        parameter (:class:`RigUncertainty`): its covariance from the rig is
-        ``S S^T``. Zeros without a rig uncertainty.
+    rig_sensitivity : ndarray of shape (6, P), float64
+        The pose's small motion ``(omega, tau)`` per independent one-sigma error of the
+        rig (the columns of :meth:`RigUncertainty.factor`, P = 14 for independent
+        stds): its covariance from the rig is ``S S^T``. Zeros without a rig
+        uncertainty.
     model_sensitivity : ndarray of shape (6, 6 F), float64
         The same per one-sigma error of each face's place in the flag model
         (:class:`ModelUncertainty`; rotation then translation of each of the F
@@ -381,7 +399,7 @@ def fit_pose(
     # A parameter's error dtheta moves the residuals by B dtheta and the solution by
     # G dtheta = -(J^T J)^-1 J^T B dtheta (first order).
     gain = -np.linalg.solve(JtJ, J.T)  # (6, 4 M)
-    rig_s = np.zeros((6, 14))
+    rig_s = np.zeros((6, 14 if rig_uncertainty is None else rig_uncertainty.stds().size))
     if rig_uncertainty is not None and not rig_uncertainty.is_zero:
         rig_s = gain @ _rig_residual_sensitivity(rig, rig_uncertainty, R, t, p_local)
     model_s = np.zeros((6, 0))
@@ -412,18 +430,21 @@ def fit_pose(
 def _rig_residual_sensitivity(
     rig: StereoRig, unc: RigUncertainty, R: np.ndarray, t: np.ndarray, p_local: np.ndarray
 ) -> np.ndarray:
-    """d (residuals, 4 M) per one-sigma error of each rig parameter, (4 M, 14), by
-    central differences (parameters of zero std give zero columns)."""
+    """d (residuals, 4 M) per one-sigma error of the rig (the columns of
+    :meth:`RigUncertainty.factor`), (4 M, P), by central differences (parameters of zero
+    std give zero columns)."""
     std = unc.stds()
-    steps = np.r_[np.full(8, _H_PX), np.full(3, _H_ROT), np.full(3, _H_TRANS)]
-    out = np.zeros((4 * p_local.shape[0], 14))
+    n = std.size
+    steps = np.r_[np.full(8, _H_PX), np.full(3, _H_ROT), np.full(3, _H_TRANS),
+                  np.full(n - 14, _H_DIST)]  # fmt: skip
+    d_res = np.zeros((4 * p_local.shape[0], n))
     for k in np.flatnonzero(std > 0):
-        d = np.zeros(14)
+        d = np.zeros(n)
         d[k] = steps[k]
         plus = _project_both(unc.perturbed(rig, d), R, t, p_local)
         minus = _project_both(unc.perturbed(rig, -d), R, t, p_local)
-        out[:, k] = (plus - minus).reshape(-1) / (2 * steps[k]) * std[k]
-    return out
+        d_res[:, k] = (plus - minus).reshape(-1) / (2 * steps[k])
+    return d_res @ unc.factor()
 
 
 def _model_residual_sensitivity(
