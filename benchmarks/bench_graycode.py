@@ -36,7 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from probescan.app.rig import import_opencv
+from probescan.io.opencv_yaml import import_opencv
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import decode
 from probescan.structured_light.presets import opencv_graycode

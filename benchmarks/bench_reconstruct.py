@@ -49,8 +49,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from probescan.app.rig import import_opencv
 from probescan.app.scan import default_sequence
+from probescan.io.opencv_yaml import import_opencv
 from probescan.sim.rig import paper_rig
 from probescan.structured_light import matching
 from probescan.structured_light.cloud import local_noise

@@ -26,6 +26,7 @@ PACKAGES = [
     "probescan.geometry.features",
     "probescan.hardware",
     "probescan.inspection",
+    "probescan.io",
     "probescan.probe",
     "probescan.session",
     "probescan.structured_light",

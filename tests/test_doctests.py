@@ -9,11 +9,11 @@ import pytest
 
 MODULES = [
     "probescan",
-    "probescan.camera.rig_io",
     "probescan.geometry.features.fit",
     "probescan.geometry.fitting",
     "probescan.geometry.transform",
     "probescan.inspection.features",
+    "probescan.io.rig",
     "probescan.probe.measure",
     "probescan.structured_light.decode",
 ]

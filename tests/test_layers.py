@@ -2,9 +2,10 @@
 
 geometry depends on nothing of ours; camera, structured_light, flag, probe and
 inspection on geometry and on each other downward (in that order); sim on those;
-devices on those, hardware and sim; app on the pure layers, devices, hardware and
-session, never on sim (but for the studies of the simulator itself: :data:`SIM_STUDIES`);
-cli and web only on app. The leaf module ``probescan.errors`` may be imported by every
+devices on those, hardware and sim; io (the file formats) on the pure layers only; app on
+the pure layers, devices, hardware, io and session, never on sim (but for the studies of
+the simulator itself: :data:`SIM_STUDIES`); cli on app and io (the files a command reads
+and writes); web only on app. The leaf module ``probescan.errors`` may be imported by every
 layer.
 """
 
@@ -23,9 +24,10 @@ ALLOWED: dict[str, set[str]] = {layer: set(PURE_ORDER[:i]) for i, layer in enume
 ALLOWED["sim"] = set(PURE_ORDER)
 ALLOWED["hardware"] = set(PURE_ORDER) | {"sim"}
 ALLOWED["session"] = set(PURE_ORDER)
+ALLOWED["io"] = set(PURE_ORDER)
 ALLOWED["devices"] = set(PURE_ORDER) | {"hardware", "sim"}
-ALLOWED["app"] = set(PURE_ORDER) | {"devices", "hardware", "session"}
-ALLOWED["cli"] = {"app"}
+ALLOWED["app"] = set(PURE_ORDER) | {"devices", "hardware", "io", "session"}
+ALLOWED["cli"] = {"app", "io"}
 ALLOWED["web"] = {"app"}
 LEAVES = {"errors", "_lazy"}  # imported by any layer: they import nothing of ours
 

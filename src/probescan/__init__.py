@@ -2,7 +2,7 @@
 
 Layers (see docs/conventions.md and the design): ``geometry`` (pure math) ->
 ``camera``, ``structured_light``, ``flag``, ``probe``, ``inspection`` -> ``sim`` ->
-``app`` (with ``hardware``, ``devices`` and ``session``) -> ``cli``.
+``app`` (with ``hardware``, ``devices``, ``io`` and ``session``) -> ``cli``.
 
 The sub-packages are imported on first use (``probescan.camera.Camera`` loads the camera
 package then), so that ``import probescan`` is light; docs/api.md shows a scan and a probed
@@ -25,8 +25,8 @@ __getattr__, __dir__, _lazy_all = attach(
     __name__,
     {},
     submodules=[
-        "camera", "devices", "errors", "flag", "geometry", "hardware", "inspection", "probe",
-        "session", "sim", "structured_light",
+        "camera", "devices", "errors", "flag", "geometry", "hardware", "inspection", "io",
+        "probe", "session", "sim", "structured_light",
     ],
 )  # fmt: skip
 __all__ = ["__version__", *_lazy_all]

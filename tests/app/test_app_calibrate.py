@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from probescan.app.calibrate import board_spec, calibrate_cameras, describe_board
-from probescan.app.rig import read_rig
 from probescan.camera.boards import CharucoSpec, ChessboardSpec
 from probescan.errors import EstimationError, InputError
+from probescan.io.rig import read_rig
 
 CHESS = ChessboardSpec(9, 6, 1.0)
 

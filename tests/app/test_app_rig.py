@@ -8,10 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from probescan.app.rig import import_opencv, load_rig, read_rig, save_rig
 from probescan.camera.model import Camera, StereoRig
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
+from probescan.io.opencv_yaml import import_opencv
+from probescan.io.rig import load_rig, read_rig, save_rig
 
 K = np.array([[812.3456789012345, 0, 320.1], [0, 811.9876543210987, 255.7], [0, 0, 1]])
 RIG = StereoRig(

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from probescan.app.calibrate_probe import calibrate_pivot
-from probescan.app.probe_files import read_probe_calibration
-from probescan.app.rig import save_rig
 from probescan.app.world import make_world
 from probescan.errors import EstimationError, InputError
+from probescan.io.probe import read_probe_calibration
+from probescan.io.rig import save_rig
 from probescan.sim.probe_geometry import P_TIP_FLAG
 from probescan.sim.rig import paper_rig
 

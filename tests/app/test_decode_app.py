@@ -10,7 +10,7 @@ import pytest
 
 from probescan.app.decode import MAP_NAMES, decode_files, image_paths, load_stack
 from probescan.app.patterns import write_patterns
-from probescan.app.sequence_io import build_sequence
+from probescan.app.sequences import build_sequence
 from probescan.errors import InputError
 
 SEQUENCE = build_sequence("phase-shift-graycode", width=48, height=32)

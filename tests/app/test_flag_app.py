@@ -10,21 +10,13 @@ import numpy as np
 import pypdfium2
 import pytest
 
-from probescan.app.flag import (
-    PT_PER_MM,
-    artwork_page,
-    artwork_pdf,
-    detect_in_file,
-    detection_to_dict,
-    load_flag_model,
-    save_flag_model,
-    write_artwork_pdf,
-    write_overlay,
-)
+from probescan.app.flag import detect_in_file, detection_to_dict, write_overlay
 from probescan.errors import InputError
 from probescan.flag.codes import FACE_IDS
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import nominal_flag
+from probescan.io.flag import load_flag_model, save_flag_model
+from probescan.io.flag_pdf import PT_PER_MM, artwork_page, artwork_pdf, write_artwork_pdf
 
 FLAG = nominal_flag()
 DPI = 300.0

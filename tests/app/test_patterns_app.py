@@ -10,8 +10,9 @@ import pytest
 
 from probescan.app.decode import decode_files
 from probescan.app.patterns import write_patterns
-from probescan.app.sequence_io import build_sequence, read_sequence, write_sequence
+from probescan.app.sequences import build_sequence
 from probescan.errors import InputError
+from probescan.io.sequence import read_sequence, write_sequence
 
 
 def test_patterns_are_the_sequence_frames_as_png(tmp_path):

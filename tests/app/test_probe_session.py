@@ -233,9 +233,9 @@ def test_ctrl_c_while_measuring_keeps_every_pinned_press(tmp_path):
 # ------------------------------------------------------------------ measuring in the loop
 def _virtual_probe_files(tmp_path, flag=None):
     """rig.json of the true paper rig and probe.json of the virtual probe's true tip."""
-    from probescan.app.probe_files import write_probe_calibration
-    from probescan.app.rig import save_rig
     from probescan.flag.model import nominal_flag
+    from probescan.io.probe import write_probe_calibration
+    from probescan.io.rig import save_rig
     from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
     from probescan.sim.probe_geometry import P_TIP_FLAG
     from probescan.sim.rig import paper_rig

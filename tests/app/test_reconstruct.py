@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from probescan.app.cloud_io import read_ply
 from probescan.app.reconstruct import reconstruct_files
-from probescan.app.rig import save_rig
-from probescan.app.sequence_io import write_sequence
 from probescan.errors import InputError
+from probescan.io.ply import read_ply
+from probescan.io.rig import save_rig
+from probescan.io.sequence import write_sequence
 from probescan.sim.rig import paper_rig
 from probescan.structured_light.patterns import frame_intensity
 from probescan.structured_light.presets import complementary_graycode, phase_shift_graycode

@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pytest
 
-from probescan.app.cloud_io import read_ply
 from probescan.app.reconstruct import reconstruct_files
 from probescan.app.scan import distance_stats, scan_sim
 from probescan.cli.main import main
 from probescan.errors import InputError
+from probescan.io.ply import read_ply
 from probescan.sim.objects import default_object
 from probescan.sim.rig import paper_rig
 

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from probescan.app.files import write_text_atomic
 from probescan.cli.main import main
 from probescan.errors import InputError
 from probescan.flag.model import flag_to_dict, nominal_flag
+from probescan.io.files import write_text_atomic
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:

@@ -20,19 +20,18 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from probescan.app.cloud_io import read_ply, write_ply
-from probescan.app.flag import load_flag_model
-from probescan.app.probe_files import (
-    read_probe_calibration,
-    read_probe_points,
-    write_probe_points,
-)
-from probescan.app.rig import import_opencv, read_rig
-from probescan.app.sequence_io import build_sequence, read_sequence
+from probescan.app.sequences import build_sequence
 from probescan.cli.main import main
 from probescan.errors import ProbescanError
 from probescan.flag.model import flag_to_dict, nominal_flag
 from probescan.inspection.probed import ProbedPoint
+from probescan.io.flag import load_flag_model
+from probescan.io.opencv_yaml import import_opencv
+from probescan.io.ply import read_ply, write_ply
+from probescan.io.points_csv import read_probe_points, write_probe_points
+from probescan.io.probe import read_probe_calibration
+from probescan.io.rig import read_rig
+from probescan.io.sequence import read_sequence
 from probescan.session.journal import (
     JOURNAL,
     RawFrame,

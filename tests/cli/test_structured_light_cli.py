@@ -13,12 +13,12 @@ import cv2
 import numpy as np
 import pytest
 
-from probescan.app.cloud_io import read_ply
-from probescan.app.rig import save_rig
-from probescan.app.sequence_io import read_sequence, write_sequence
 from probescan.camera.model import Camera, StereoRig
 from probescan.cli.main import main
 from probescan.geometry.transform import RigidTransform
+from probescan.io.ply import read_ply
+from probescan.io.rig import save_rig
+from probescan.io.sequence import read_sequence, write_sequence
 from probescan.sim.objects import default_object
 from probescan.sim.rig import paper_rig
 from probescan.sim.scan import render_scan

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from probescan.app.flag import save_flag_model
-from probescan.app.rig import save_rig
 from probescan.cli.main import main
 from probescan.flag.model import nominal_flag
+from probescan.io.flag import save_flag_model
+from probescan.io.rig import save_rig
 from probescan.sim import flag as sf
 from probescan.sim.rig import paper_rig
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probescan.app.rig import save_rig
 from probescan.app.scan import default_sequence, scan
 from probescan.devices.open import open_cameras, open_scanner, virtual_scanner
 from probescan.devices.spec import parse_cameras, parse_projector
 from probescan.devices.world import World, write_world
 from probescan.errors import HardwareError, InputError
+from probescan.io.rig import save_rig
 from probescan.sim.objects import default_object
 from probescan.sim.rig import paper_rig
 from probescan.sim.scan import render_scan

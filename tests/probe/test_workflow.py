@@ -12,16 +12,12 @@ import trimesh
 from probe_scenes import TIP_FLAG, pose_showing
 from scipy.spatial.transform import Rotation
 
-from probescan.app.probe_files import (
-    read_probe_calibration,
-    read_probe_points,
-    write_probe_calibration,
-    write_probe_points,
-    write_report,
-)
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.probed import align_mesh, inspect_measurements
 from probescan.inspection.report import render_report
+from probescan.io.points_csv import read_probe_points, write_probe_points
+from probescan.io.probe import read_probe_calibration, write_probe_calibration
+from probescan.io.report import write_report
 from probescan.probe.flag_bundle import measure_flag
 from probescan.probe.measure import MeasureLimits, measure_tip
 from probescan.probe.pose import estimate_static_pose

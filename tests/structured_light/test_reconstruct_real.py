@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from probescan.app.images import load_gray
-from probescan.app.rig import import_opencv
 from probescan.errors import EstimationError
+from probescan.io.opencv_yaml import import_opencv
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import decode
 from probescan.structured_light.presets import complementary_graycode, opencv_graycode

@@ -50,12 +50,12 @@ import numpy as np
 
 from probescan.app.campaign_faces import CAUSES, camera_centre, face_truths
 from probescan.app.campaign_renders import CampaignRenders, CampaignView
-from probescan.app.files import write_text_atomic
 from probescan.errors import EstimationError, InputError
 from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict, nominal_flag
 from probescan.flag.stereo import StereoDetector
 from probescan.flag.tracking import name_hidden_faces, track_flag_details
+from probescan.io.files import write_text_atomic
 from probescan.probe.measure import measure_tip_from_detections
 from probescan.probe.pose import RigUncertainty
 from probescan.probe.tip_calibration import FaceTipCalibration, ProbeCalibration, calibrate_probe

@@ -32,9 +32,6 @@ from typing import Any
 import numpy as np
 
 from probescan.app.capture import pairs_at_presses
-from probescan.app.flag import load_flag_model, save_flag_model
-from probescan.app.probe_files import write_probe_calibration
-from probescan.app.rig import load_rig
 from probescan.app.scan import capture_cloud, scanner_sequence
 from probescan.camera.model import Camera, StereoRig
 from probescan.devices import open as devices
@@ -44,6 +41,9 @@ from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.pivot import MIN_POSES
 from probescan.geometry.transform import RigidTransform
+from probescan.io.flag import load_flag_model, save_flag_model
+from probescan.io.probe import write_probe_calibration
+from probescan.io.rig import load_rig
 from probescan.probe.flag_bundle import FlagBundle, measure_flag
 from probescan.probe.pose import estimate_static_pose, match_detections
 from probescan.probe.tip_calibration import (

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 import probescan
-from probescan.app.files import read_text, write_atomic, write_text_atomic
 from probescan.errors import InputError
 from probescan.flag.codes import FACE_IDS, face_code
 from probescan.geometry.transform import RigidTransform
+from probescan.io.files import read_text, write_atomic, write_text_atomic
 
 MANIFEST = "campaign.json"
 

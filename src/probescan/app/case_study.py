@@ -36,8 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.cloud_io import write_ply
-from probescan.app.probe_files import write_probe_calibration, write_probe_points, write_report
 from probescan.app.scan import scanner_sequence
 from probescan.camera.model import Camera, StereoRig
 from probescan.devices.case_study import CaseStudyBench
@@ -47,6 +45,10 @@ from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.probed import MeshIndex, align_mesh, inspect_points
 from probescan.inspection.report import render_report
+from probescan.io.ply import write_ply
+from probescan.io.points_csv import write_probe_points
+from probescan.io.probe import write_probe_calibration
+from probescan.io.report import write_report
 from probescan.probe.measure import TipMeasurement, measure_tip_from_detections
 from probescan.probe.pose import estimate_static_pose, match_detections
 from probescan.probe.tip_calibration import (

@@ -34,7 +34,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-from probescan.app.files import write_atomic
 from probescan.app.images import (
     describe_files,
     expand_glob,
@@ -42,8 +41,9 @@ from probescan.app.images import (
     natural_key,
     refuse_output_among_inputs,
 )
-from probescan.app.sequence_io import read_sequence
 from probescan.errors import InputError
+from probescan.io.files import write_atomic
+from probescan.io.sequence import read_sequence
 from probescan.structured_light.consistency import Plausibility, plausibility
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.sequence import PatternSequence

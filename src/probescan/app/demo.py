@@ -47,7 +47,6 @@ from probescan.app.case_study import (
     run_case_study,
 )
 from probescan.app.case_study import TARGETS as CASE_TARGETS
-from probescan.app.rig import save_rig
 from probescan.camera.boards import ChessboardSpec
 from probescan.camera.detection import detect_board
 from probescan.camera.model import Camera, StereoRig
@@ -55,6 +54,7 @@ from probescan.camera.stereo import triangulate_pixels
 from probescan.devices.boards import PAPER_BOARD, BoardBench
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.registration import register_rigid
+from probescan.io.rig import save_rig
 
 Progress = Callable[[str, int, int], None]
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from probescan.app.files import read_text
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.features import KINDS, METHODS
 from probescan.inspection.features import MATERIAL_SIDES, Feature, fit_feature
+from probescan.io.files import read_text
 from probescan.session.journal import read_points
 
 FIT_KINDS = KINDS

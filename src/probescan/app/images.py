@@ -12,8 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from probescan.app.files import read_bytes
 from probescan.errors import InputError
+from probescan.io.files import read_bytes
 
 _DIGITS = re.compile(r"(\d+)")
 

@@ -30,10 +30,7 @@ import numpy as np
 import trimesh
 import yaml
 
-from probescan.app.cloud_io import read_ply
 from probescan.app.features import PointSet, read_session_points
-from probescan.app.files import check_output_folder, read_text, write_atomic, write_text_atomic
-from probescan.app.probe_files import write_probe_points
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.alignment import feature_location
@@ -48,6 +45,9 @@ from probescan.inspection.probed import (
     summarize,
 )
 from probescan.inspection.report import render_report
+from probescan.io.files import check_output_folder, read_text, write_atomic, write_text_atomic
+from probescan.io.ply import read_ply
+from probescan.io.points_csv import write_probe_points
 
 REPORT_FORMAT = "probescan.inspection_report"
 REPORT_VERSION = 1

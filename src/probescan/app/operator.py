@@ -41,9 +41,7 @@ import cv2
 import numpy as np
 
 from probescan.app.inspect import read_plan
-from probescan.app.probe_files import read_probe_calibration
 from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
-from probescan.app.rig import read_rig
 from probescan.devices.spec import CameraSpec, TriggerSpec
 from probescan.errors import InputError, ProbescanError
 from probescan.flag.detect import detect_faces
@@ -54,6 +52,8 @@ from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.trigger import TriggerSource
 from probescan.inspection.features import fit_feature
 from probescan.inspection.plan import Plan
+from probescan.io.probe import read_probe_calibration
+from probescan.io.rig import read_rig
 from probescan.probe.measure import MeasureLimits
 from probescan.session.edits import deleted_point_ids, edit_point, point_edits, undo_last_edit
 from probescan.session.journal import (

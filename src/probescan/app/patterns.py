@@ -11,8 +11,9 @@ import cv2
 import numpy as np
 
 from probescan.app.images import natural_key
-from probescan.app.sequence_io import sequence_summary, write_sequence
+from probescan.app.sequences import sequence_summary
 from probescan.errors import InputError
+from probescan.io.sequence import write_sequence
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.sequence import PatternSequence
 

@@ -33,9 +33,6 @@ from typing import Protocol
 
 import numpy as np
 
-from probescan.app.flag import load_flag_model
-from probescan.app.probe_files import read_probe_calibration
-from probescan.app.rig import load_rig
 from probescan.camera.model import StereoRig
 from probescan.devices import open as devices
 from probescan.devices.open import (  # noqa: F401 (the probing loop's devices, for cli.probe)
@@ -60,6 +57,9 @@ from probescan.hardware.trigger import (
     TriggerEvent,
     TriggerSource,
 )
+from probescan.io.flag import load_flag_model
+from probescan.io.probe import read_probe_calibration
+from probescan.io.rig import load_rig
 from probescan.probe.measure import (
     MeasureLimits,
     TipMeasurement,

@@ -19,13 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.cloud_io import write_ply
 from probescan.app.decode import ImageStack, checked_decoding, image_paths, load_stack
 from probescan.app.images import describe_files, refuse_output_among_inputs
-from probescan.app.rig import import_opencv, read_rig
-from probescan.app.sequence_io import read_sequence
 from probescan.camera.model import StereoRig
 from probescan.errors import EstimationError, InputError
+from probescan.io.opencv_yaml import import_opencv
+from probescan.io.ply import write_ply
+from probescan.io.rig import read_rig
+from probescan.io.sequence import read_sequence
 from probescan.structured_light.decode import DecodedMaps, decode
 from probescan.structured_light.reconstruct import OUTLIER_FILTERS, Reconstruction, reconstruct
 from probescan.structured_light.sequence import PatternSequence
@@ -113,7 +114,7 @@ def load_any_rig(
     Raises
     ------
     InputError
-        As :func:`probescan.app.rig.read_rig` or :func:`~probescan.app.rig.import_opencv`.
+        As :func:`probescan.io.rig.read_rig` or :func:`~probescan.io.opencv_yaml.import_opencv`.
     """
     path = Path(path)
     try:
@@ -158,7 +159,7 @@ def reconstruct_files(
     mode : str
         The matcher (see :func:`~probescan.structured_light.reconstruct.reconstruct`).
     ascii, double : bool
-        PLY options (see :func:`~probescan.app.cloud_io.write_ply`).
+        PLY options (see :func:`~probescan.io.ply.write_ply`).
     outlier_filter : {"auto", "grid", "spacing", "off"}
         See :func:`~probescan.structured_light.reconstruct.reconstruct`.
     stripe_edges : bool

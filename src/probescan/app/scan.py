@@ -28,14 +28,14 @@ import numpy as np
 
 from probescan.app.acquire import capture_sequence
 from probescan.app.reconstruct import load_any_rig, reconstruct_files
-from probescan.app.rig import save_rig
-from probescan.app.sequence_io import read_sequence, write_sequence
 from probescan.camera.model import StereoRig
 from probescan.devices import open as devices
 from probescan.devices.spec import parse_cameras, parse_projector
 from probescan.devices.world import PARTS, World
 from probescan.errors import EstimationError, InputError
 from probescan.inspection.probed import MeshIndex, align_mesh
+from probescan.io.rig import save_rig
+from probescan.io.sequence import read_sequence, write_sequence
 from probescan.structured_light.decode import decode
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode

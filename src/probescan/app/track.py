@@ -9,11 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from probescan.app.flag import detect_in_file, detection_to_dict, load_flag_model, write_overlay
-from probescan.app.rig import load_rig
+from probescan.app.flag import detect_in_file, detection_to_dict, write_overlay
 from probescan.errors import EstimationError
 from probescan.flag.records import FaceDetection
 from probescan.flag.tracking import Tracking, track_flag_details
+from probescan.io.flag import load_flag_model
+from probescan.io.rig import load_rig
 
 TRACK_FORMAT = "probescan.track"
 TRACK_VERSION = 1

@@ -7,10 +7,10 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from probescan.app.rig import save_rig
 from probescan.devices.open import true_rig
 from probescan.devices.plan import new_world
 from probescan.devices.world import PARTS, REALISMS, Timing, World, read_world, write_world
+from probescan.io.rig import save_rig
 
 __all__ = ["PARTS", "REALISMS", "make_world", "show_world", "World"]
 

@@ -11,7 +11,6 @@ from rich.table import Table
 from probescan.app.calibrate import BOARDS, board_spec, calibrate_cameras
 from probescan.app.capture import CapturedPair, capture_board_pairs, open_board_devices
 from probescan.app.probe_session import CAMERAS_HELP
-from probescan.app.rig import save_rig
 from probescan.cli.common import (
     UsageError,
     add_debug_option,
@@ -24,6 +23,7 @@ from probescan.cli.common import (
     stdout_console,
 )
 from probescan.errors import InputError
+from probescan.io.rig import save_rig
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:

@@ -23,7 +23,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from probescan.app.files import check_output_file, check_output_folder
+from probescan.io.files import check_output_file, check_output_folder
 
 # Tables piped to a file or a pager are not squeezed into 80 columns.
 _PIPED_WIDTH = 120

@@ -4,16 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from probescan.app.flag import (
-    detect_in_file,
-    detection_to_dict,
-    load_flag_model,
-    nominal_flag_model,
-    save_flag_model,
-    write_artwork_pdf,
-    write_overlay,
-)
+from probescan.app.flag import detect_in_file, detection_to_dict, nominal_flag_model, write_overlay
 from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
+from probescan.io.flag import load_flag_model, save_flag_model
+from probescan.io.flag_pdf import write_artwork_pdf
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:

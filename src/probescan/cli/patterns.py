@@ -6,7 +6,7 @@ import argparse
 
 from probescan.app.images import describe_files
 from probescan.app.patterns import BIT_DEPTHS, write_patterns
-from probescan.app.sequence_io import build_sequence
+from probescan.app.sequences import build_sequence
 from probescan.cli.common import (
     PHASE_STEPS,
     PROJECTOR_PX,

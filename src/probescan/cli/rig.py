@@ -7,8 +7,10 @@ from typing import Any
 
 from rich.table import Table
 
-from probescan.app.rig import import_opencv, read_rig, rig_summary, save_rig
+from probescan.app.rig import rig_summary
 from probescan.cli.common import add_debug_option, output_file, print_json, stdout_console
+from probescan.io.opencv_yaml import import_opencv
+from probescan.io.rig import read_rig, save_rig
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:

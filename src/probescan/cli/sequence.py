@@ -6,7 +6,7 @@ import argparse
 
 from rich.table import Table
 
-from probescan.app.sequence_io import build_sequence, sequence_summary, write_sequence
+from probescan.app.sequences import build_sequence, sequence_summary
 from probescan.cli.common import (
     PHASE_STEPS,
     PROJECTOR_PX,
@@ -19,6 +19,7 @@ from probescan.cli.common import (
     stdout_console,
 )
 from probescan.errors import InputError
+from probescan.io.sequence import write_sequence
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def sequence_table(summary: dict, title: str) -> Table:
-    """A table of a :func:`~probescan.app.sequence_io.sequence_summary`."""
+    """A table of a :func:`~probescan.app.sequences.sequence_summary`."""
     table = Table(title=title, title_justify="left")
     table.add_column("")
     table.add_column("value", justify="right")

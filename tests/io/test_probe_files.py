@@ -7,16 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from probescan.app.probe_files import (
-    read_probe_calibration,
-    read_probe_points,
-    write_probe_calibration,
-    write_probe_points,
-    write_report,
-)
 from probescan.errors import InputError
 from probescan.flag.model import nominal_flag
 from probescan.inspection.probed import ProbedPoint
+from probescan.io.points_csv import read_probe_points, write_probe_points
+from probescan.io.probe import read_probe_calibration, write_probe_calibration
+from probescan.io.report import write_report
 from probescan.probe.synthetic import perturbed_flag
 from probescan.probe.tip_calibration import (
     FaceTipCalibration,
@@ -95,7 +91,7 @@ def test_bad_probe_files_name_the_problem(tmp_path):
 
 
 def _dict():
-    from probescan.app.probe_files import probe_calibration_to_dict
+    from probescan.io.probe import probe_calibration_to_dict
 
     return probe_calibration_to_dict(_calibration(nominal_flag()))
 
@@ -128,7 +124,7 @@ def test_a_failed_write_keeps_the_points_already_written(tmp_path, monkeypatch):
     path = tmp_path / "probe_points.csv"
     write_probe_points(path, _points()[:1])
     before = path.read_text()
-    import probescan.app.files as files
+    import probescan.io.files as files
 
     def full_disk(src, dst):
         raise OSError(28, "No space left on device")

@@ -1,8 +1,9 @@
-"""The stereo rig as a versioned, human-readable JSON document (dict <-> objects).
+"""Rig files: the stereo rig as a versioned, human-readable JSON document.
 
-This module is pure: it turns a :class:`~probescan.camera.model.StereoRig` into plain
-dicts and lists ready for :func:`json.dumps`, and back; reading and writing the file is
-the app layer's job (``probescan.app.rig``). The schema (docs/formats.md)::
+:func:`rig_to_dict` and :func:`rig_from_dict` turn a
+:class:`~probescan.camera.model.StereoRig` into plain dicts and lists ready for
+:func:`json.dumps`, and back; :func:`save_rig` and :func:`read_rig` write and read the
+file, with errors that name it. The schema (docs/formats.md)::
 
     {"format": "probescan.stereo_rig", "version": 1, "units": "mm",
      "left":  {"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "dist": [k1, k2, p1, p2, k3],
@@ -18,8 +19,12 @@ of ``stereoCalibrate``). Floats are plain Python floats, which :mod:`json` write
 
 from __future__ import annotations
 
+import json
 import numbers
+import os
 from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +32,7 @@ import numpy as np
 from probescan.camera.model import DISTORTION_LENGTHS, Camera, StereoRig
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
+from probescan.io.files import parsing, read_text, write_text_atomic
 
 RIG_FORMAT = "probescan.stereo_rig"
 RIG_VERSION = 1
@@ -65,7 +71,8 @@ def rig_to_dict(rig: StereoRig, *, metadata: Mapping[str, Any] | None = None) ->
 
     >>> import json
     >>> import numpy as np
-    >>> from probescan.camera import Camera, StereoRig, rig_from_dict, rig_to_dict
+    >>> from probescan.camera import Camera, StereoRig
+    >>> from probescan.io import rig_from_dict, rig_to_dict
     >>> from probescan.geometry import RigidTransform
     >>> K = np.array([[800.0, 0, 319.5], [0, 800, 239.5], [0, 0, 1]])
     >>> camera = Camera(K, np.zeros(5), (640, 480))
@@ -231,3 +238,113 @@ def _kind(v: Any) -> str:
     if isinstance(v, list):
         return "a list"
     return type(v).__name__
+
+
+@dataclass(frozen=True, eq=False)
+class RigFile:
+    """A rig as read from a file, with what was stored beside it.
+
+    Attributes
+    ----------
+    rig : StereoRig
+    metadata : dict
+        Entries beside the rig: ``calibration`` (the calibration report),
+        ``imported_from`` (files and key set of an OpenCV import), or none.
+    path : Path
+    """
+
+    rig: StereoRig
+    metadata: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+
+def save_rig(
+    path: str | os.PathLike,
+    rig: StereoRig,
+    report: Mapping[str, Any] | None = None,
+    *,
+    metadata: Mapping[str, Any] | None = None,
+) -> None:
+    """Write a rig as a ``probescan.stereo_rig`` JSON file.
+
+    Parameters
+    ----------
+    path : str or path-like
+    rig : StereoRig
+    report : mapping, optional
+        The calibration report, stored under ``calibration``.
+    metadata : mapping, optional
+        Further top-level entries.
+
+    Raises
+    ------
+    InputError
+        When the file cannot be written (missing folder, permissions).
+    """
+    path = Path(path)
+    extra = dict(metadata or {})
+    if report is not None:
+        extra["calibration"] = dict(report)
+    text = json.dumps(rig_to_dict(rig, metadata=extra), indent=2, allow_nan=False, default=_plain)
+    write_text_atomic(path, text + "\n")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
+
+
+def read_rig(path: str | os.PathLike) -> RigFile:
+    """Read a ``probescan.stereo_rig`` JSON file, with its metadata.
+
+    Raises
+    ------
+    InputError
+        The file is missing or unreadable, is not UTF-8 JSON (with the line), not a
+        valid rig (naming the key; see :func:`rig_from_dict`), or
+        a rig without a baseline (:func:`check_baseline`).
+    """
+    path = Path(path)
+    text = read_text(path)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        hint = " (an OpenCV file? use 'probescan rig import-opencv')" if "%YAML" in text else ""
+        raise InputError(
+            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}{hint}"
+        ) from None
+    with parsing(path, "rig file"):
+        rig = check_baseline(rig_from_dict(doc, source=str(path)), source=str(path))
+        return RigFile(rig, rig_metadata(doc), path)
+
+
+MIN_BASELINE_MM = 1e-3
+"""The shortest distance between the two cameras' centres a rig file may give, mm: below
+it the cameras are at one place and no depth follows from the pair."""
+
+
+def check_baseline(rig: StereoRig, *, source: str) -> StereoRig:
+    """``rig``, refused when its cameras' centres (nearly) coincide.
+
+    Raises
+    ------
+    InputError
+        Naming ``source``: the baseline is below :data:`MIN_BASELINE_MM`.
+    """
+    if not rig.baseline_mm >= MIN_BASELINE_MM:
+        raise InputError(
+            source,
+            f"the baseline (T_right_left's translation) is {rig.baseline_mm:g} mm: the two "
+            "cameras are at one place, so the rig gives no depth (a zeroed or wrong T?)",
+        )
+    return rig
+
+
+def load_rig(path: str | os.PathLike) -> StereoRig:
+    """The rig of a ``probescan.stereo_rig`` JSON file (see :func:`read_rig`)."""
+    return read_rig(path).rig

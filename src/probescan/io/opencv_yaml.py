@@ -8,16 +8,18 @@ of the file) and reads the tags into numpy arrays; it gives the same numbers as
 FileStorage fails an assertion or returns an empty matrix.
 
 :func:`rig_from_opencv` recognises the key sets of :data:`KEY_SETS` and documents each
-one's convention for ``R, T`` (docs/formats.md). This module is pure: it takes the text,
-the app layer reads the file.
+one's convention for ``R, T`` (docs/formats.md); :func:`import_opencv` reads one or more
+files into a rig, with errors that name them.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +28,8 @@ import yaml
 from probescan.camera.model import DISTORTION_LENGTHS, Camera, StereoRig
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
+from probescan.io.files import read_text
+from probescan.io.rig import check_baseline
 
 _HEADER = re.compile(r"%YAML[: ]1\.[0-9]+\s*")
 _DEPTHS = {
@@ -433,3 +437,95 @@ def _image_size(
             f"{given[0]}x{given[1]} was given",
         )
     return size
+
+
+@dataclass(frozen=True, eq=False)
+class ImportedRig:
+    """A rig imported from OpenCV files, and how it was read.
+
+    ``image_size_from`` says where the cameras' image sizes came from: ``"file"``,
+    ``"given"`` (``image_size``) or ``"images"`` (``default_image_sizes``)."""
+
+    rig: StereoRig
+    key_set: KeySet
+    files: tuple[Path, ...]
+    image_size_from: str = "file"
+
+    def metadata(self) -> dict[str, Any]:
+        """What to store beside the rig: ``{"imported_from": {...}}``."""
+        return {
+            "imported_from": {
+                "files": [str(p) for p in self.files],
+                "key_set": self.key_set.name,
+                "keys": list(self.key_set.required),
+                "rt_maps_right_to_left": self.key_set.rt_maps_right_to_left,
+                "image_size_from": self.image_size_from,
+            }
+        }
+
+
+def import_opencv(
+    paths: Sequence[str | os.PathLike],
+    *,
+    image_size: tuple[int, int] | None = None,
+    rt_maps_right_to_left: bool | None = None,
+    default_image_sizes: tuple[tuple[int, int], tuple[int, int]] | None = None,
+) -> ImportedRig:
+    """A rig from one or more OpenCV FileStorage YAML files (their entries merged).
+
+    Parameters
+    ----------
+    paths : sequence of path
+        One file, or several that together hold a key set (OpenCV's stereo_calib
+        sample writes ``intrinsics.yml`` and ``extrinsics.yml``).
+    image_size : tuple of int, optional
+        (width, height) for files that do not hold it.
+    rt_maps_right_to_left : bool, optional
+        Override the key set's convention for ``R, T``.
+    default_image_sizes : pair of (width, height), optional
+        The left and right sizes for files that hold none and no ``image_size``: the
+        images the rig is used with.
+
+    Raises
+    ------
+    InputError
+        A file missing, unreadable or not FileStorage YAML; a key given twice with
+        different values; a key set incomplete or malformed; no baseline
+        (:func:`check_baseline`).
+    """
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ValueError("import_opencv needs at least one file")
+    merged: dict[str, Any] = {}
+    origin: dict[str, Path] = {}
+    for path in paths:
+        entries = parse_opencv_yaml(read_text(path), source=str(path))
+        for key, value in entries.items():
+            if key in merged and not _same(merged[key], value):
+                raise InputError(str(path), f"key {key} differs from the one in {origin[key]}")
+            merged.setdefault(key, value)
+            origin.setdefault(key, path)
+    source = " + ".join(str(p) for p in paths)
+    key_set = match_key_set(merged, source=source)
+    if rt_maps_right_to_left is not None:
+        key_set = replace(key_set, rt_maps_right_to_left=rt_maps_right_to_left)
+    rig = rig_from_opencv(
+        merged,
+        source=source,
+        image_size=image_size,
+        rt_maps_right_to_left=key_set.rt_maps_right_to_left,
+        default_image_sizes=default_image_sizes,
+    )
+    check_baseline(rig, source=source)
+    in_file = has_image_size(merged, key_set.left_size) and has_image_size(
+        merged, key_set.right_size
+    )
+    size_from = "file" if in_file else "given" if image_size is not None else "images"
+    return ImportedRig(rig, key_set, tuple(paths), size_from)
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    except (TypeError, ValueError):
+        return a == b

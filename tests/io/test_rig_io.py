@@ -9,15 +9,9 @@ import numpy as np
 import pytest
 
 from probescan.camera.model import Camera, StereoRig
-from probescan.camera.rig_io import (
-    RIG_FORMAT,
-    RIG_VERSION,
-    rig_from_dict,
-    rig_metadata,
-    rig_to_dict,
-)
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
+from probescan.io.rig import RIG_FORMAT, RIG_VERSION, rig_from_dict, rig_metadata, rig_to_dict
 
 
 def make_rig(seed: int = 0, n_dist: int = 5) -> StereoRig:

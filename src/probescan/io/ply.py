@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from probescan.app.files import read_bytes, write_atomic
 from probescan.errors import InputError
+from probescan.io.files import read_bytes, write_atomic
 from probescan.structured_light.cloud import PointCloud
 
 _TYPES = {

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from probescan.app.cloud_io import read_ply, write_ply
 from probescan.errors import InputError
+from probescan.io.ply import read_ply, write_ply
 from probescan.structured_light.cloud import PointCloud
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from probescan.camera.model import Camera, StereoRig
-from probescan.camera.opencv_yaml import KEY_SETS, match_key_set, parse_opencv_yaml, rig_from_opencv
-from probescan.camera.rig_io import rig_to_dict
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
+from probescan.io.opencv_yaml import KEY_SETS, match_key_set, parse_opencv_yaml, rig_from_opencv
+from probescan.io.rig import rig_to_dict
 
 SLMASTER = "slmaster-binocular/caliInfo.yml"
 STATUE = "opencv-statue-front/calibrationParameters.yml"

@@ -1,18 +1,12 @@
-"""Pattern-sequence files: the presets by name, reading and writing ``sequence.json``.
+"""Pattern sequences by preset name, and what the commands report about one.
 
-The sequence itself (its frames, checks and dict form) is
-:mod:`probescan.structured_light.sequence`, pure; this module does the file I/O and words
-the errors of the file system. The JSON form is documented in ``docs/sequences.md``.
+The files are :mod:`probescan.io.sequence`.
 """
 
 from __future__ import annotations
 
-import json
-import os
-from pathlib import Path
 from typing import Any
 
-from probescan.app.files import parsing, read_text, write_text_atomic
 from probescan.errors import InputError
 from probescan.structured_light.frames import PhaseFrame
 from probescan.structured_light.presets import (
@@ -73,41 +67,6 @@ def _check_periods(sequence: PatternSequence) -> None:
                     f"period_px {frame.period_px:g} is wider than the projector's {extent} px "
                     f"{frame.direction}: at most {extent}",
                 )
-
-
-def read_sequence(path: str | os.PathLike) -> PatternSequence:
-    """Read a ``probescan.pattern_sequence`` JSON file.
-
-    Raises
-    ------
-    InputError
-        The file is missing or unreadable, not UTF-8 JSON (with the line), of another
-        format or a newer version, or its frames do not make a decodable sequence; the
-        message names the file (and the frame at fault).
-    """
-    path = Path(path)
-    text = read_text(path, what="a sequence file")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
-        ) from None
-    with parsing(path, "sequence file"):
-        return PatternSequence.from_dict(doc, source=str(path))
-
-
-def write_sequence(path: str | os.PathLike, sequence: PatternSequence) -> None:
-    """Write a sequence as JSON (written beside the target, then renamed into place).
-
-    Raises
-    ------
-    InputError
-        The file cannot be written (missing folder, a directory, permissions).
-    """
-    path = Path(path)
-    text = json.dumps(sequence.to_dict(), indent=2, allow_nan=False)
-    write_text_atomic(path, text + "\n")
 
 
 def sequence_summary(sequence: PatternSequence) -> dict[str, Any]:
