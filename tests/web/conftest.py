@@ -32,3 +32,36 @@ def write_virtual_probe_files(folder):
 def probe_files(tmp_path_factory):
     """(rig.json, probe.json) of the virtual rig, the probe calibrated after the rig."""
     return write_virtual_probe_files(tmp_path_factory.mktemp("calibration"))
+
+
+def write_scan_world(folder):
+    """world.json of the plane, scanned at 400x300 (the paper rig's cameras binned 4 in
+    scans: a scan renders in seconds); no probe pose (the live view shows the board)."""
+    from probescan.devices.plan import new_world
+    from probescan.devices.world import write_world
+
+    path = folder / "world.json"
+    write_world(path, new_world("plane", scan_binning=4.0))
+    return path
+
+
+@pytest.fixture(scope="session")
+def scan_world(tmp_path_factory):
+    """A world file whose part (a plane) scans in seconds (:func:`write_scan_world`)."""
+    return write_scan_world(tmp_path_factory.mktemp("world"))
+
+
+def points_off_the_plane(world_json, offsets_mm, *, spacing_mm: float = 25.0) -> np.ndarray:
+    """Points (N, 3) in the rig's world (the true left camera's frame), mm, at signed
+    distances ``offsets_mm`` (N,) from the world's true plane (positive towards the
+    scanner), ``spacing_mm`` apart along it from its centre."""
+    from probescan.devices.virtual import world_runtime
+
+    runtime = world_runtime(str(world_json))
+    plane = runtime.test_object.truth
+    T_left_world = runtime.T_world_left.inverse()
+    p0 = T_left_world.apply(plane.point_world[None])[0]
+    n = T_left_world.R @ plane.normal_world
+    u = np.cross(n, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    return np.array([p0 + k * spacing_mm * u + off * n for k, off in enumerate(offsets_mm)])

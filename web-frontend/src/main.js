@@ -1,4 +1,5 @@
-// The operator's page: live view over the WebSocket, presses, the points table, the 3-D view.
+// The operator's page: live view over the WebSocket, presses, the points table, scans, the
+// 3-D view (the scan's cloud, the points coloured by their deviation, the plan's fits).
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 
@@ -20,9 +21,52 @@ const fmt = (v, n = 3) => (v === null || v === undefined ? "" : Number(v).toFixe
 
 // ------------------------------------------------------------------ live view
 let version = -1;
+const ACCEPTED = "rgb(0,200,0)";
+const REJECTED = "rgb(230,0,0)";
+
+// The faces found in one camera drawn over its image (display pixels, pixel-centre origin):
+// the finder's O-X and O-Y, a dot on each corner, the face id ("?" after a rejected one's).
+function drawFaces(side, faces) {
+  const img = $(`live-${side}`);
+  const canvas = $(`faces-${side}`);
+  const w = img.naturalWidth;
+  const h = img.naturalHeight;
+  if (!w || !h) return;
+  if (canvas.width !== w || canvas.height !== h) {
+    canvas.width = w;
+    canvas.height = h;
+  }
+  const g = canvas.getContext("2d");
+  g.clearRect(0, 0, w, h);
+  const r = Math.max(1.5, Math.min(w, h) / 300);
+  g.font = `bold ${Math.round(6 * r + 6)}px sans-serif`;
+  for (const f of faces) {
+    if (f.camera !== side) continue;
+    const colour = f.accepted ? ACCEPTED : REJECTED;
+    g.strokeStyle = colour;
+    g.fillStyle = colour;
+    const [o, x, y] = f.finder_px.map(([u, v]) => [u + 0.5, v + 0.5]);
+    g.beginPath();
+    g.moveTo(...x);
+    g.lineTo(...o);
+    g.lineTo(...y);
+    g.stroke();
+    for (const [u, v] of f.q_px) {
+      g.beginPath();
+      g.arc(u + 0.5, v + 0.5, r, 0, 2 * Math.PI);
+      g.fill();
+    }
+    const label = [x[0] + 0.25 * (x[0] - o[0]), x[1] + 0.25 * (x[1] - o[1])];
+    g.fillText(f.accepted ? `${f.face_id}` : `${f.face_id}?`, ...label);
+  }
+}
+
 function showLive(msg) {
-  $("live-left").src = `data:image/jpeg;base64,${msg.left}`;
-  $("live-right").src = `data:image/jpeg;base64,${msg.right}`;
+  for (const side of ["left", "right"]) {
+    const img = $(`live-${side}`);
+    img.onload = () => drawFaces(side, msg.faces);
+    img.src = `data:image/jpeg;base64,${msg[side]}`;
+  }
   $("live-left").dataset.seq = msg.seq;
   const rows = [];
   for (let f = 1; f <= N_FACES; f++) {
@@ -48,10 +92,76 @@ function showLive(msg) {
 
 function statusUpdate(msg) {
   $("rate").textContent = `live ${fmt(msg.rate_hz, 1)} Hz${msg.live_error ? ` (${msg.live_error})` : ""}`;
+  showScan(msg.scan);
   if (msg.version !== version) {
     version = msg.version;
     refreshPoints();
   }
+}
+
+// ------------------------------------------------------------------ scans
+let cloudShown = null; // the id of the scan whose cloud the 3-D view shows
+function showScan(job) {
+  if (!job) return;
+  const status = $("scan-status");
+  const bar = $("scan-progress");
+  const running = job.status === "running";
+  $("scan").disabled = running;
+  $("scan-cancel").hidden = !running;
+  $("press").disabled = running;
+  bar.hidden = !running;
+  status.dataset.status = job.status;
+  status.dataset.scan = job.id;
+  status.className = job.status === "failed" ? "failed" : "";
+  if (running) {
+    bar.max = Math.max(1, job.total);
+    bar.value = job.done;
+    status.textContent = `scan ${job.id}: ${job.step} ${job.done}/${job.total}`;
+  } else if (job.status === "done") {
+    status.textContent = `scan ${job.id}: ${job.n_points} points (${fmt(job.seconds, 1)} s)`;
+    if (cloudShown !== job.id) loadCloud(job.id);
+  } else {
+    status.textContent = `scan ${job.id}: ${job.status}${job.error ? `: ${job.error}` : ""}`;
+  }
+}
+
+function loadScans() {
+  api("/api/scans")
+    .then((list) => {
+      $("scan-panel").hidden = false;
+      if (list.length) showScan(list[list.length - 1]);
+      const done = list.filter((j) => j.status === "done");
+      if (done.length && cloudShown === null) loadCloud(done[done.length - 1].id);
+    })
+    .catch(() => {
+      $("scan-panel").hidden = true; // served without a projector
+    });
+}
+
+$("scan").addEventListener("click", () => {
+  $("scan").disabled = true;
+  api("/api/scans", { method: "POST" })
+    .then(showScan)
+    .catch((e) => {
+      $("scan").disabled = false;
+      $("scan-status").textContent = `error: ${e.message}`;
+    });
+});
+
+$("scan-cancel").addEventListener("click", () => {
+  const id = $("scan-status").dataset.scan;
+  api(`/api/scans/${id}/cancel`, { method: "POST" }).then(showScan).catch(showError);
+});
+
+function loadCloud(id) {
+  cloudShown = id;
+  const headers = token ? { Authorization: `Bearer ${token}` } : {};
+  fetch(`/api/scans/${id}/cloud`, { headers })
+    .then((r) => (r.ok ? r.arrayBuffer() : Promise.reject(new Error(r.statusText))))
+    .then((buf) => drawCloud(new Float32Array(buf)))
+    .catch(() => {
+      cloudShown = null;
+    });
 }
 
 let socket = null;
@@ -68,6 +178,7 @@ function connect() {
     conn.textContent = "connected";
     version = -1;
     loadCalibration();
+    loadScans();
   };
   socket.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
@@ -176,6 +287,7 @@ function refreshPoints() {
         `<tr data-point-id="${p.id}" class="${cls}"><td>${p.id}</td>` +
         `<td>${fmt(p.p_mm[0])}</td><td>${fmt(p.p_mm[1])}</td><td>${fmt(p.p_mm[2])}</td>` +
         `<td>${fmt(p.std_mm)}</td><td>${escapeHtml(p.status)}</td><td>${p.faces.join(",")}</td>` +
+        `<td class="dev" title="${escapeHtml(deviationNote(p))}">${fmt(deviationOf(p))}</td>` +
         `<td><button type="button" data-action="${action}" data-id="${p.id}">${action}</button></td></tr>`
       );
     });
@@ -184,6 +296,30 @@ function refreshPoints() {
     refreshPlan();
   });
 }
+
+// ------------------------------------------------------------------ deviations
+let fitResidual = new Map(); // point id -> its residual to its plan feature's fit, mm
+function colourMode() {
+  const m = $("colour-by").value;
+  if (m !== "auto") return m;
+  if (points.some((p) => p.dev_scan_mm !== null && p.dev_scan_mm !== undefined)) return "scan";
+  return fitResidual.size ? "fit" : "std";
+}
+
+function deviationOf(p, mode = colourMode()) {
+  if (mode === "scan") return p.dev_scan_mm ?? null;
+  if (mode === "fit") return fitResidual.get(p.id) ?? null;
+  return null;
+}
+
+function deviationNote(p) {
+  const mode = colourMode();
+  if (mode === "scan") return p.dev_scan_id ? `from scan ${p.dev_scan_id}: ${p.dev_scan_status}` : "";
+  if (mode === "fit") return fitResidual.has(p.id) ? "from its feature's live fit" : "no fit";
+  return "";
+}
+
+$("colour-by").addEventListener("change", () => refreshPoints());
 
 // ------------------------------------------------------------------ plan
 let hasPlan = true;
@@ -203,6 +339,14 @@ function refreshPlan() {
       });
       const head = plan.current ? `probing ${escapeHtml(plan.current)}` : "plan complete";
       el.innerHTML = `<div>${head}</div><ul>${items.join("")}</ul>`;
+      const before = fitResidual.size;
+      fitResidual = new Map();
+      for (const f of plan.features) {
+        if (!f.fit) continue;
+        f.point_ids.forEach((id, k) => fitResidual.set(id, f.fit.residuals_mm[k]));
+      }
+      drawFeatures(plan.features);
+      if (before !== fitResidual.size) drawPoints(points);
     })
     .catch(() => {
       hasPlan = false; // served without a plan
@@ -241,6 +385,10 @@ sun.position.set(1, -1, -1);
 scene.add(sun);
 const pointGroup = new THREE.Group();
 scene.add(pointGroup);
+const cloudGroup = new THREE.Group();
+scene.add(cloudGroup);
+const featureGroup = new THREE.Group();
+scene.add(featureGroup);
 
 function resize() {
   const w = holder.clientWidth || 400;
@@ -252,30 +400,130 @@ function resize() {
 window.addEventListener("resize", resize);
 resize();
 
-function colourOf(p) {
-  // green for the best predicted std, to red at 0.1 mm and beyond
-  const t = Math.min(1, (p.std_mm ?? 0.1) / 0.1);
+// The colour scales: the predicted std from green (0) to red (0.1 mm and beyond); a
+// deviation from blue (-range) through green (0) to red (+range), the range symmetric
+// about 0, the largest deviation shown (at least MIN_RANGE_MM).
+const STD_RANGE_MM = 0.1;
+const MIN_RANGE_MM = 0.01;
+const NO_VALUE = new THREE.Color(0x888888);
+
+function stdColour(std) {
+  const t = Math.min(1, (std ?? STD_RANGE_MM) / STD_RANGE_MM);
   return new THREE.Color().setHSL((1 - t) * 0.33, 0.9, 0.5);
+}
+
+function deviationColour(d, range) {
+  if (d === null || d === undefined) return NO_VALUE;
+  const t = Math.max(-1, Math.min(1, d / range)); // blue -1, green 0, red +1
+  return new THREE.Color().setHSL((1 - t) * 0.33, 0.9, 0.5);
+}
+
+function showLegend(mode, range) {
+  const legend = $("legend");
+  legend.dataset.mode = mode;
+  if (mode === "std") {
+    legend.innerHTML =
+      `predicted std, mm<div class="bar" style="background: linear-gradient(to right, hsl(119,90%,50%), hsl(0,90%,50%))"></div>` +
+      `<div class="ends"><span>0</span><span>${STD_RANGE_MM}+</span></div>`;
+    return;
+  }
+  const what = mode === "scan" ? "deviation from the scan, mm" : "deviation from the feature's fit, mm";
+  legend.dataset.range = range;
+  legend.innerHTML =
+    `${what}<div class="bar" style="background: linear-gradient(to right, hsl(238,90%,50%), hsl(119,90%,50%), hsl(0,90%,50%))"></div>` +
+    `<div class="ends"><span>${fmt(-range)}</span><span>0</span><span>+${fmt(range)}</span></div>`;
 }
 
 function drawPoints(list) {
   pointGroup.clear();
   const kept = list.filter((p) => !p.deleted && p.status === "ok");
+  const mode = colourMode();
+  const devs = kept.map((p) => deviationOf(p, mode)).filter((d) => d !== null);
+  const range = Math.max(MIN_RANGE_MM, ...devs.map(Math.abs));
+  showLegend(mode, range);
   const ball = new THREE.SphereGeometry(2, 16, 12);
   for (const p of kept) {
-    const m = new THREE.Mesh(ball, new THREE.MeshStandardMaterial({ color: colourOf(p) }));
+    const colour = mode === "std" ? stdColour(p.std_mm) : deviationColour(deviationOf(p, mode), range);
+    const m = new THREE.Mesh(ball, new THREE.MeshBasicMaterial({ color: colour }));
     m.position.set(...p.p_mm);
     pointGroup.add(m);
   }
-  if (kept.length) {
-    const box = new THREE.Box3().setFromObject(pointGroup);
-    const centre = box.getCenter(new THREE.Vector3());
-    const size = Math.max(50, box.getSize(new THREE.Vector3()).length());
-    controls.target.copy(centre);
-    grid.position.copy(centre);
-    camera.position.copy(centre).add(new THREE.Vector3(size, -size, -size));
-    controls.update();
+  frame();
+}
+
+function drawCloud(xyz) {
+  cloudGroup.clear();
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute("position", new THREE.BufferAttribute(xyz, 3));
+  const material = new THREE.PointsMaterial({ color: 0xb0b0c0, size: 1.5, sizeAttenuation: false });
+  cloudGroup.add(new THREE.Points(geometry, material));
+  $("view3d").dataset.cloudPoints = xyz.length / 3;
+  frame();
+}
+
+// A plan's fitted features: planes as patches over their points, circles as rings,
+// cylinders as open tubes over their points' length, spheres as wire spheres.
+const FEATURE_COLOUR = 0x66aaff;
+function drawFeatures(features) {
+  featureGroup.clear();
+  for (const f of features) {
+    const mesh = f.fit ? featureMesh(f.kind, f.fit.geometry, f.fit.contact_mm) : null;
+    if (mesh) {
+      mesh.name = f.name;
+      featureGroup.add(mesh);
+    }
   }
+  $("view3d").dataset.features = featureGroup.children.length;
+}
+
+function featureMesh(kind, g, contact) {
+  const centre = new THREE.Vector3(...(g.centre || g.point || g.apex || [0, 0, 0]));
+  const dir = new THREE.Vector3(...(g.normal || g.axis || [0, 0, 1])).normalize();
+  const pts = contact.map((c) => new THREE.Vector3(...c));
+  const material = new THREE.MeshBasicMaterial({
+    color: FEATURE_COLOUR, transparent: true, opacity: 0.35, side: THREE.DoubleSide,
+  });
+  const wire = new THREE.MeshBasicMaterial({ color: FEATURE_COLOUR, wireframe: true });
+  const along = pts.map((p) => p.clone().sub(centre).dot(dir));
+  let mesh = null;
+  let up = new THREE.Vector3(0, 0, 1); // the geometry's own axis
+  if (kind === "plane") {
+    const mid = pts.reduce((a, p) => a.add(p), new THREE.Vector3()).multiplyScalar(1 / pts.length);
+    const size = Math.max(10, 1.2 * Math.max(...pts.map((p) => 2 * p.distanceTo(mid))));
+    mesh = new THREE.Mesh(new THREE.PlaneGeometry(size, size), material);
+    centre.copy(mid).sub(dir.clone().multiplyScalar(mid.clone().sub(centre).dot(dir)));
+  } else if (kind === "circle") {
+    mesh = new THREE.Mesh(new THREE.TorusGeometry(g.radius_mm, Math.max(0.3, g.radius_mm / 40), 8, 64), material);
+  } else if (kind === "cylinder") {
+    const lo = Math.min(...along);
+    const hi = Math.max(...along);
+    const length = Math.max(1, hi - lo);
+    mesh = new THREE.Mesh(new THREE.CylinderGeometry(g.radius_mm, g.radius_mm, length, 48, 1, true), material);
+    up = new THREE.Vector3(0, 1, 0);
+    centre.add(dir.clone().multiplyScalar((lo + hi) / 2));
+  } else if (kind === "sphere") {
+    mesh = new THREE.Mesh(new THREE.SphereGeometry(g.radius_mm, 24, 16), wire);
+  } else {
+    return null;
+  }
+  mesh.quaternion.setFromUnitVectors(up, dir);
+  mesh.position.copy(centre);
+  return mesh;
+}
+
+// The camera framed on what is drawn (the points and the cloud) when either changes.
+function frame() {
+  const box = new THREE.Box3();
+  for (const group of [pointGroup, cloudGroup]) {
+    if (group.children.length) box.union(new THREE.Box3().setFromObject(group));
+  }
+  if (box.isEmpty()) return;
+  const centre = box.getCenter(new THREE.Vector3());
+  const size = Math.max(50, box.getSize(new THREE.Vector3()).length());
+  controls.target.copy(centre);
+  grid.position.copy(centre);
+  camera.position.copy(centre).add(new THREE.Vector3(size, -size, -size));
+  controls.update();
 }
 
 function animate() {

@@ -19,7 +19,10 @@ One :class:`Operator` holds the devices and the session for as long as the page 
 - with a **plan**: which feature is being probed, its points so far and needed, its live
   fit and form error; the next feature once it is complete;
 - the **calibration in use**: the rig and probe files, their figures and dates, with a
-  warning when the probe's calibration predates the rig's.
+  warning when the probe's calibration predates the rig's;
+- with a projector, **scans** (:mod:`probescan.app.operator_scan`): the scan of
+  ``probescan scan`` into a folder of the session, the live view paused while it holds the
+  cameras; the probed points' deviations from the newest scan's surface.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import csv
 import hashlib
 import io
 import multiprocessing
+import os
 import threading
 import time
 from collections import deque
@@ -41,8 +45,9 @@ import cv2
 import numpy as np
 
 from probescan.app.inspect import read_plan
+from probescan.app.operator_scan import Scans
 from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
-from probescan.devices.spec import CameraSpec, TriggerSpec
+from probescan.devices.spec import CameraSpec, ProjectorSpec, TriggerSpec
 from probescan.errors import InputError, ProbescanError
 from probescan.flag.detect import detect_faces
 from probescan.flag.overlay import overlay
@@ -52,6 +57,7 @@ from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.trigger import TriggerSource
 from probescan.inspection.features import fit_feature
 from probescan.inspection.plan import Plan
+from probescan.inspection.probed import deviations_from_cloud
 from probescan.io.probe import read_probe_calibration
 from probescan.io.rig import read_rig
 from probescan.probe.measure import MeasureLimits
@@ -69,10 +75,17 @@ DISPLAY_WIDTH_PX = 800
 
 JPEG_QUALITY = 80
 
+LIVE_DETECTION_NICE = 10
+"""The live detection process's niceness: on a busy machine the live images and the
+presses get the CPU first, the faces drawn grow older instead."""
+
 MAX_TIP_STD_MM = MeasureLimits().max_tip_std_mm
 
 RATE_WINDOW = 20
 """Live frames the reported live rate is measured over."""
+
+GEOMETRY_KEYS = ("centre", "point", "apex", "normal", "axis", "radius_mm", "half_angle_deg")
+"""What the page draws a fitted feature from (``Feature.to_dict``'s keys)."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +111,10 @@ class OperatorConfig:
     plan_yaml : Path, optional
         An inspection plan (:func:`probescan.app.inspect.read_plan`): its features are
         probed in its order, each taking the next accepted points, as many as it lists.
+    projector : ProjectorSpec, optional
+        The projector of the page's scans (none: no scanning).
+    scan_binning : float, optional
+        The cameras' binning in scans (default: the virtual world's, else 1).
     """
 
     session_dir: Path
@@ -109,6 +126,8 @@ class OperatorConfig:
     max_tip_std_mm: float = MAX_TIP_STD_MM
     display_width_px: int = DISPLAY_WIDTH_PX
     plan_yaml: Path | None = None
+    projector: ProjectorSpec | None = None
+    scan_binning: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,9 +141,12 @@ class LiveFrame:
     time_s : float
         The pair's time on the cameras' clock, s.
     jpeg : dict of str to bytes
-        ``left`` and ``right``: the images with the faces drawn, display size.
+        ``left`` and ``right``: the grey images at display size, JPEG (the page draws
+        the faces over them).
     faces : list of dict
-        Per face seen: ``face_id``, ``camera``, ``accepted``, ``reason``, ``quality``.
+        Per face seen: ``face_id``, ``camera``, ``accepted``, ``reason``, ``quality``,
+        and where to draw it in the display image (pixel-centre origin): ``q_px``, its
+        chessboard corners (N, 2), and ``finder_px``, its finder markers O, X, Y (3, 2).
     pose : dict
         What a press would give on the newest pair detected: ``status`` (ok, rejected,
         failed; ``waiting`` before the first detection), ``reason``, ``std_mm`` (the
@@ -132,7 +154,10 @@ class LiveFrame:
         (the detection's and fit's seconds), ``age_s`` (this pair's time minus the
         detected pair's: the faces drawn are that old), ``pair_seq``.
     compute_s : float
-        Seconds to draw and encode this frame (the detection runs in its own thread).
+        Seconds to shrink and encode this frame (the detection runs in its own process).
+    images : dict of str to ndarray
+        The display images (H, W) uint8, and ``detections`` the faces in their pixels:
+        :meth:`Operator.live_image` draws them for ``/api/live/{camera}.jpg``.
     """
 
     seq: int
@@ -141,6 +166,8 @@ class LiveFrame:
     faces: list[dict]
     pose: dict
     compute_s: float
+    images: dict[str, np.ndarray]
+    detections: dict[str, list[FaceDetection]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,6 +208,7 @@ _live: dict = {}
 
 
 def _init_live_process(probe_json, rig_json, flag_json, max_tip_std_mm: float) -> None:
+    os.nice(LIVE_DETECTION_NICE)
     limits = MeasureLimits(max_tip_std_mm=max_tip_std_mm)
     _live["measurer"] = m = load_measurer(probe_json, rig_json, flag_json, limits=limits)
     # one process, one core: the other is left to drawing the live images and to presses
@@ -232,6 +260,11 @@ class Operator:
         )  # fmt: skip
         self._calibration = calibration_info(config.rig_json, config.probe_json)
         self.plan: Plan | None = None if config.plan_yaml is None else read_plan(config.plan_yaml)
+        if config.projector is not None and (config.projector.kind == "sim") != (
+            config.cameras.kind == "sim"
+        ):
+            raise InputError("--projector", "the virtual cameras see only the virtual projector "
+                             "(and real cameras a real one)")  # fmt: skip
         self.stereo = stereo if stereo is not None else open_cameras(config.cameras, probe=True)
         self._lock = threading.RLock()  # the detector, the session and the press counter
         self._live_cond = threading.Condition()
@@ -249,6 +282,14 @@ class Operator:
         self.version = 0  # +1 at every change of the points (a press, an edit)
         self.last_press: dict | None = None
         self.live_error: str | None = None
+        self._cameras_lock = threading.Lock()  # held by the live view's grab and by a scan
+        self._cameras_lent = False  # True while a scan has the cameras
+        self._deviation: dict[tuple[int, int], tuple[float | None, str]] = {}
+        self.scans: Scans | None = None
+        if config.projector is not None:
+            self.scans = Scans(config.session_dir, config.rig_json, config.cameras,
+                               config.projector, binning=config.scan_binning,
+                               on_change=self._changed)  # fmt: skip
         self.stereo.open()
         try:
             self.session: Session = open_session(config.session_dir, create=True)
@@ -282,8 +323,12 @@ class Operator:
         self._threads.append(t)
 
     def close(self) -> None:
-        """Stop the threads, close the devices and the session (everything stays stored)."""
+        """Stop the threads (a running scan is cancelled: its images stay), close the
+        devices and the session (everything stays stored)."""
         self._stop.set()
+        running = None if self.scans is None else self.scans.running()
+        if running is not None:
+            running.cancel.set()
         if self._trigger is not None:
             self._trigger.close()
         for cond in (self._live_cond, self._detect_cond):
@@ -307,10 +352,14 @@ class Operator:
         seq = 0
         while not self._stop.is_set():
             try:
-                pair = self.stereo.grab_latest()
+                with self._cameras_lock:
+                    pair = None if self._cameras_lent else self.stereo.grab_latest()
             except ProbescanError as exc:
                 self.live_error = str(exc)
                 self._stop.wait(0.5)
+                continue
+            if pair is None:  # a scan has the cameras
+                self._stop.wait(0.1)
                 continue
             seq += 1
             with self._detect_cond:
@@ -357,20 +406,37 @@ class Operator:
         return recording.found, outcome
 
     def _live_frame(self, seq, pair, detected: _Detected | None, t0) -> LiveFrame:
-        jpeg, faces = {}, []
+        jpeg, faces, images, drawn = {}, [], {}, {}
         found = ([], []) if detected is None else detected.found
         for side, frame, dets in (("left", pair.left, found[0]), ("right", pair.right, found[1])):
-            jpeg[side] = _draw(frame.image, dets, self.config.display_width_px)
+            small, s = display_image(frame.image, self.config.display_width_px)
+            images[side] = small
+            drawn[side] = [_scaled(d, s) for d in dets]
+            ok, buf = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            jpeg[side] = buf.tobytes()
             faces += [
                 {"face_id": d.face_id, "camera": side, "accepted": bool(d.accepted),
-                 "reason": d.reason, "quality": round(float(d.quality), 3)}
-                for d in dets
+                 "reason": d.reason, "quality": round(float(d.quality), 3),
+                 "q_px": np.round(d.q_px, 1).tolist(),
+                 "finder_px": np.round(d.finder_px, 1).tolist()}
+                for d in drawn[side]
             ]  # fmt: skip
         pose: dict = {"status": "waiting", "reason": "detecting the flag"}
         if detected is not None:
             pose = {**detected.pose, "detect_s": detected.compute_s,
                     "age_s": pair.time_s - detected.time_s, "pair_seq": detected.seq}  # fmt: skip
-        return LiveFrame(seq, pair.time_s, jpeg, faces, pose, time.perf_counter() - t0)
+        return LiveFrame(seq, pair.time_s, jpeg, faces, pose, time.perf_counter() - t0,
+                         images, drawn)  # fmt: skip
+
+    def live_image(self, camera: str, timeout_s: float = 5.0) -> bytes | None:
+        """The newest live image of ``camera`` (``left`` or ``right``) with its faces drawn
+        (:func:`probescan.flag.overlay.overlay`), JPEG; None without a live frame."""
+        frame = self.wait_live(0, timeout_s)
+        if frame is None:
+            return None
+        rgb = overlay(frame.images[camera], frame.detections[camera])
+        ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        return buf.tobytes()
 
     def detection_rate_hz(self) -> float:
         """Detections (faces and pose) per second over the last :data:`RATE_WINDOW`."""
@@ -420,7 +486,12 @@ class Operator:
             ``acquisition_id``, ``status`` (ok, rejected, failed), ``reason``, and with a
             tip ``point_id``, ``p_mm`` (3,), ``std_mm``, ``cov_mm2`` (3, 3), ``faces``.
         """
-        pair = self.stereo.pair_of_press(time.monotonic() if pressed_s is None else pressed_s)
+        with self._cameras_lock:
+            if self._cameras_lent:
+                raise InputError("press", "a scan is running: press once it is done")
+            pair = self.stereo.pair_of_press(
+                time.monotonic() if pressed_s is None else pressed_s
+            )
         with self._lock:
             self._presses += 1
             _, outcome = self._analyse(pair)
@@ -451,15 +522,90 @@ class Operator:
             self.last_press = out
         return out
 
+    # ------------------------------------------------------------------ scans
+    def start_scan(self) -> dict:
+        """Start a scan (:class:`~probescan.app.operator_scan.Scans`) in a thread of its
+        own; the live view and presses pause while it has the cameras. Its job's dict.
+
+        Raises
+        ------
+        InputError
+            Served without a projector, or a scan is running already.
+        """
+        if self.scans is None:
+            raise InputError("scan", "served without a projector (probescan serve "
+                             "--projector SPEC)")  # fmt: skip
+        job = self.scans.new_job()
+        with self._cameras_lock:  # lent now: a press from here on is refused
+            try:
+                self.stereo.close()
+            except ProbescanError as exc:
+                job.status, job.error = "failed", f"the live cameras did not close: {exc}"
+                raise
+            self._cameras_lent = True
+        self._spawn(lambda: self._scan(job), f"operator-scan-{job.id}")
+        self._changed()
+        return job.to_dict()
+
+    def _scan(self, job) -> None:
+        try:
+            self.scans.run(job)
+        finally:
+            with self._cameras_lock:
+                try:
+                    self.stereo.open()
+                    if self.stereo.pair_by == "timestamp":
+                        self.stereo.start()
+                except ProbescanError as exc:
+                    self.live_error = f"the cameras after the scan: {exc}"
+                self._cameras_lent = False
+
+    def _changed(self) -> None:
+        with self._lock:
+            self.version += 1
+
+    def _scan_deviations(self, rows: list[dict]) -> None:
+        """Each accepted row's ``dev_scan_mm``: its ball's signed distance to the newest
+        done scan's surface (a local plane fit of the cloud,
+        :func:`~probescan.inspection.probed.deviations_from_cloud`; positive towards the
+        scanner) less the ball's radius, None where the scan does not reach it
+        (``dev_scan_status`` says why); ``dev_scan_id``, that scan's id."""
+        sid = None if self.scans is None else self.scans.latest_done()
+        for r in rows:
+            r.update(dev_scan_mm=None, dev_scan_status="no scan", dev_scan_id=sid)
+        if sid is None:
+            return
+        todo = [r for r in rows if r["status"] == "ok" and (sid, r["id"]) not in self._deviation]
+        if todo:
+            try:
+                cloud = self.scans.cloud(sid)
+            except ProbescanError as exc:
+                for r in todo:
+                    self._deviation[(sid, r["id"])] = (None, str(exc))
+            else:
+                dev = deviations_from_cloud(np.array([r["p_mm"] for r in todo]), cloud)
+                for r, d, why in zip(todo, dev.distance_mm, dev.status, strict=True):
+                    radius = r["tip_radius_mm"]
+                    if radius is None:
+                        radius = self.measurer.calibration.tip.radius_mm
+                    self._deviation[(sid, r["id"])] = (_finite(d - radius), why)
+        for r in rows:
+            if (sid, r["id"]) in self._deviation:
+                r["dev_scan_mm"], r["dev_scan_status"] = self._deviation[(sid, r["id"])]
+
     # ------------------------------------------------------------------ points
     def points(self) -> list[dict]:
         """Every probed point of the session, in order, with ``deleted`` set for those
-        whose latest edit is a delete (rejected tips included, with their status)."""
+        whose latest edit is a delete (rejected tips included, with their status), and
+        with a scan their deviation from it (:meth:`_scan_deviations`)."""
         with self._lock:
             deleted = deleted_point_ids(self.session)
             times = {a.id: a.time_utc for a in self.session.acquisitions()}
             points = read_points(self.session.path)
-        return [_point_row(p, times.get(p.acquisition_id, ""), p.id in deleted) for p in points]
+            rows = [_point_row(p, times.get(p.acquisition_id, ""), p.id in deleted)
+                    for p in points]  # fmt: skip
+            self._scan_deviations(rows)
+        return rows
 
     def edits(self) -> list[dict]:
         """The journalled deletes and restores, oldest first."""
@@ -553,10 +699,14 @@ class Operator:
         except ProbescanError as exc:
             return {"fit": None, "fit_error": str(exc)}
         r = np.asarray(feature.residuals_mm, float)
+        d = feature.to_dict()
         fit = {"form_mm": float(r.max() - r.min()) if r.size else 0.0,
                "rms_mm": float(np.sqrt(np.mean(r**2))) if r.size else 0.0,
                "radius_mm": _finite(feature.shape.radius_mm),
-               "warnings": list(feature.warnings)}  # fmt: skip
+               "warnings": list(feature.warnings),
+               "residuals_mm": [float(v) for v in r],
+               "geometry": {k: d[k] for k in GEOMETRY_KEYS if k in d},
+               "contact_mm": np.asarray(feature.contact_points, float).tolist()}  # fmt: skip
         return {"fit": fit, "fit_error": None}
 
     # ------------------------------------------------------------------ quick check
@@ -623,7 +773,13 @@ class Operator:
             "live_rate_hz": self.live_rate_hz(),
             "detection_rate_hz": self.detection_rate_hz(),
             "last_press": self.last_press,
+            "scanning": self.scans is not None,
+            "scan": self.scan_status(),
         }
+
+    def scan_status(self) -> dict | None:
+        """The newest scan's job (its progress while it runs); None before any."""
+        return None if self.scans is None else self.scans.latest()
 
 
 def calibration_info(rig_json: Path, probe_json: Path) -> dict:
@@ -680,16 +836,34 @@ def _file_info(path: Path) -> dict:
     }
 
 
-def _draw(image: np.ndarray, dets, width_px: int) -> bytes:
-    """The image shrunk to ``width_px`` with the faces drawn, as JPEG."""
+def display_image(image: np.ndarray, width_px: int) -> tuple[np.ndarray, float]:
+    """A camera's image for the page: grey, shrunk to ``width_px`` (never enlarged),
+    stretched to its 0.5-99.5 % range as :func:`probescan.flag.overlay.overlay` does.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W) or (H, W, 3), uint8, uint16 or float
+    width_px : int
+
+    Returns
+    -------
+    small : ndarray of shape (h, w), uint8
+    scale : float
+        ``w / W`` (a pixel (x, y) of the image is at ``(x + 0.5) scale - 0.5`` in ``small``).
+    """
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     h, w = image.shape[:2]
     s = min(1.0, width_px / w)
     small = image
     if s < 1.0:
         small = cv2.resize(image, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
-    rgb = overlay(small, [_scaled(d, s) for d in dets])
-    ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    return buf.tobytes()
+    lo, hi = np.percentile(small[::4, ::4], [0.5, 99.5])  # a sample: a fraction of the cost
+    gain = 255.0 / (hi - lo) if hi > lo else 0.0
+    if small.dtype == np.uint8:
+        lut = np.clip((np.arange(256) - lo) * gain, 0, 255).astype(np.uint8)
+        return cv2.LUT(small, lut), s
+    return np.clip((small.astype(np.float32) - lo) * gain, 0, 255).astype(np.uint8), s
 
 
 def _scaled(d: FaceDetection, s: float) -> FaceDetection:
@@ -707,6 +881,7 @@ def _point_row(p: PointRecord, time_utc: str, deleted: bool) -> dict:
         "status": p.meta.get("status", ""),
         "reason": p.meta.get("reason", ""),
         "faces": p.meta.get("faces", []),
+        "tip_radius_mm": p.meta.get("tip_radius_mm"),
         "time_utc": time_utc,
         "deleted": deleted,
     }

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from probescan.app.operator import DISPLAY_WIDTH_PX, MAX_TIP_STD_MM, Operator, OperatorConfig
 from probescan.app.probe_session import CAMERAS_HELP, parse_cameras, parse_trigger
-from probescan.cli.common import add_debug_option, int_range, positive_float
+from probescan.app.scan import parse_projector
+from probescan.cli.common import BINNING, add_debug_option, int_range, positive_float
 from probescan.errors import HardwareError, InputError
 
 TOKEN_ENV = "PROBESCAN_TOKEN"
@@ -28,7 +29,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
             "Serve the operator's page on a local web server: both cameras' live images with "
             "the flag's faces drawn, each press accepted (the point and its uncertainty) or "
             "rejected and why, the session's points (delete, restore, undo, journalled; CSV "
-            "and PLY export), the calibration in use, a 3-D view. A REST API (described at "
+            "and PLY export), the calibration in use, a 3-D view; with --projector, scans "
+            "started from the page (kept in the session's scan_runs/), their cloud in the "
+            "3-D view and the points' deviations from it. A REST API (described at "
             "/openapi.json) and a WebSocket (/ws/live). Bound to 127.0.0.1 by default; any "
             f"other address needs a token (--token or ${TOKEN_ENV}; made up and printed when "
             "neither is given). With --trigger sim the page's button is the only one."
@@ -45,6 +48,12 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--plan", metavar="plan.yaml",
                    help="an inspection plan: its features probed in order, each with its "
                         "live fit and form error")  # fmt: skip
+    p.add_argument("--projector", metavar="SPEC",
+                   help="sim[:WORLD] | sdl:DISPLAY: the page's scans (as 'probescan scan' "
+                        "does them; none without it)")  # fmt: skip
+    p.add_argument("--scan-binning", type=BINNING, metavar="B",
+                   help="the cameras' binning in scans (the rig is binned to match; default "
+                        "the virtual world's scan binning, else 1)")  # fmt: skip
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=PORT, default=8000,
                    help="port (default 8000; 0: a free one, printed)")  # fmt: skip
@@ -78,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
         max_tip_std_mm=args.max_tip_std_mm,
         display_width_px=args.display_width,
         plan_yaml=None if args.plan is None else Path(args.plan),
+        projector=None if args.projector is None else parse_projector(args.projector),
+        scan_binning=args.scan_binning,
     )
     sock = _bind(args.host, args.port)
     try:

@@ -15,6 +15,10 @@ REST (described at ``/openapi.json``):
 ``POST /api/check/sphere``              a reference sphere's diameter and form, checked
 ``GET /api/export.csv``, ``.ply``       the points not deleted
 ``GET /api/live/{camera}.jpg``          the newest live image of ``left`` or ``right``
+``POST /api/scans``                     start a scan (with ``--projector``)
+``GET /api/scans``, ``/api/scans/{id}``  the session's scans, their progress
+``POST /api/scans/{id}/cancel``         stop a running scan at its next step
+``GET /api/scans/{id}/cloud``           a done scan's cloud, decimated: float32 x y z
 ``WS /ws/live``                         one JSON message per live frame
 ======================================  ================================================
 
@@ -43,6 +47,7 @@ from pydantic import BaseModel, Field
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from probescan.app.operator import LiveFrame, Operator
+from probescan.app.operator_scan import Scans
 from probescan.errors import HardwareError, InputError, ProbescanError
 
 STATIC_FILES = {
@@ -52,9 +57,14 @@ STATIC_FILES = {
 """The page's files (``probescan/web/static``) and their media types; ``operator.js`` is
 the bundle built from ``web-frontend/`` (``make web``)."""
 
+IDLE_S = 0.5
+"""Without a new live frame for this long (a scan has the cameras), the WebSocket sends
+the status alone (the scan's progress)."""
+
 MISSING_BUNDLE = "document.body.prepend(\"the page's bundle is not built: run 'make web'\");"
 
 PointId = Annotated[int, Path(ge=1, le=2**62, description="a point's id in the session")]
+ScanId = Annotated[int, Path(ge=1, le=2**62, description="a scan's number in the session")]
 
 
 class SphereCheck(BaseModel):
@@ -125,7 +135,8 @@ def create_app(
     @app.exception_handler(ProbescanError)
     async def probescan_error(request: Request, exc: ProbescanError):
         status = 503 if isinstance(exc, HardwareError) else 409
-        if isinstance(exc, InputError) and "no such point" in str(exc):
+        if isinstance(exc, InputError) and ("no such point" in str(exc)
+                                            or "no such scan" in str(exc)):  # fmt: skip
             status = 404
         return JSONResponse({"detail": str(exc)}, status_code=status)
 
@@ -216,10 +227,49 @@ def create_app(
         """The newest live image of ``left`` or ``right``, faces drawn."""
         if camera not in ("left", "right"):
             raise HTTPException(404, f"no camera {camera!r}: left or right")
-        frame = operator.wait_live(0, 5.0)
-        if frame is None:
+        data = operator.live_image(camera)
+        if data is None:
             raise HTTPException(503, operator.live_error or "no live frame yet")
-        return Response(frame.jpeg[camera], media_type="image/jpeg")
+        return Response(data, media_type="image/jpeg")
+
+    def scans_of() -> Scans:
+        if operator.scans is None:
+            raise HTTPException(404, "served without a projector (probescan serve "
+                                "--projector SPEC)")  # fmt: skip
+        return operator.scans
+
+    @app.post("/api/scans")
+    def start_scan() -> dict:
+        """Start a scan (the scan of ``probescan scan``, into the session's
+        ``scan_runs/NNN``); the live view and presses pause while it has the cameras.
+        409 while one is running; 404 served without a projector."""
+        scans_of()
+        return operator.start_scan()
+
+    @app.get("/api/scans")
+    def scans() -> list[dict]:
+        """The session's scans, oldest first: status, step and progress, points."""
+        return scans_of().list()
+
+    @app.get("/api/scans/{scan_id}")
+    def scan(scan_id: ScanId) -> dict:
+        """One scan: ``status`` (running, done, failed, cancelled, incomplete), ``step``,
+        ``done`` of ``total``, ``error``, ``n_points``."""
+        return scans_of().get(scan_id)
+
+    @app.post("/api/scans/{scan_id}/cancel")
+    def cancel_scan(scan_id: ScanId) -> dict:
+        """Stop a running scan at its next step (the images it wrote stay)."""
+        return scans_of().cancel(scan_id)
+
+    @app.get("/api/scans/{scan_id}/cloud", response_class=Response)
+    def scan_cloud(scan_id: ScanId) -> Response:
+        """A done scan's cloud for the 3-D view: an evenly spaced sample of its points
+        (``MAX_VIEW_POINTS`` at most), as little-endian float32 x y z (mm, the rig's
+        world); the header ``X-Points`` counts them. 409 not done."""
+        p = scans_of().view_cloud(scan_id)
+        return Response(p.tobytes(), media_type="application/octet-stream",
+                        headers={"X-Points": str(len(p))})  # fmt: skip
 
     @app.websocket("/ws/live")
     async def live(ws: WebSocket) -> None:
@@ -230,7 +280,7 @@ def create_app(
         seq = 0
         try:
             while True:
-                frame = await run_in_threadpool(operator.wait_live, seq, 1.0)
+                frame = await run_in_threadpool(operator.wait_live, seq, IDLE_S)
                 if frame is None:
                     await ws.send_json({"type": "idle", **_status(operator)})
                     continue
@@ -248,7 +298,7 @@ def _attachment(name: str) -> dict[str, str]:
 
 def _status(operator: Operator) -> dict:
     return {"version": operator.version, "live_error": operator.live_error,
-            "rate_hz": operator.live_rate_hz()}  # fmt: skip
+            "rate_hz": operator.live_rate_hz(), "scan": operator.scan_status()}  # fmt: skip
 
 
 def _message(frame: LiveFrame, operator: Operator) -> dict:
