@@ -427,7 +427,9 @@ def _fit_all(plan: Plan, sets, tip_radius_mm: float) -> dict[str, Feature]:
                     material = _plane_material(pa, f.outward)
                 feat = fit_feature(f.kind, pa, method=f.method, cov_points=ca, tip_radius_mm=ball,
                                    material=material, name=f.name)  # fmt: skip
-        except (InputError, EstimationError) as exc:
+        except InputError as exc:
+            raise InputError(f"feature {f.name}", exc.problem) from None
+        except EstimationError as exc:
             raise type(exc)(f"feature {f.name}: {exc}") from None
         features[f.name] = feat
     return features

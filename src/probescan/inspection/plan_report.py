@@ -109,7 +109,7 @@ def _part_figure(result: PlanResult, cloud_world, deviations) -> Figure:
     return fig
 
 
-def _characteristic_rows(result: PlanResult) -> str:
+def _characteristic_rows(result: PlanResult, truths: Mapping[str, float] | None) -> str:
     rows = []
     for c in result.characteristics:
         d = c.to_dict()
@@ -128,9 +128,16 @@ def _characteristic_rows(result: PlanResult) -> str:
             f"<td>{nominal}</td><td>{lower}</td><td>{_f(d['upper'])}</td>"
             f"<td>{_f(d['measured'])}</td><td class='{unc}'>{_f(d['uncertainty'])}</td>"
             f"<td>{_f(d['noise_floor'])}</td>"
-            f"<td class='text'>{d['unit']}</td><td class='text status'>{status}</td></tr>"
+            + (_truth_cells(truths.get(d["name"]), d["measured"]) if truths is not None else "")
+            + f"<td class='text'>{d['unit']}</td><td class='text status'>{status}</td></tr>"
         )
     return "".join(rows)
+
+
+def _truth_cells(truth: float | None, measured: float) -> str:
+    if truth is None:
+        return "<td>&ndash;</td><td>&ndash;</td>"
+    return f"<td>{_f(truth)}</td><td>{_f(measured - truth)}</td>"
 
 
 def _feature_rows(result: PlanResult) -> str:
@@ -158,6 +165,7 @@ def render_plan_report(
     mesh_summary: DeviationSummary | None = None,
     deviations: Mapping[str, np.ndarray] | None = None,
     extra_warnings: Sequence[str] = (),
+    truths: Mapping[str, float] | None = None,
 ) -> str:
     """The HTML page of an evaluated plan (module doc).
 
@@ -174,6 +182,9 @@ def render_plan_report(
     deviations : mapping of str to ndarray, optional
         Each feature's contact points' signed distances to the nominal mesh, mm.
     extra_warnings : sequence of str
+    truths : mapping of str to float, optional
+        Characteristics' true values by name (a virtual part's): a truth column and the
+        error (measured - truth) beside each.
 
     Returns
     -------
@@ -209,9 +220,9 @@ position's noise floor is what a perfect part reads with the same probing noise.
 <h2>Characteristics</h2>
 <table><tr><th>characteristic</th><th>type</th><th>features | datum</th><th>nominal</th>
 <th>lower</th><th>upper</th><th>measured</th><th>uncertainty</th><th>noise floor</th>
-<th>unit</th>
+{"<th>truth</th><th>error</th>" if truths is not None else ""}<th>unit</th>
 <th>status</th></tr>
-{_characteristic_rows(result)}</table>
+{_characteristic_rows(result, truths)}</table>
 {"<h2>Warnings</h2><ul>" + warn_html + "</ul>" if warnings else ""}
 <h2>The part and its features</h2>
 <img alt="the part's features" src="data:image/png;base64,{picture}">

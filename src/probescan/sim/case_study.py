@@ -9,13 +9,19 @@ hooked back towards the rig). Frames below are the rig's axes at its convergence
 (x right along the baseline, y down, z away from the rig), mm:
 
 =========  ========================================================================
-base       x -130..130, y 80..92, z -150..60
-jaw        x -120..120, y 35..80, z -150..-140 (inner face z = -140, hidden)
+base       x -130..130, y 80..92, z -150..60; its top face y = 80 is datum A
+bore       through the base, axis x = -80, z = -100 (along y), diameter 24
+slot       a pocket in the base's top: x -28..-12 (width 16), z -125..-65, 6 deep
+jaw        x -120..120, y 35..80, z -150..-140 (inner face z = -140, hidden: datum C)
 post       x -85..-50, y 30..80, z -5..30 (from the hub to the base)
+stop       x -128..-108, y 50..80, z -120..-60 (its face x = -108: datum B)
 =========  ========================================================================
 
 The truth of the part is exact: the blade's mesh distance (:class:`~probescan.sim.objects.
-BladeTruth`) and the boxes' signed distances.
+BladeTruth`) and the fixture's signed distances (boxes, the base less its bore and slot:
+exact on the faces, a lower bound of the distance near the hole's edges). The fixture's
+features and their true characteristics are :data:`FIXTURE_TRUTH`; :func:`feature_points`
+spreads probing points over them as an inspection's plan does.
 
 The probing plan places a hand-held probe (:mod:`probescan.sim.probe_geometry`, its tip
 at :data:`~probescan.sim.probe_geometry.P_TIP_FLAG`) with its tip on each target: random
@@ -71,19 +77,53 @@ from probescan.sim.probe_geometry import (
     prism_mesh,
 )
 from probescan.sim.render import SceneObject, render_signal, visible_points
-from probescan.sim.rig import SimRig
+from probescan.sim.rig import SimRig, paper_rig
 from probescan.sim.scene import clutter_objects
 
 FIXTURE_BOXES_MM = {
     "base": ((-130.0, 130.0), (80.0, 92.0), (-150.0, 60.0)),
     "jaw": ((-120.0, 120.0), (35.0, 80.0), (-150.0, -140.0)),
     "post": ((-85.0, -50.0), (30.0, 80.0), (-5.0, 30.0)),
+    "stop": ((-128.0, -108.0), (50.0, 80.0), (-120.0, -60.0)),
 }
 """The fixture's boxes, rig axes at the convergence point (module table), mm."""
+
+BORE_AXIS_MM = (-80.0, -100.0)
+"""x and z (rig axes) of the bore's axis; the bore runs through the base along y."""
+BORE_RADIUS_MM = 12.0
+SLOT_X_MM = (-28.0, -12.0)
+"""x of the slot's two faces (rig axes): its width is their distance."""
+SLOT_Z_MM = (-125.0, -65.0)
+SLOT_DEPTH_MM = 6.0
+
+FIXTURE_TRUTH = {
+    "bore diameter": 2 * BORE_RADIUS_MM,
+    "slot width": SLOT_X_MM[1] - SLOT_X_MM[0],
+    "flatness of A": 0.0,
+    "flatness of B": 0.0,
+    "B perpendicular to A": 0.0,
+    "C perpendicular to A": 0.0,
+    "bore position": 0.0,
+}
+"""The fixture's true characteristics (mm; form, orientation and position: a perfect part
+reads 0), by the names of :func:`fixture_inspection_plan`."""
+
+BORE_NOMINAL_PART_MM = (
+    BORE_AXIS_MM[1] - FIXTURE_BOXES_MM["jaw"][2][1],
+    FIXTURE_BOXES_MM["stop"][0][1] - BORE_AXIS_MM[0],
+    0.0,
+)
+"""Where the bore's axis crosses datum A in the part frame of the 3-2-1 alignment A, B, C:
+z up from A (rig -y), y from B into the stop's material (rig -x), x = y cross z (rig z)
+from C, mm."""
 
 HIDDEN_REGION_MM = ((-5.0, 100.0), (42.0, 68.0))
 """x and y ranges (rig axes) of the jaw's inner face where hidden points are probed: 7 to
 33 mm below its top edge, clear of the hub (which the flag would hit)."""
+
+DATUM_C_REGION_MM = ((-100.0, 110.0), (42.0, 72.0))
+"""x and y ranges (rig axes) of the jaw's inner face that the inspection probes as datum C:
+the whole face the probe reaches over the jaw with its flag in view."""
 
 D_TIP_FLAG = np.array([np.sin(np.radians(BEND_DEG)), 0.0, -np.cos(np.radians(BEND_DEG))])
 """Unit direction of the bent tip (from the stylus to the apex), flag frame."""
@@ -118,17 +158,24 @@ class CaseStudyPart:
         ray casts keep their scene of them)."""
         out = list(self.blade.scene_objects)
         for name, (T, half) in self.boxes.items():
-            mesh = trimesh.creation.box(extents=2 * half)
+            if name == "base":  # with its bore and slot, in the box's frame
+                mesh = base_plate_mesh()
+                mesh.apply_translation(T.inverse().apply(self.T_world_rig.t))
+            else:
+                mesh = trimesh.creation.box(extents=2 * half)
             out.append(SceneObject(mesh, T.relabel("world", "obj"), MATTE, name))
         return tuple(out)
 
     def fixture_distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the fixture's boxes (positive outside), exact, (N,) mm."""
+        """Signed distance to the fixture (positive outside), (N,) mm: the boxes' exact, the
+        base's less its bore and slot (exact on and near the faces, a lower bound near the
+        holes' edges)."""
         p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
         d = np.full(len(p), np.inf)
-        for T, half in self.boxes.values():
-            q = np.abs(T.inverse().apply(p)) - half
-            box = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+        for name, (T, half) in self.boxes.items():
+            box = _box_distance(T.inverse().apply(p), half)
+            if name == "base":
+                box = np.maximum(box, -_holes_distance(self.T_world_rig.inverse().apply(p)))
             d = np.minimum(d, box)
         return d
 
@@ -176,6 +223,74 @@ class CaseStudyPart:
     def hidden_normal_world(self) -> np.ndarray:
         """Outward normal of the jaw's inner face (away from the rig), world frame."""
         return self.T_world_rig.R[:, 2].copy()
+
+
+def _box_distance(q: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Signed distance of points (N, 3) in a box's centred frame to it, (N,) mm."""
+    q = np.abs(q) - half
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+def _holes_distance(p_rig: np.ndarray) -> np.ndarray:
+    """Signed distance (negative inside) of points (N, 3, rig axes) to the base's holes:
+    the bore (a cylinder along y) and the slot (a pocket open above the base), (N,) mm."""
+    bore = np.hypot(p_rig[:, 0] - BORE_AXIS_MM[0], p_rig[:, 2] - BORE_AXIS_MM[1]) - BORE_RADIUS_MM
+    top = FIXTURE_BOXES_MM["base"][1][0]
+    lo = np.array([SLOT_X_MM[0], top - 100.0, SLOT_Z_MM[0]])
+    hi = np.array([SLOT_X_MM[1], top + SLOT_DEPTH_MM, SLOT_Z_MM[1]])
+    slot = _box_distance(p_rig - (lo + hi) / 2, (hi - lo) / 2)
+    return np.minimum(bore, slot)
+
+
+def _box_mesh(lo, hi) -> trimesh.Trimesh:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.
+                                translation_matrix((lo + hi) / 2))  # fmt: skip
+
+
+def _bored_block(centre_xz, half_mm: float, radius_mm: float, y_mm, n: int = 256):
+    """A square block (rig axes, along y from ``y_mm[0]`` to ``y_mm[1]``) with a round hole
+    through it: its rims are ``n`` points (a multiple of 4: the square's corners among
+    them), the square's at the circle's angles projected onto it."""
+    a = np.radians(45.0) + 2 * np.pi * np.arange(n) / n
+    c = np.column_stack([np.cos(a), np.sin(a)])
+    rims = [radius_mm * c, half_mm * c / np.abs(c).max(axis=1, keepdims=True)]
+    v = []
+    for y in y_mm:
+        for rim in rims:
+            v.append(np.column_stack([centre_xz[0] + rim[:, 0], np.full(n, y),
+                                      centre_xz[1] + rim[:, 1]]))  # fmt: skip
+    v = np.concatenate(v)  # top circle, top square, bottom circle, bottom square
+    k, k1 = np.arange(n), (np.arange(n) + 1) % n
+    faces = []
+    # top (normal -y), bottom, the bore's wall (normal to its axis), the outer walls
+    for a0, b0, flip in ((0, n, False), (2 * n, 3 * n, True), (0, 2 * n, True),
+                         (n, 3 * n, False)):  # fmt: skip
+        tri = np.concatenate([np.column_stack([a0 + k, b0 + k, b0 + k1]),
+                              np.column_stack([a0 + k, b0 + k1, a0 + k1])])  # fmt: skip
+        faces.append(tri[:, ::-1] if flip else tri)
+    return trimesh.Trimesh(v, np.concatenate(faces), process=False)
+
+
+def base_plate_mesh() -> trimesh.Trimesh:
+    """The base plate with its bore and slot, rig axes (module table), mm: boxes around the
+    holes, the slot's floor, and a square block about the bore with the bore through it."""
+    (x0, x1), (y0, y1), (z0, z1) = FIXTURE_BOXES_MM["base"]
+    half = BORE_RADIUS_MM + 6.0
+    bx = (BORE_AXIS_MM[0] - half, BORE_AXIS_MM[0] + half)
+    bz = (BORE_AXIS_MM[1] - half, BORE_AXIS_MM[1] + half)
+    xs = sorted({x0, x1, *bx, *SLOT_X_MM})
+    zs = sorted({z0, z1, *bz, *SLOT_Z_MM})
+    parts = [_bored_block(BORE_AXIS_MM, half, BORE_RADIUS_MM, (y0, y1))]
+    for xa, xb in zip(xs[:-1], xs[1:], strict=True):
+        for za, zb in zip(zs[:-1], zs[1:], strict=True):
+            xm, zm = (xa + xb) / 2, (za + zb) / 2
+            if bx[0] < xm < bx[1] and bz[0] < zm < bz[1]:
+                continue
+            in_slot = SLOT_X_MM[0] < xm < SLOT_X_MM[1] and SLOT_Z_MM[0] < zm < SLOT_Z_MM[1]
+            top = y0 + SLOT_DEPTH_MM if in_slot else y0
+            parts.append(_box_mesh((xa, top, za), (xb, y1, zb)))
+    return trimesh.util.concatenate(parts)
 
 
 def case_study_part(sim_rig: SimRig) -> CaseStudyPart:
@@ -256,9 +371,12 @@ class ProbingTarget:
         The surface's outward normal there.
     hidden : bool
         On the undercut (no ray of the scanner reaches it), else on the blade's face the
-        scanner sees.
+        scanner sees (or on a feature of the fixture).
     pose : ProbePose
         The probe in the hand with its tip at ``p_world``.
+    feature : str or None
+        The fixture's feature the point is on (:data:`FEATURE_LABELS`); None on the blade
+        and the undercut.
     """
 
     index: int
@@ -266,6 +384,51 @@ class ProbingTarget:
     normal_world: np.ndarray
     hidden: bool
     pose: ProbePose
+    feature: str | None = None
+
+
+FEATURE_LABELS = ("A", "B", "C", "bore", "slot_a", "slot_b")
+"""The fixture's probed features: datum A (the base's top), datum B (the stop's face),
+datum C (the jaw's inner face), the bore's wall, the slot's faces at x = -28 (``slot_a``)
+and x = -12 (``slot_b``)."""
+
+
+@dataclass(frozen=True)
+class FeatureProbing:
+    """How an inspection probes the fixture's features.
+
+    Parameters
+    ----------
+    datum_a, datum_b, datum_c : int
+        Points spread over the whole of each datum face (farthest-point sampling).
+    bore_per_depth : int
+        Points evenly around the bore at each depth (staggered from one depth to the next).
+    bore_depths_mm : tuple of float
+        Depths below datum A of the bore's rings of points (the base is 12 mm thick).
+    slot_per_face : int
+        Points spread along each of the slot's faces.
+    """
+
+    datum_a: int = 12
+    datum_b: int = 8
+    datum_c: int = 6
+    bore_per_depth: int = 6
+    bore_depths_mm: tuple[float, ...] = (3.0, 9.0)
+    slot_per_face: int = 5
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Points per feature label."""
+        n_bore = self.bore_per_depth * len(self.bore_depths_mm)
+        return {"A": self.datum_a, "B": self.datum_b, "C": self.datum_c, "bore": n_bore,
+                "slot_a": self.slot_per_face, "slot_b": self.slot_per_face}  # fmt: skip
+
+
+FEATURE_PROBING = {
+    "quick": FeatureProbing(datum_a=5, datum_b=4, datum_c=4, bore_per_depth=4, slot_per_face=4),
+    "full": FeatureProbing(),
+}
+"""The plans by name: ``quick`` (29 presses) for the quick demo, ``full`` (48)."""
 
 
 def _farthest(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -320,6 +483,147 @@ def hidden_jaw_points(part: CaseStudyPart, n: int, *, seed: int) -> tuple[np.nda
     k = _farthest(cand, n, rng)
     p = part.hidden_point_world(cand[k, 0], cand[k, 1])
     return p, np.tile(part.hidden_normal_world, (n, 1))
+
+
+def _fps_order(points: np.ndarray, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``points`` (K, d) reordered by farthest-point sampling, the first n of them."""
+    return points[_farthest(points, min(n, len(points)), rng)]
+
+
+def feature_candidates(
+    probing: FeatureProbing, rng: np.random.Generator
+) -> dict[str, list[list[tuple[np.ndarray, np.ndarray]]]]:
+    """The points an inspection probes on each feature, rig axes (module table).
+
+    Each feature's points are a list of slots, each slot a list of (point (3,), outward
+    normal (3,)) candidates in order: the point wanted and the nearby ones an operator
+    takes instead when the probe cannot reach it with the flag in view. Datums and the
+    slot's faces: points spread by farthest-point sampling over the whole face (its
+    candidates: the next-farthest points); the bore: ``bore_per_depth`` points evenly
+    around it at each depth (candidates: the angle moved by a quarter step either way).
+    """
+    (x0, x1), (top, _), _ = FIXTURE_BOXES_MM["base"]
+    jaw_z = FIXTURE_BOXES_MM["jaw"][2]
+    out: dict[str, list] = {}
+
+    def spread(cand: np.ndarray, n: int, normal) -> list:
+        ordered = _fps_order(cand, rng, 3 * n)
+        slots = [[(ordered[k], np.asarray(normal, float))] for k in range(n)]
+        for p in ordered[n:]:  # the spares go to the nearest wanted point
+            j = int(np.argmin(np.linalg.norm(ordered[:n] - p, axis=1)))
+            slots[j].append((p, np.asarray(normal, float)))
+        return slots
+
+    # datum A: the base's top between the jaw and the hub, clear of the stop, bore and slot
+    stop_x = FIXTURE_BOXES_MM["stop"][0][1]
+    c = np.column_stack([rng.uniform(stop_x + 8, x1 - 12, 6000), np.full(6000, top),
+                         rng.uniform(jaw_z[1] + 8, -52.0, 6000)])  # fmt: skip
+    far_bore = np.hypot(c[:, 0] - BORE_AXIS_MM[0], c[:, 2] - BORE_AXIS_MM[1]) > BORE_RADIUS_MM + 5
+    off_slot = ~((c[:, 0] > SLOT_X_MM[0] - 5) & (c[:, 0] < SLOT_X_MM[1] + 5)
+                 & (c[:, 2] > SLOT_Z_MM[0] - 5) & (c[:, 2] < SLOT_Z_MM[1] + 5))  # fmt: skip
+    out["A"] = spread(c[far_bore & off_slot], probing.datum_a, [0.0, -1.0, 0.0])
+    # datum B: the stop's face, from 5 mm below its top to 3 mm above the base
+    _, (sy0, _), (sz0, sz1) = FIXTURE_BOXES_MM["stop"]
+    c = np.column_stack([np.full(4000, stop_x), rng.uniform(sy0 + 5, top - 3, 4000),
+                         rng.uniform(sz0 + 6, sz1 - 6, 4000)])  # fmt: skip
+    out["B"] = spread(c, probing.datum_b, [1.0, 0.0, 0.0])
+    # datum C: the jaw's inner face (the undercut), the probe reaching over the jaw
+    (cx0, cx1), (cy0, cy1) = DATUM_C_REGION_MM
+    c = np.column_stack([rng.uniform(cx0, cx1, 4000), rng.uniform(cy0, cy1, 4000),
+                         np.full(4000, jaw_z[1])])  # fmt: skip
+    out["C"] = spread(c, probing.datum_c, [0.0, 0.0, 1.0])
+    # the slot's faces, along their middle
+    for label, x, nx in (("slot_a", SLOT_X_MM[0], 1.0), ("slot_b", SLOT_X_MM[1], -1.0)):
+        c = np.column_stack([np.full(2000, x), top + rng.uniform(2.0, 4.0, 2000),
+                             rng.uniform(SLOT_Z_MM[0] + 7, SLOT_Z_MM[1] - 7, 2000)])  # fmt: skip
+        out[label] = spread(c, probing.slot_per_face, [nx, 0.0, 0.0])
+    # the bore: rings of evenly spaced points, staggered
+    m = probing.bore_per_depth
+    step = 2 * np.pi / max(m, 1)
+    offset = rng.uniform(0, step)
+    bore = []
+    for i, depth in enumerate(probing.bore_depths_mm):
+        for k in range(m):
+            slot = []
+            for shift in (0.0, 0.25, -0.25, 0.5):
+                a = offset + (k + 0.5 * (i % 2) + shift) * step
+                u = np.array([np.cos(a), 0.0, np.sin(a)])
+                p = np.array([BORE_AXIS_MM[0], top + depth, BORE_AXIS_MM[1]]) + BORE_RADIUS_MM * u
+                slot.append((p, -u))
+            bore.append(slot)
+    out["bore"] = bore
+    return out
+
+
+def upright_rotations(
+    part: CaseStudyPart,
+    rng: np.random.Generator,
+    n: int,
+    toward_world: np.ndarray | None,
+    max_tilt_deg: float = 45.0,
+) -> np.ndarray:
+    """``n`` flag orientations (n, 3, 3) of a probe held upright, tilted by up to
+    ``max_tilt_deg``, its bent tip turned towards ``toward_world`` (within 25 deg) or any
+    way (None): how an operator probes a face or a bore from above."""
+    up = -part.T_world_rig.R[:, 1]
+    out = np.empty((n, 3, 3))
+    for i in range(n):
+        if toward_world is None:
+            h = part.T_world_rig.rotate([np.cos(a := rng.uniform(0, 2 * np.pi)), 0.0, np.sin(a)])
+        else:
+            h = Rotation.from_rotvec(up * np.radians(rng.uniform(-25, 25))).apply(toward_world)
+        h = h - (h @ up) * up
+        h /= np.linalg.norm(h)
+        R0 = np.column_stack([h, np.cross(up, h), up])
+        axis = rng.normal(size=3)
+        angle = np.radians(max_tilt_deg) * np.sqrt(rng.uniform())
+        tilt = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle)
+        out[i] = tilt.as_matrix() @ R0
+    return out
+
+
+def feature_targets(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    part: CaseStudyPart,
+    probing: FeatureProbing,
+    rng: np.random.Generator,
+    *,
+    clearance: _Clearance | None = None,
+    start: int = 0,
+    tries: int = 1500,
+) -> list[ProbingTarget]:
+    """The fixture's feature points (:func:`feature_candidates`) with a hand-held pose each:
+    the probe upright, its bent tip turned into the surface (:func:`upright_rotations`),
+    numbered from ``start``.
+
+    Raises
+    ------
+    ValueError
+        A point none of whose candidates the probe reaches with the flag in view.
+    """
+    clearance = clearance or _Clearance(part)
+    T = part.T_world_rig
+    out = []
+    for label, slots in feature_candidates(probing, rng).items():
+        for slot in slots:
+            pose = None
+            for p_rig, n_rig in slot:
+                p, nrm = T.apply(p_rig), T.rotate(n_rig)
+                toward = None if label == "A" else -nrm
+                R = upright_rotations(part, rng, tries, toward)
+                try:
+                    pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance,
+                                       rotations=R)  # fmt: skip
+                    break
+                except ValueError:
+                    continue
+            if pose is None:
+                near = np.round(slot[0][0], 1)
+                raise ValueError(f"no probe pose reaches the point of feature {label} near "
+                                 f"{near} (rig axes) with a flag in view")  # fmt: skip
+            out.append(ProbingTarget(start + len(out), p, nrm, label == "C", pose, label))
+    return out
 
 
 def _inside_both(sim_rig: SimRig, p_world: np.ndarray, margin_px: float) -> bool:
@@ -429,19 +733,26 @@ def probing_plan(
     *,
     n_visible: int = 27,
     n_hidden: int = 32,
+    features: FeatureProbing | None = None,
     seed: int = 0,
 ) -> list[ProbingTarget]:
     """The case study's points: ``n_visible`` on the blade's seen face, then ``n_hidden`` on
-    the undercut, each with a hand-held probe pose (:func:`place_probe`)."""
+    the undercut, each with a hand-held probe pose (:func:`place_probe`), then with
+    ``features`` the fixture's feature points (:func:`feature_targets`, labelled)."""
     rng = np.random.default_rng(seed)
     clearance = _Clearance(part)
-    p_v, n_v = visible_blade_points(sim_rig, part, n_visible, seed=seed)
-    p_h, n_h = hidden_jaw_points(part, n_hidden, seed=seed)
     out = []
-    for hidden, (ps, ns) in ((False, (p_v, n_v)), (True, (p_h, n_h))):
-        for p, nrm in zip(ps, ns, strict=True):
-            pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance)
-            out.append(ProbingTarget(len(out), p.copy(), nrm.copy(), hidden, pose))
+    if n_visible or n_hidden:
+        p_v, n_v = visible_blade_points(sim_rig, part, n_visible, seed=seed)
+        p_h, n_h = hidden_jaw_points(part, n_hidden, seed=seed)
+        for hidden, (ps, ns) in ((False, (p_v, n_v)), (True, (p_h, n_h))):
+            for p, nrm in zip(ps, ns, strict=True):
+                pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance)
+                out.append(ProbingTarget(len(out), p.copy(), nrm.copy(), hidden, pose))
+    if features is not None:
+        frng = np.random.default_rng(seed + 431)
+        out += feature_targets(sim_rig, flag, part, features, frng, clearance=clearance,
+                               start=len(out))  # fmt: skip
     return out
 
 
@@ -688,3 +999,61 @@ def windowed_rig(
         cams.append(dataclasses.replace(cam, camera=cam.camera.cropped(win)))
     stereo = StereoRig(cams[0].camera, cams[1].camera, sim_rig.stereo.T_right_left)
     return dataclasses.replace(sim_rig, stereo=stereo, left=cams[0], right=cams[1])
+
+
+# ------------------------------------------------------------------ the fixture's plan
+FIXTURE_TOLERANCES_MM = {"size": 0.05, "position": 0.1, "form": 0.05, "orientation": 0.05}
+"""The drawing's tolerances of the fixture's characteristics: sizes +-0.05, the bore's
+position 0.1 (diameter of the zone), flatness and perpendicularity 0.05."""
+
+
+def fixture_inspection_plan(
+    ids: dict[str, list[int]], T_world_rig: RigidTransform | None = None
+) -> dict:
+    """The fixture's inspection plan (the dict of a YAML plan file) for probed points whose
+    ids are ``ids[label]`` (:data:`FEATURE_LABELS`).
+
+    Datums A (the base's top), B (the stop's face), C (the jaw's inner face), the bore (a
+    cylinder) and the slot (two parallel faces) are fitted by least squares; the part is
+    aligned 3-2-1 on A, B and C; the characteristics of :data:`FIXTURE_TRUTH` are evaluated
+    with the nominals of the design and :data:`FIXTURE_TOLERANCES_MM`. The datums' sides
+    out of the material are the rig's directions in ``T_world_rig`` (default: the paper
+    rig's, whose world is its left camera's frame, as a calibrated rig's is)."""
+    if T_world_rig is None:
+        sim_rig = paper_rig()
+        T_world_rig = RigidTransform(rig_axes(sim_rig), sim_rig.convergence_point_world,
+                                     "world", "rig")  # fmt: skip
+    t = FIXTURE_TOLERANCES_MM
+
+    def outward(v) -> list[float]:
+        return [round(float(x), 9) for x in T_world_rig.rotate(np.asarray(v, float))]
+
+    return {
+        "format": "probescan.inspection_plan",
+        "version": 1,
+        "features": [
+            *({"name": k, "kind": "plane", "points": list(ids[k]), "outward": outward(v)}
+              for k, v in (("A", [0, -1, 0]), ("B", [1, 0, 0]), ("C", [0, 0, 1]))),
+            {"name": "bore", "kind": "cylinder", "points": list(ids["bore"]),
+             "material": "outside"},
+            {"name": "slot", "kind": "slot", "points_a": list(ids["slot_a"]),
+             "points_b": list(ids["slot_b"]), "material": "outside"},
+        ],
+        "alignment": {"primary": "A", "secondary": "B", "tertiary": "C"},
+        "characteristics": [
+            {"name": "bore diameter", "type": "size", "feature": "bore",
+             "nominal": FIXTURE_TRUTH["bore diameter"], "tolerance": t["size"]},
+            {"name": "bore position", "type": "position", "feature": "bore",
+             "nominal": list(BORE_NOMINAL_PART_MM), "tolerance": t["position"]},
+            {"name": "slot width", "type": "size", "feature": "slot",
+             "nominal": FIXTURE_TRUTH["slot width"], "tolerance": t["size"]},
+            {"name": "flatness of A", "type": "flatness", "feature": "A",
+             "tolerance": t["form"]},
+            {"name": "flatness of B", "type": "flatness", "feature": "B",
+             "tolerance": t["form"]},
+            {"name": "B perpendicular to A", "type": "perpendicularity", "feature": "B",
+             "datum": "A", "tolerance": t["orientation"]},
+            {"name": "C perpendicular to A", "type": "perpendicularity", "feature": "C",
+             "datum": "A", "tolerance": t["orientation"]},
+        ],
+    }  # fmt: skip

@@ -1,4 +1,4 @@
-"""A probed block on the virtual rig: datum faces, a bore and a slot measured with a ball tip.
+"""Probed features on the virtual rig: a block with a ball tip, and the case study's fixture.
 
 The block (80 x 40 x 20 mm, the part frame's origin at a corner of its top face A, the
 material at z < 0, y > 0, x > 0) stands about 700 mm in front of the paper rig, its top
@@ -10,6 +10,16 @@ covariance, as a real acquisition would. :func:`block_plan` is the inspection pl
 drawing (bore diameter, position and perpendicularity to A, flatness of A, B square to A,
 the slot's width and distance from C); :func:`run_block_study` evaluates it with the
 measured points and gives each characteristic beside its truth.
+
+The case study's fixture (:mod:`probescan.sim.case_study`: datum A on the base, datum B on
+the jaw's inner face, a 24 mm bore and a 16 mm slot in the base) is probed by the plan of
+:func:`~probescan.sim.case_study.feature_targets` with the sharp bent tip;
+:func:`run_fixture_study` measures each press from the flag's projected corners with
+pixel noise and a tip calibration whose error per face is drawn from its own covariance
+(the rig is the true one), takes a press again with the probe held another way while it
+is refused (as the operator does on the live feedback), and evaluates
+:func:`~probescan.sim.case_study.fixture_inspection_plan`; :func:`rendered_presses`
+renders presses of the plan instead, for the corner noise the renderer really gives.
 """
 
 from __future__ import annotations
@@ -21,10 +31,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from probescan.camera.model import StereoRig
+from probescan.errors import EstimationError
+from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.plan import evaluate_plan, plan_from_dict
-from probescan.probe.measure import measure_tip
+from probescan.probe.measure import measure_tip, measure_tip_from_detections
 from probescan.probe.synthetic import observe_flag, pose_with_tip_at, visible_faces
 from probescan.probe.tip_calibration import (
     FaceTipCalibration,
@@ -32,6 +44,20 @@ from probescan.probe.tip_calibration import (
     TipSpec,
     calibrate_probe,
 )
+from probescan.sim import flag as sim_flag
+from probescan.sim.case_study import (
+    FIXTURE_TRUTH,
+    FeatureProbing,
+    ProbingTarget,
+    case_study_part,
+    case_study_room,
+    feature_targets,
+    fixture_inspection_plan,
+    place_probe,
+    upright_rotations,
+)
+from probescan.sim.probe_geometry import P_TIP_FLAG
+from probescan.sim.rig import SimRig
 
 TIP_FLAG = np.array([0.0, 0.0, -160.0])
 """The ball's centre in the flag frame: 160 mm below the top face, on the prism's axis."""
@@ -233,3 +259,156 @@ def run_block_study(
             rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
                                  TRUTH[c.spec.name], std, c.noise_floor))  # fmt: skip
     return rows
+
+
+# ------------------------------------------------------------------ the case study's fixture
+MAX_TAKES = 7
+"""Presses of one point at most: the first and six retakes, as the demo's operator."""
+
+
+def sharp_calibration(
+    flag: FlagModel, std_mm: float, rng: np.random.Generator | None = None
+) -> ProbeCalibration:
+    """Every face's sharp-tip calibration with covariance ``std_mm``^2 per axis, at the true
+    tip moved by an error drawn from that covariance (``rng``; None: at the true tip)."""
+    faces = []
+    for face in flag.faces:
+        cov = np.eye(3) * max(std_mm, 1e-6) ** 2
+        err = np.zeros(3) if rng is None else rng.normal(0.0, std_mm, 3)
+        p_flag = P_TIP_FLAG + err
+        p_face = face.T_flag_face.inverse().apply(p_flag)
+        faces.append(FaceTipCalibration(face.face_id, "three_planes", p_face, cov,
+                                        p_flag, cov, 0.0, (), 60.0, 0))  # fmt: skip
+    return calibrate_probe(faces, flag, tip=TipSpec("sharp", 0.0))
+
+
+def _groups(targets: list[ProbingTarget]) -> dict[str, list[int]]:
+    out: dict[str, list[int]] = {}
+    for k, t in enumerate(targets):
+        out.setdefault(t.feature, []).append(k + 1)
+    return out
+
+
+def probe_fixture(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    targets: list[ProbingTarget],
+    calibration: ProbeCalibration,
+    rng: np.random.Generator,
+    *,
+    sigma_px: float,
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Each target's tip measured from projected corners (``sigma_px`` noise, the noise
+    estimated from the fit's residuals as on images), a refused press taken again with
+    the probe held another way (at most :data:`MAX_TAKES` presses): the points (N, 3),
+    covariances (N, 3, 3) and the presses each took.
+
+    Raises
+    ------
+    RuntimeError
+        A point refused at every press.
+    """
+    part = case_study_part(sim_rig)
+    p_out, cov_out, takes = [], [], []
+    for t in targets:
+        pose = t.pose.T_world_flag
+        for take in range(MAX_TAKES):
+            if take:
+                R = upright_rotations(part, rng, 1500, None if t.feature == "A"
+                                       else -t.normal_world)  # fmt: skip
+                pose = place_probe(sim_rig, flag, part, t.p_world, t.normal_world, rng,
+                                   rotations=R).T_world_flag  # fmt: skip
+            obs = observe_flag(sim_rig.stereo, flag, pose, sigma_px=sigma_px, rng=rng)
+            try:
+                m = measure_tip(obs, sim_rig.stereo, flag, calibration)
+            except EstimationError:
+                continue
+            if m.accepted:
+                break
+        else:
+            raise RuntimeError(f"point {t.index} ({t.feature}) refused at {MAX_TAKES} presses")
+        p_out.append(m.p_world)
+        cov_out.append(m.cov)
+        takes.append(take + 1)
+    return np.array(p_out), np.array(cov_out), takes
+
+
+def run_fixture_study(
+    sim_rig: SimRig,
+    flag: FlagModel,
+    seeds,
+    probing: FeatureProbing,
+    *,
+    sigma_px: float,
+    calibration_std_mm: float,
+    n_draws: int = 60,
+) -> tuple[list[StudyRow], list[int]]:
+    """The fixture's plan probed and evaluated at each seed (module doc): its rows and the
+    presses each point took."""
+    rows, takes = [], []
+    part = case_study_part(sim_rig)
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        targets = feature_targets(sim_rig, flag, part, probing, rng)
+        cal = sharp_calibration(flag, calibration_std_mm, rng)
+        p, cov, took = probe_fixture(sim_rig, flag, targets, cal, rng, sigma_px=sigma_px)
+        takes += took
+        ids = list(range(1, len(p) + 1))
+        plan = plan_from_dict(fixture_inspection_plan(_groups(targets)), "fixture plan")
+        result = evaluate_plan(plan, p, ids=ids, cov=cov, n_draws=n_draws, rng=seed)
+        std = float(np.mean(np.sqrt(np.einsum("nii->n", cov))))
+        for c in result.characteristics:
+            rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
+                                 FIXTURE_TRUTH[c.spec.name], std, c.noise_floor))  # fmt: skip
+    return rows, takes
+
+
+@dataclass(frozen=True)
+class RenderedPress:
+    """One rendered press of the fixture's plan, measured with the true rig and tip.
+
+    ``sigma_px``: the corner noise each pose fit estimated from its residuals (one per
+    pose: joint or per face); ``error_mm`` (3,): measured minus true contact point;
+    ``error_normal_mm``: its component along the surface normal; ``std_mm``,
+    ``std_normal_mm``: the predicted 3-D std and the predicted std along the normal."""
+
+    index: int
+    feature: str
+    faces: tuple[int, ...]
+    sigma_px: tuple[float, ...]
+    error_mm: np.ndarray
+    error_normal_mm: float
+    std_mm: float
+    std_normal_mm: float
+    accepted: bool
+
+
+def rendered_presses(
+    sim_rig: SimRig, flag: FlagModel, probing: FeatureProbing, seed: int, n: int
+) -> list[RenderedPress]:
+    """The first ``n`` presses of the fixture's plan rendered (the case study's quick
+    renders, the room without clutter) and measured from the detected faces with the true
+    rig and an exact tip calibration; a press with no face in both images is left out."""
+    part = case_study_part(sim_rig)
+    targets = feature_targets(sim_rig, flag, part, probing, np.random.default_rng(seed))[:n]
+    cal = sharp_calibration(flag, 0.0)
+    room = case_study_room(sim_rig, flag, part.scene_objects, seed + 29, realism=sim_flag.QUICK,
+                           clutter=False)  # fmt: skip
+    out = []
+    for t in targets:
+        left, right = sim_flag.render_probe_images(
+            sim_rig, flag, t.pose, room, seed=seed * 7919 + 5000 + t.index,
+            realism=sim_flag.QUICK, near=part.scene_objects, threads=False,
+        )  # fmt: skip
+        try:
+            m = measure_tip_from_detections(detect_faces(left, flag), detect_faces(right, flag),
+                                            sim_rig.stereo, flag, cal)  # fmt: skip
+        except EstimationError:
+            continue
+        e = m.p_world - t.p_world
+        n_w = t.normal_world
+        out.append(RenderedPress(t.index, t.feature, m.face_ids,
+                                 tuple(p.sigma_px_estimated for p in m.poses), e,
+                                 float(e @ n_w), m.std_mm, float(np.sqrt(n_w @ m.cov @ n_w)),
+                                 m.accepted))  # fmt: skip
+    return out
