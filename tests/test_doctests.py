@@ -9,6 +9,7 @@ import pytest
 
 MODULES = [
     "probescan",
+    "probescan.camera.grey",
     "probescan.geometry.features.fit",
     "probescan.geometry.fitting",
     "probescan.geometry.transform",

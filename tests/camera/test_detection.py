@@ -268,8 +268,10 @@ def test_no_board_gives_none(camera):
 def test_bad_inputs_raise_input_error():
     with pytest.raises(InputError, match="uint8 or uint16"):
         detect_board(np.zeros((10, 10), np.float32), SPEC)
-    with pytest.raises(InputError, match="array"):
-        detect_board(np.zeros((10, 10, 4), np.uint8), SPEC)
+    with pytest.raises(InputError, match="2 channels"):
+        detect_board(np.zeros((10, 10, 2), np.uint8), SPEC)
+    with pytest.raises(InputError, match="shape"):
+        detect_board(np.zeros((10, 10, 3, 1), np.uint8), SPEC)
 
 
 def test_detection_record_is_read_only():

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from probescan.camera.grey import to_grey
 from probescan.errors import InputError
 from probescan.io.files import read_bytes
 
@@ -63,14 +64,10 @@ def load_gray(path: str | os.PathLike) -> np.ndarray:
         )
     if image.dtype not in (np.uint8, np.uint16):
         raise InputError(str(path), f"has {image.dtype} pixels; expected 8 or 16-bit integers")
-    if image.ndim == 3:
-        code = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}.get(image.shape[2])
-        if code is None:
-            if image.shape[2] != 1:
-                raise InputError(str(path), f"has {image.shape[2]} channels; expected 1, 3 or 4")
-            return np.ascontiguousarray(image[:, :, 0])
-        image = cv2.cvtColor(image, code)
-    return image
+    try:
+        return np.ascontiguousarray(to_grey(image))
+    except ValueError as exc:
+        raise InputError(str(path), str(exc)) from None
 
 
 def _decode_quietly(data: bytes) -> np.ndarray | None:

@@ -12,6 +12,7 @@ __getattr__, __dir__, __all__ = attach(
         "boards": ["BoardSpec", "CharucoSpec", "ChessboardSpec"],
         "calibration": ["DISTORTION_MODELS", "calibrate_camera", "calibrate_stereo"],
         "calibration_report": ["CameraReport", "StereoCalibration", "ViewReport", "camera_report"],
+        "grey": ["to_grey"],
         "detection": ["BoardDetection", "charuco_board", "detect_board", "refine_corners"],
         "model": ["Camera", "StereoRig"],
         "stereo": ["epipolar_distance_px", "triangulate_pixels"],

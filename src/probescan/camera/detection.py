@@ -35,6 +35,7 @@ import numpy as np
 from scipy.special import erf
 
 from probescan.camera.boards import BoardSpec, CharucoSpec, ChessboardSpec
+from probescan.camera.grey import to_grey
 from probescan.errors import InputError
 
 _FIND_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -126,13 +127,10 @@ def _as_grey(image: np.ndarray) -> np.ndarray:
     image = np.asarray(image)
     if image.dtype not in (np.uint8, np.uint16):
         raise InputError("image", f"expected uint8 or uint16 pixels, got {image.dtype}")
-    if image.ndim == 3 and image.shape[2] == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    if image.ndim == 3 and image.shape[2] == 1:
-        return image[:, :, 0]
-    if image.ndim != 2:
-        raise InputError("image", f"expected an (H, W) or (H, W, 3) array, got {image.shape}")
-    return image
+    try:
+        return to_grey(image)
+    except ValueError as exc:
+        raise InputError("image", str(exc)) from None
 
 
 def _to_uint8(grey: np.ndarray) -> np.ndarray:

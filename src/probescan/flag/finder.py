@@ -29,6 +29,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from probescan.camera.grey import to_grey
+
 # Allowed deviation of the inner runs (light, dark centre, light) from 1, 3 and 1 modules,
 # the module taken from those three runs; of an outer dark run from 1 module. One outer run
 # may be longer (a marker's outer ring merges with the face's black edge when the quiet
@@ -84,17 +86,8 @@ class Finders:
 
 
 def as_grey_float(image: np.ndarray) -> np.ndarray:
-    """A grey float32 copy of an 8-bit, 16-bit or float image, (H, W) or (H, W, 3)."""
-    image = np.asarray(image)
-    if image.ndim == 3 and image.shape[2] == 1:
-        image = image[:, :, 0]
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        image = image[:, :, :3].astype(np.float32) @ np.float32([0.114, 0.587, 0.299])
-    if image.ndim != 2:
-        raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {image.shape}")
-    if not (np.issubdtype(image.dtype, np.integer) or np.issubdtype(image.dtype, np.floating)):
-        raise ValueError(f"expected integer or float pixels, got {image.dtype}")
-    return np.ascontiguousarray(image, dtype=np.float32)
+    """The image grey (:func:`~probescan.camera.grey.to_grey`) as contiguous float32, (H, W)."""
+    return np.ascontiguousarray(to_grey(image), dtype=np.float32)
 
 
 def as_grey(image: np.ndarray) -> np.ndarray:

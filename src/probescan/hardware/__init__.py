@@ -13,7 +13,7 @@ __getattr__, __dir__, __all__ = attach(
     {
         "camera": [
             "CameraTimeoutError", "EndOfRecordingError", "Frame", "FrameSource", "StereoCapture",
-            "StereoFrame", "grab_retry", "to_gray",
+            "StereoFrame", "grab_retry",
         ],
         "camera_genicam": ["GenICamCamera"],
         "camera_opencv": ["OpenCVCamera"],

@@ -451,20 +451,5 @@ class StereoCapture:
         )
 
 
-def to_gray(image: np.ndarray) -> np.ndarray:
-    """A grey view of a camera image: (H, W) as is, (H, W, 1) squeezed, BGR(A) converted
-    with OpenCV's weights (the result keeps the dtype)."""
-    if image.ndim == 2:
-        return image
-    if image.ndim == 3 and image.shape[2] == 1:
-        return image[:, :, 0]
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        import cv2
-
-        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-        return cv2.cvtColor(image, code)
-    raise HardwareError(f"camera delivered an image of shape {image.shape}, not grey or BGR")
-
-
 Clock = Callable[[], float]
 """A clock in seconds (``time.monotonic`` for real devices)."""

@@ -45,8 +45,9 @@ from typing import Any
 
 import cv2
 
+from probescan.camera.grey import to_grey
 from probescan.errors import HardwareError
-from probescan.hardware.camera import CameraTimeoutError, Clock, Frame, to_gray
+from probescan.hardware.camera import CameraTimeoutError, Clock, Frame
 
 _log = logging.getLogger(__name__)
 
@@ -267,7 +268,10 @@ class OpenCVCamera:
             raise CameraTimeoutError(
                 f"camera {self.name!r}: no frame within {self.read_timeout_s:g} s"
             )
-        gray = to_gray(image)
+        try:
+            gray = to_grey(image)
+        except ValueError as exc:
+            raise HardwareError(f"camera {self.name!r}: its frame {exc}") from None
         h, w = gray.shape
         if (self.width is not None and w != self.width) or (
             self.height is not None and h != self.height

@@ -16,8 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from probescan.camera.grey import to_grey
 from probescan.errors import HardwareError, InputError
-from probescan.hardware.camera import EndOfRecordingError, Frame, to_gray
+from probescan.hardware.camera import EndOfRecordingError, Frame
 
 SIDECAR = "timestamps.csv"
 _SUFFIXES = (".png", ".tif", ".tiff")
@@ -104,7 +105,11 @@ class ReplayCamera:
         length_s = self.timestamps_s[-1] - self.timestamps_s[0] + self.period_s
         t = float(self.timestamps_s[i] + lap * length_s)
         self._next += 1
-        return Frame(to_gray(image), t, self.seqs[i] + lap * n, self.name)
+        try:
+            grey = to_grey(image)
+        except ValueError as exc:
+            raise HardwareError(f"camera {self.name!r}: frame {path} {exc}") from None
+        return Frame(grey, t, self.seqs[i] + lap * n, self.name)
 
     def close(self) -> None:
         self._next = 0
