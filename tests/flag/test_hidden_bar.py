@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flag_scenes import face_homography, scene
+from flag_scenes import apply_h, face_homography, scene
 
 from probescan.flag.codes import face_code
 from probescan.flag.detect import detect_faces
@@ -107,10 +107,39 @@ def test_the_detector_leaves_a_grid_unnamed_when_the_bar_end_is_hidden(face_id):
     unnamed = [d for d in dets if d.face_id == 0]
     assert len(unnamed) == 1 and face_id in unnamed[0].candidates
     code = face_code(face_id)
-    for k in unnamed[0].candidates:  # every candidate agrees with the cells seen
-        assert np.array_equal(face_code(k)[:4], code[:4])
+    for k in unnamed[0].candidates:  # within 2 of the cells seen (a thumb's shade misreads)
+        assert np.count_nonzero(face_code(k)[:4] != code[:4]) <= 2
     d = unnamed[0]
     idx = d.grid_ij[:, 1] * LAYOUT.grid_shape[0] + d.grid_ij[:, 0]
     assert np.linalg.norm(d.q_px - sc.truth[face_id][idx], axis=1).max() < 0.3
     # the same with the bar seen names the face
     assert [x.face_id for x in detect_faces(sc.image, FLAG) if x.accepted] == [face_id]
+
+
+@pytest.mark.parametrize("face_id", [5, 6])
+def test_a_dark_grey_thumb_over_the_bar_end_leaves_candidates(face_id):
+    # the campaign's thumb over a bar's last cells: a shade that reads black without the
+    # early margin (a level 0.3 of the way from the face's black to its white), so the
+    # bar reads clearly in full as no code word, 2 cells off the face's
+    H = face_homography((700, 520), px_per_mm=5.0, tilt_deg=20.0, tilt_axis_deg=30.0)
+    sc = scene([(face_id, H)], size=(1400, 1040), seed=face_id, n_clutter=4, gradient=0.0)
+    x0, y0 = LAYOUT.board_origin_mm
+    s = LAYOUT.square_mm
+    centres = apply_h(H, [(x0 + 0.5 * s, y0 + 0.5 * s), (x0 + 1.5 * s, y0 + 0.5 * s)])
+    black, white = (float(sc.image[int(round(v)), int(round(u))]) for u, v in centres)
+    cells = LAYOUT.bar_cells_mm()  # (8, 4): x0, y0, x1, y1 of each cell, mm
+    code = face_code(face_id)
+    last_white = [c for c in range(8) if not code[c]][-2:]  # two white cells made dark
+    image = sc.image.copy()
+    for c in last_white:
+        r = H @ np.c_[cells[c].reshape(2, 2), np.ones(2)].T
+        (u0, v0), (u1, v1) = (r[:2] / r[2]).T.round().astype(int)
+        image[min(v0, v1) - 1 : max(v0, v1) + 2, min(u0, u1) - 2 : max(u0, u1) + 3] = (
+            black + 0.3 * (white - black)
+        )
+    dets = detect_faces(image, FLAG)
+    assert not any(d.accepted for d in dets)  # one image names no face from a misread bar
+    unnamed = [d for d in dets if d.face_id == 0]
+    assert len(unnamed) == 1 and face_id in unnamed[0].candidates
+    for k in unnamed[0].candidates:  # within 2 cells of what the bar reads
+        assert np.count_nonzero(face_code(k) != code) <= 4

@@ -86,21 +86,37 @@ def read_bar_early(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple
 MIN_CLEAR_CELLS = 3
 """Bar cells that must read clearly for a bar that is not read to name candidates."""
 
+MIN_AGREEING_MISREAD = 5
+"""Bar cells that must read clearly as a face's code word for that face to be a candidate
+when some of its white cells read black (a thumb's shade)."""
+
 
 def bar_candidates(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple[int, ...]:
-    """The face ids whose code words agree with every bar cell that reads clearly (as
-    :func:`read_bar` reads a cell), when at least :data:`MIN_CLEAR_CELLS` do and at least
-    one does not (a bar that reads clearly in full is a code word or a decoy's).
-    Empty otherwise."""
+    """The face ids whose code words agree with the bar cells that read clearly (as
+    :func:`read_bar` reads a cell), at least :data:`MIN_CLEAR_CELLS` of them; or agree
+    with at least :data:`MIN_AGREEING_MISREAD` of them but for at most
+    :data:`MAX_MISREAD_CELLS` white cells read black. A thumb over the bar's end leaves
+    its cells unclear, or reads them black in its shade (it never makes a black cell
+    white). Empty otherwise. One image never names such a grid; the stereo tracker may,
+    from the pose of the other faces."""
     level = _bar_levels(grey, H, layout)
     if level is None:
         return ()
     dark = (level < 0.35).all(axis=1)
     light = (level > 0.65).all(axis=1)
     clear = dark | light
-    if clear.all() or clear.sum() < MIN_CLEAR_CELLS:
+    if clear.sum() < MIN_CLEAR_CELLS:
         return ()
-    return tuple(k for k in FACE_IDS if np.array_equal(face_code(k)[clear], dark[clear]))
+    out = []
+    for k in FACE_IDS:
+        code = face_code(k)
+        misread = np.count_nonzero(~code & dark)
+        agree = np.count_nonzero(clear) - misread
+        if np.any(code & light) or misread > MAX_MISREAD_CELLS:
+            continue
+        if agree >= (MIN_CLEAR_CELLS if misread == 0 else MIN_AGREEING_MISREAD):
+            out.append(k)
+    return tuple(out)
 
 
 MAX_MISREAD_CELLS = 2
