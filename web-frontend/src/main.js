@@ -441,7 +441,7 @@ function drawPoints(list) {
   const devs = kept.map((p) => deviationOf(p, mode)).filter((d) => d !== null);
   const range = Math.max(MIN_RANGE_MM, ...devs.map(Math.abs));
   showLegend(mode, range);
-  const ball = new THREE.SphereGeometry(2, 16, 12);
+  const ball = new THREE.SphereGeometry(ballRadius(kept), 16, 12);
   for (const p of kept) {
     const colour = mode === "std" ? stdColour(p.std_mm) : deviationColour(deviationOf(p, mode), range);
     const m = new THREE.Mesh(ball, new THREE.MeshBasicMaterial({ color: colour }));
@@ -451,6 +451,14 @@ function drawPoints(list) {
   frame();
 }
 
+// A probed point's ball: 2 mm, or a hundredth of what is drawn (seen in a whole part's view).
+function ballRadius(kept) {
+  const box = new THREE.Box3();
+  for (const p of kept) box.expandByPoint(new THREE.Vector3(...p.p_mm));
+  if (cloudGroup.children.length) box.union(new THREE.Box3().setFromObject(cloudGroup));
+  return box.isEmpty() ? 2 : Math.max(2, box.getSize(new THREE.Vector3()).length() / 100);
+}
+
 function drawCloud(xyz) {
   cloudGroup.clear();
   const geometry = new THREE.BufferGeometry();
@@ -458,7 +466,7 @@ function drawCloud(xyz) {
   const material = new THREE.PointsMaterial({ color: 0xb0b0c0, size: 1.5, sizeAttenuation: false });
   cloudGroup.add(new THREE.Points(geometry, material));
   $("view3d").dataset.cloudPoints = xyz.length / 3;
-  frame();
+  drawPoints(points);
 }
 
 // A plan's fitted features: planes as patches over their points, circles as rings,
