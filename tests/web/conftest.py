@@ -54,7 +54,7 @@ def scan_world(tmp_path_factory):
 def points_off_the_plane(world_json, offsets_mm, *, spacing_mm: float = 25.0) -> np.ndarray:
     """Points (N, 3) in the rig's world (the true left camera's frame), mm, at signed
     distances ``offsets_mm`` (N,) from the world's true plane (positive towards the
-    scanner), ``spacing_mm`` apart along it from its centre."""
+    scanner), over it on a grid of two columns ``spacing_mm`` apart from its centre."""
     from probescan.devices.virtual import world_runtime
 
     runtime = world_runtime(str(world_json))
@@ -64,4 +64,6 @@ def points_off_the_plane(world_json, offsets_mm, *, spacing_mm: float = 25.0) ->
     n = T_left_world.R @ plane.normal_world
     u = np.cross(n, [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
-    return np.array([p0 + k * spacing_mm * u + off * n for k, off in enumerate(offsets_mm)])
+    v = np.cross(n, u)
+    return np.array([p0 + spacing_mm * ((k % 2) * u + (k // 2) * v) + off * n
+                     for k, off in enumerate(offsets_mm)])  # fmt: skip

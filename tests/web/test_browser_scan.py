@@ -23,16 +23,21 @@ pytestmark = pytest.mark.skipif(
     not CHROMIUM.exists(), reason="Debian's chromium is not installed (make browser installs it)"
 )
 
-OFFSETS_MM = (0.3, 0.0, -0.3)
-"""The probed points' distances off the true plane: red, green and blue on the scale."""
+OFFSETS_MM = (0.3, 0.0, -0.3, 0.0)
+"""The probed points' distances off the true plane: red, green, blue and green on the
+scale; a plan's plane takes the four."""
+
+PLAN = "features:\n  - {name: P, kind: plane, points: [1, 2, 3, 4], tip_radius_mm: 0}\n"
 
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory, probe_files, scan_world):
     rig_json, probe_json = probe_files
     folder = tmp_path_factory.mktemp("served-scan")
+    (folder / "plan.yaml").write_text(PLAN)
     config = OperatorConfig(folder / "session", rig_json, probe_json,
                             CameraSpec("sim", world=str(scan_world)), TriggerSpec("sim"),
+                            plan_yaml=folder / "plan.yaml",
                             projector=ProjectorSpec("sim", world=str(scan_world)))  # fmt: skip
     op = Operator(config, stereo=open_cameras(CameraSpec("sim")))  # the board: cheap
     op.start()
@@ -75,7 +80,7 @@ def _view(page) -> np.ndarray:
 def test_a_scan_from_the_page_shows_its_progress_and_its_cloud(page):
     page.wait_for_selector('#conn[data-state="open"]', timeout=WAIT_MS)
     page.wait_for_selector("#scan-panel:not([hidden])", timeout=WAIT_MS)
-    page.wait_for_selector("#points tbody tr[data-point-id='3']", timeout=WAIT_MS)
+    page.wait_for_selector("#points tbody tr[data-point-id='4']", timeout=WAIT_MS)
     page.wait_for_timeout(300)
     before = _view(page)
     page.click("#scan")
@@ -105,7 +110,7 @@ def test_a_scan_from_the_page_shows_its_progress_and_its_cloud(page):
 def test_the_points_are_coloured_by_their_deviation_from_the_scan(page):
     page.wait_for_selector('#legend[data-mode="scan"]', timeout=WAIT_MS)
     cells = [page.locator(f"#points tbody tr[data-point-id='{k}'] td.dev").text_content()
-             for k in (1, 2, 3)]  # fmt: skip
+             for k in (1, 2, 3, 4)]  # fmt: skip
     assert [float(c) for c in cells] == pytest.approx(OFFSETS_MM, abs=0.03), cells
     range_mm = float(page.get_attribute("#legend", "data-range"))
     assert range_mm == pytest.approx(0.3, abs=0.03)
@@ -115,4 +120,19 @@ def test_the_points_are_coloured_by_their_deviation_from_the_scan(page):
     green = np.count_nonzero((g > 180) & (r < 110) & (b < 90))
     blue = np.count_nonzero((b > 180) & (r < 90) & (g < 110))
     assert min(red, green, blue) > 10, (red, green, blue)
+    assert not page.errors
+
+
+def test_the_plans_fit_is_drawn_and_colours_the_points_by_its_residuals(page):
+    page.wait_for_function("Number(document.getElementById('view3d').dataset.features) === 1",
+                           timeout=WAIT_MS)  # fmt: skip
+    page.select_option("#colour-by", "fit")
+    page.wait_for_selector('#legend[data-mode="fit"]', timeout=WAIT_MS)
+    cells = [float(page.locator(f"#points tbody tr[data-point-id='{k}'] td.dev").text_content())
+             for k in (1, 2, 3, 4)]  # fmt: skip
+    # the least-squares plane through the four corners of a square at heights 0.3, 0,
+    # -0.3, 0 mm leaves +-(0.3 + 0.3) / 4 on each, alternating (the sign: the fit's normal)
+    r = cells[0]
+    assert cells == pytest.approx([r, -r, -r, r], abs=0.002) and abs(r) == pytest.approx(
+        0.15, abs=0.002)  # fmt: skip
     assert not page.errors
