@@ -4,9 +4,11 @@ The primary feature (a plane) fixes the part's z axis and z = 0; the secondary f
 x and y axes and y = 0: a line (or an axis: a cylinder, a cone, a slot's normal) lies
 along x, its direction projected onto the primary plane; a second plane's normal into the
 material is y and the face y = 0 (the part lies at y > 0 of it). The tertiary (a point, a
-plane, or the centre of a circle, sphere, cylinder or slot) fixes x = 0. The part's z
-axis points out of the material of the primary face (towards the side the probe touched
-it from); a line's direction runs from its first probed point towards its last.
+plane, or the centre of a circle, sphere, cylinder or slot) fixes x = 0: a plane where it
+meets the x axis (the origin is then the three planes' common point), the others at their
+location. The part's z axis points out of the material of the primary face (towards the
+side the probe touched it from); a line's direction runs from its first probed point
+towards its last.
 """
 
 from __future__ import annotations
@@ -92,7 +94,13 @@ def align_321(primary: Feature, secondary: Feature, tertiary: Feature) -> RigidT
     o = primary.shape.point
     s0 = feature_location(secondary, primary)
     p3 = feature_location(tertiary, primary)
-    origin = o + x * float((p3 - o) @ x) + y * float((s0 - o) @ y)
+    b = float((s0 - o) @ y)
+    a = float((p3 - o) @ x)
+    if tertiary.kind == "plane":  # the origin on the plane itself: the three planes' point
+        n3 = tertiary.shape.axis
+        if abs(float(n3 @ x)) > np.sin(np.radians(MIN_SECONDARY_ANGLE_DEG)):
+            a = float(n3 @ (p3 - o - b * y)) / float(n3 @ x)
+    origin = o + x * a + y * b
     R = np.stack([x, y, z])  # rows: the part's axes in the world
     return RigidTransform(R, -R @ origin, "part", "world")
 
