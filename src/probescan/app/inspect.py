@@ -31,6 +31,8 @@ import trimesh
 import yaml
 
 from probescan.app.features import PointSet, read_session_points
+from probescan.devices.features import characteristic_truths
+from probescan.devices.world import read_world
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.alignment import feature_location
@@ -157,12 +159,16 @@ def _points_only(
     }
 
 
-def _characteristics_csv(result: PlanResult) -> str:
+def _characteristics_csv(result: PlanResult, truths: dict[str, float] | None = None) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(CHARACTERISTIC_COLUMNS)
+    w.writerow(CHARACTERISTIC_COLUMNS + (("truth", "error") if truths is not None else ()))
     for c in result.characteristics:
         d = c.to_dict()
+        truth = None if truths is None else truths.get(d["name"])
+        tail = [] if truths is None else ["", ""]
+        if truth is not None:
+            tail = [f"{truth:.6f}", f"{d['measured'] - truth:.6f}"]
         nominal = ";".join(f"{v:.6f}" for v in d["nominal"]) if isinstance(
             d["nominal"], list) else f"{d['nominal']:.6f}"  # fmt: skip
         w.writerow([d["name"], d["type"], ";".join(d["features"]), d["datum"] or "", d["unit"],
@@ -170,13 +176,13 @@ def _characteristics_csv(result: PlanResult) -> str:
                     f"{d['deviation']:.6f}", f"{d['uncertainty']:.6f}",
                     "" if not math.isfinite(d["noise_floor"]) else f"{d['noise_floor']:.6f}",
                     d["status"],
-                    "yes" if d["uncertain"] else "no"])  # fmt: skip
+                    "yes" if d["uncertain"] else "no", *tail])  # fmt: skip
     return buf.getvalue()
 
 
 def _with_plan(
     points: PointSet, cloud, mesh, plan: Plan, align: bool, out: Path, info: dict[str, str],
-    n_draws: int, seed: int,
+    n_draws: int, seed: int, truths: dict[str, float] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     result = evaluate_plan(
         plan, points.p, ids=points.ids, cov=points.cov, cloud=cloud,
@@ -203,12 +209,12 @@ def _with_plan(
             k += f.n_points
     page = render_plan_report(
         result, title="probescan inspection", info=info, cloud_world=cloud,
-        mesh_summary=mesh_summary, deviations=deviations, extra_warnings=extra,
+        mesh_summary=mesh_summary, deviations=deviations, extra_warnings=extra, truths=truths,
     )  # fmt: skip
     write_text_atomic(out / "report.html", page)
     pdf = render_plan_pdf(result, title="probescan inspection", info=info, deviations=deviations)
     write_atomic(out / "report.pdf", lambda f: f.write(pdf))
-    write_text_atomic(out / "characteristics.csv", _characteristics_csv(result))
+    write_text_atomic(out / "characteristics.csv", _characteristics_csv(result, truths))
     T = result.T_part_world
     features = []
     for f in result.features.values():
@@ -223,7 +229,7 @@ def _with_plan(
     return {
         "T_part_world": None if T is None else T.as_matrix().tolist(),
         "features": features,
-        "characteristics": [c.to_dict() for c in result.characteristics],
+        "characteristics": [_with_truth(c.to_dict(), truths) for c in result.characteristics],
         "n_pass": sum(c.passed for c in result.characteristics),
         "n_fail": sum(not c.passed for c in result.characteristics),
         "n_draws": result.n_draws,
@@ -232,6 +238,14 @@ def _with_plan(
         "mesh_alignment_rms_mm": mesh_rms,
         "files": ["report.html", "report.pdf", "characteristics.csv", "inspection.json"],
     }
+
+
+def _with_truth(d: dict[str, Any], truths: dict[str, float] | None) -> dict[str, Any]:
+    """A characteristic's dict with its ``truth`` and ``error`` (measured - truth) where the
+    truth is known."""
+    if truths is not None and d["name"] in truths:
+        d = {**d, "truth": truths[d["name"]], "error": d["measured"] - truths[d["name"]]}
+    return d
 
 
 def inspect_session(
@@ -244,8 +258,13 @@ def inspect_session(
     align: bool = False,
     n_draws: int = N_DRAWS,
     seed: int = 0,
+    compare_truth: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Inspect a session's probed points and write the report (module doc).
+
+    ``compare_truth`` (a virtual world, with a plan): each characteristic of the case
+    study fixture's plan gains its true value and its error (measured - truth) in the
+    JSON, the CSV and the page (:func:`~probescan.devices.features.characteristic_truths`).
 
     Returns
     -------
@@ -267,6 +286,12 @@ def inspect_session(
         raise InputError(str(session), "nothing to inspect against: give --scan, --nominal "
                          "or --plan")  # fmt: skip
     the_plan = read_plan(plan) if plan is not None else None
+    truths = None
+    if compare_truth is not None:
+        if the_plan is None:
+            raise InputError("--compare-truth", "compares a plan's characteristics with the "
+                             "truth: give --plan")  # fmt: skip
+        truths = characteristic_truths(read_world(compare_truth), str(compare_truth))
     points = read_session_points(session)
     cloud = read_ply(scan).p if scan is not None else None
     mesh = read_mesh(nominal) if nominal is not None else None
@@ -284,7 +309,9 @@ def inspect_session(
     if the_plan is None:
         body = _points_only(points, cloud, mesh, align, out, info)
     else:
-        body = _with_plan(points, cloud, mesh, the_plan, align, out, info, n_draws, seed)
+        if truths is not None:
+            info["truth"] = f"the virtual part of {compare_truth}"
+        body = _with_plan(points, cloud, mesh, the_plan, align, out, info, n_draws, seed, truths)
     doc = {"format": REPORT_FORMAT, "version": REPORT_VERSION, "units": "mm, deg",
            "inputs": info, **body}  # fmt: skip
     write_text_atomic(out / "inspection.json", json.dumps(_finite(doc), indent=2) + "\n")

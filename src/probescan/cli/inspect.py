@@ -44,6 +44,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
         help="Monte-Carlo draws for the uncertainties (default 100; 0 for none)",
     )  # fmt: skip
     p.add_argument("--seed", type=SEED, default=0, help="seed of the Monte-Carlo draws")
+    p.add_argument("--compare-truth", metavar="WORLD",
+                   help="with --plan on the virtual rig: each characteristic's true value "
+                   "(the world's part) and error beside it")  # fmt: skip
     p.add_argument(
         "-o", "--out", required=True, type=output_folder, metavar="DIR", help="the report's folder"
     )
@@ -56,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     doc = inspect_session(
         args.session, args.out, scan=args.scan, nominal=args.nominal, plan=args.plan,
         align=args.align, n_draws=max(args.draws, 0), seed=args.seed,
+        compare_truth=args.compare_truth,
     )  # fmt: skip
     print_warnings(doc.get("warnings", []))
     if args.json:
@@ -64,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
     console = stdout_console()
     if "characteristics" in doc:
         table = Table(title=f"inspection of {args.session}", title_justify="left")
-        for col in ("characteristic", "nominal", "limits", "measured", "u (k=1)", "status"):
+        truth = args.compare_truth is not None
+        for col in ("characteristic", "nominal", "limits", "measured", "u (k=1)",
+                    *(("truth", "error") if truth else ()), "status"):  # fmt: skip
             table.add_column(col)
         for c in doc["characteristics"]:
             nominal = c["nominal"] if not isinstance(c["nominal"], list) else None
@@ -74,8 +80,10 @@ def run(args: argparse.Namespace) -> int:
             measured = "-" if c["measured"] is None else f"{c['measured']:.4f} {c['unit']}"
             u = "-" if c["uncertainty"] is None else f"{c['uncertainty']:.4f}"
             status = c["status"] + (" (near a limit)" if c["uncertain"] else "")
+            known = (("-", "-") if c.get("truth") is None or c["measured"] is None
+                     else (f"{c['truth']:.4f}", f"{c['error']:+.4f}"))  # fmt: skip
             table.add_row(c["name"], "-" if nominal is None else f"{nominal:.4f}", limits,
-                          measured, u, status)  # fmt: skip
+                          measured, u, *(known if truth else ()), status)  # fmt: skip
         console.print(table)
         console.print(f"{doc['n_pass']} pass, {doc['n_fail']} fail; report in {args.out}")
     else:
