@@ -15,7 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from probescan.app.demo import _rig_errors
+from probescan.app.world_compare import rig_errors
 from probescan.camera.calibration import calibrate_stereo
 from probescan.sim.boards import (
     PAPER_BOARD,
@@ -51,7 +51,7 @@ def main() -> None:
           f"{np.ptp(true_z):.4f} mm")  # fmt: skip
     for shaped in (False, True):
         cal = calibrate_stereo(left, right, spec, names=names, estimate_board_shape=shaped)
-        e = _rig_errors(cal.rig, sim.stereo)
+        e = rig_errors(cal.rig, sim.stereo)
         z_err = cal.board_shape.deviation_mm(spec) - true_z
         print(
             f"{'shaped' if shaped else 'flat  '}: focal % L {e['focal_error_pct_left']:.4f} "

@@ -23,13 +23,20 @@ import time
 
 import numpy as np
 
-from probescan.app.demo import QUICK
 from probescan.flag.model import nominal_flag
 from probescan.sim import render
-from probescan.sim.boards import board_object, board_poses_handheld, board_room, render_board_view
+from probescan.sim.boards import (
+    PAPER_BOARD,
+    board_object,
+    board_poses_handheld,
+    board_room,
+    render_board_view,
+)
 from probescan.sim.case_study import case_study_part, probing_plan
 from probescan.sim.rig import paper_rig
 
+QUICK_SAMPLES = (1, 3)
+"""The quick world's board views: 1 ray a pixel, 3x3 on edges."""
 PASS_SIZES = (1 << 19, 1 << 17, 1 << 16, 1 << 15, 1 << 14)
 
 
@@ -41,7 +48,7 @@ def _seconds(fn, *args, **kwargs) -> float:
 
 def pass_sizes(sim_rig, room, poses, rounds: int) -> dict[int, list[float]]:
     """Wall seconds of one quick board view per pass size, ``rounds`` times each."""
-    spec = QUICK.board
+    spec = PAPER_BOARD
     render_board_view(sim_rig, spec, poses[0], seed=0, room=room)  # ray maps, kept rays
     kept = render._CHUNK_RAYS
     times: dict[int, list[float]] = {n: [] for n in PASS_SIZES}
@@ -67,7 +74,7 @@ def masks(sim_rig, room, poses) -> dict[str, float]:
     for label, views in (("first", poses[2:3]), ("later", poses[3:6])):
         seen, shadow = [], []
         for pose in views:
-            board = [board_object(QUICK.board, pose)]
+            board = [board_object(PAPER_BOARD, pose)]
             win = render._footprint_window(cam, board, 8)
             seen.append(_seconds(render._seen_mask, cam, board, win, origin))
             shadow.append(_seconds(render._shadow_mask, cam, board, plate, lights, origin))
@@ -82,11 +89,11 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     sim_rig = paper_rig()
-    poses = board_poses_handheld(sim_rig, QUICK.board, 6, 0)
+    poses = board_poses_handheld(sim_rig, PAPER_BOARD, 6, 0)
     room = board_room(
         sim_rig,
-        samples_per_side=QUICK.board_samples_per_side,
-        refine_samples_per_side=QUICK.board_refine_samples_per_side,
+        samples_per_side=QUICK_SAMPLES[0],
+        refine_samples_per_side=QUICK_SAMPLES[1],
     )
     figures: dict = masks(sim_rig, room, poses)  # first: its first view makes the kept rays
     times = pass_sizes(sim_rig, room, poses, args.rounds)

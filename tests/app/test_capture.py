@@ -35,10 +35,10 @@ def test_each_press_keeps_its_pose_and_the_calibration_meets_the_truth(world, tm
     assert cover == sorted(cover) and cover[-1] > 0.3  # grows with each view
     import cv2
 
-    views = world_runtime(world).press_views("board")
+    runtime = world_runtime(world)
     for k in (0, 8):
         img = cv2.imread(str(pairs[k].left_path), cv2.IMREAD_UNCHANGED)
-        np.testing.assert_array_equal(img, views[k][0])
+        np.testing.assert_array_equal(img, runtime.press_view("board", k)[0])
     result = calibrate_cameras(str(tmp_path / "v" / "left_*.png"),
                                str(tmp_path / "v" / "right_*.png"), BOARD)  # fmt: skip
     truth = world_runtime(world).true_rig

@@ -1,14 +1,12 @@
 """The case study's world (part, undercut, plates, probe poses, regions of interest) and how
-the demo reports acquisitions that fail."""
+the probing loop reports acquisitions that fail."""
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
 
-from probescan.app.case_study import measure_pair
+from probescan.app.probe_session import TipMeasurer
 from probescan.flag.model import nominal_flag
 from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
 from probescan.sim import case_study as cs
@@ -178,68 +176,6 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
 
     images = sf.render_probe_images(rig, flag, target.pose, room, seed=5000, realism=sf.QUICK,
                                     near=part.scene_objects, threads=False)  # fmt: skip
-    m, status, left, right, _ = measure_pair(*images, rig.stereo, flag, cal)
-    assert m is None
-    assert "calibrated" in status or "both cameras" in status
-    assert left or right  # the detector did see the flag
-
-
-@pytest.mark.slow
-def test_the_figures_respond_to_the_noise_and_the_seed(tmp_path):
-    """Three times the noise makes the figures worse; another seed gives other, similar
-    ones (the quick pass on the true rig, fewer points)."""
-    from probescan.app.case_study import QUICK_CASE, run_case_study
-
-    def figures(seed, noise):
-        config = dataclasses.replace(
-            QUICK_CASE, n_visible=10, n_hidden=10, seed=seed, noise_scale=noise
-        )
-        out = tmp_path / f"s{seed}n{noise}"
-        return run_case_study(out, paper_rig().stereo, config).metrics
-
-    base, noisy, other = figures(0, 1.0), figures(0, 3.0), figures(1, 1.0)
-    assert noisy["std_distance_mm"] > base["std_distance_mm"]
-    assert noisy["hidden_error_rms_mm"] > base["hidden_error_rms_mm"]
-    # not 3x: the tracking noise is not all sensor noise
-    assert noisy["predicted_std_mean_mm"] > 1.4 * base["predicted_std_mean_mm"]
-    assert other["hidden_error_rms_mm"] != base["hidden_error_rms_mm"]
-    assert other["hidden_error_rms_mm"] < 3.0 * base["hidden_error_rms_mm"] + 0.01
-
-
-def test_a_refused_press_is_taken_again_until_accepted_within_the_bound():
-    """The virtual operator retakes a refused acquisition from another pose until it is
-    accepted, at most ``retries`` times; the tries and the refusals are reported."""
-    from types import SimpleNamespace
-
-    from probescan.app.case_study import take_until_accepted
-
-    # point 0 accepted at once; point 1 refused on its first two poses (one face in
-    # view); point 2 refused on every pose
-    accepted_from = {0: 0, 1: 2, 2: 99}
-
-    def take(target):
-        ok = target.pose >= accepted_from[target.index % 1000]
-        m = SimpleNamespace(accepted=ok)
-        return m, "ok" if ok else "rejected: tip std 0.03 mm > 0.02 mm", [7], [7], (2, 2)
-
-    def hold_again(target, index):
-        return SimpleNamespace(index=index, pose=target.pose + 1)
-
-    def renumbered(target, index):
-        return SimpleNamespace(index=index, pose=target.pose)
-
-    plan = [SimpleNamespace(index=i, pose=0) for i in range(3)]
-    plan, measured, tries, failures = take_until_accepted(
-        plan, take, hold_again, renumbered, retries=4
-    )
-    assert [p.index for p in plan] == [0, 1, 2]
-    assert tries == [1, 3, 5]
-    assert [m[0].accepted for m in measured] == [True, True, False]
-    assert [len(f) for f in failures] == [0, 2, 4]
-    assert all(f.startswith("rejected: tip std") for f in failures[1])
-    # no retakes allowed: the refusals stand
-    _, measured, tries, _ = take_until_accepted(
-        [SimpleNamespace(index=i, pose=0) for i in range(3)], take, hold_again, renumbered,
-        retries=0,
-    )
-    assert tries == [1, 1, 1] and [m[0].accepted for m in measured] == [True, False, False]
+    outcome = TipMeasurer(rig.stereo, flag, cal).measure(*images)
+    assert outcome.status == "failed" and outcome.measurement is None
+    assert "calibrated" in outcome.reason or "both cameras" in outcome.reason

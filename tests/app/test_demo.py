@@ -1,20 +1,24 @@
-"""The main job end to end on the full-size virtual paper rig, against its targets: the
-stereo calibration and the case study on one quick run."""
+"""The main job end to end on the full-size virtual paper rig, as the commands a user runs,
+against its targets; and the tutorial's command lines are the demo's."""
 
 from __future__ import annotations
 
 import contextlib
 import io
 import json
+import re
+import shlex
+from pathlib import Path
 
 import pytest
 
-from probescan.app.demo import QUICK, TARGETS, DemoConfig, run_demo
+from probescan.app.demo import QUICK, TARGETS, DemoConfig, demo_commands
 from probescan.cli.main import main
-from probescan.errors import InputError
 
 N_VISIBLE, N_HIDDEN = 9, 8
-"""Points of the test's case study (the quick pass probes 27 and 32; fewer keep it short)."""
+"""Points of the test's case study (the quick pass probes 27 and 16; fewer keep it short)."""
+
+TUTORIAL = Path(__file__).resolve().parents[2] / "docs" / "tutorial.md"
 
 
 @pytest.fixture(scope="module")
@@ -31,42 +35,37 @@ def quick_demo(tmp_path_factory):
 
 def test_demo_meets_the_accuracy_targets(quick_demo):
     figures, _ = quick_demo
-    assert figures["n_pairs_used"] == QUICK.n_calibration_views
+    assert figures["n_pairs_used"] == QUICK.n_views
     assert figures["image_size"] == [1600, 1200]
     assert figures["focal_error_pct_left"] <= TARGETS["focal_error_pct"]
     assert figures["focal_error_pct_right"] <= TARGETS["focal_error_pct"]
     assert abs(figures["baseline_error_mm"]) <= TARGETS["baseline_error_mm"]
     assert figures["holdout_rms_mm"] <= TARGETS["holdout_rms_mm"]
-    assert figures["n_holdout_views_found"] == QUICK.n_holdout_views
-    assert all(figures["passed"][k] for k in TARGETS)
+    assert figures["n_holdout_views_found"] == QUICK.n_held_out
+    assert all(figures["passed"].values()), figures["passed"]
 
 
-def test_demo_writes_its_outputs(quick_demo):
+def test_the_demo_writes_every_commands_files(quick_demo):
     figures, out = quick_demo
-    assert (out / "rig.json").is_file() and (out / "true_rig.json").is_file()
-    on_disk = json.loads((out / "demo.json").read_text())
-    assert on_disk["holdout_rms_mm"] == figures["holdout_rms_mm"]
-    n_views = QUICK.n_calibration_views + QUICK.n_holdout_views
-    assert len(list(out.glob("*/left_*.png"))) == n_views
-    assert len(list((out / "holdout").glob("right_*.png"))) == QUICK.n_holdout_views
-    # The intrinsics table compares every parameter of both cameras with the truth.
+    for name in ("world.json", "rig.json", "true_rig.json", "scan/cloud.ply", "probe.json",
+                 "report/probe_points.csv", "report/report.html", "demo.json"):  # fmt: skip
+        assert (out / name).is_file(), name
+    assert len(list((out / "rig-views").glob("left_*.png"))) == QUICK.n_views
+    assert len(list((out / "rig-views" / "holdout").glob("right_*.png"))) == QUICK.n_held_out
+    assert json.loads((out / "demo.json").read_text())["holdout_rms_mm"] == figures[
+        "holdout_rms_mm"]  # fmt: skip
     names = {(r["camera"], r["name"]) for r in figures["intrinsics"]}
     assert ("left", "fx") in names and ("right", "k1") in names
 
 
-def test_the_quick_case_study_writes_its_files_and_measures_every_point(quick_demo):
+def test_the_quick_case_study_measures_every_point(quick_demo):
     figures, out = quick_demo
-    for name in ("cloud.ply", "probe.json", "probe_points.csv", "report.html"):
-        assert (out / name).is_file(), name
     assert figures["faces_calibrated"] == [1, 2, 3, 4, 5, 6, 7]
     # a seen point may fall where the scan has a gap (a projector shadow): not compared
     assert figures["n_visible"] >= N_VISIBLE - 1 and figures["n_hidden"] == N_HIDDEN
-    rows = (out / "probe_points.csv").read_text().splitlines()
-    assert len(rows) == 1 + N_VISIBLE + N_HIDDEN
-    page = (out / "report.html").read_text()
-    assert "propeller blade" in page and "data:image/png;base64" in page
-    probe = json.loads((out / "probe.json").read_text())
-    assert probe["format"] == "probescan.probe_calibration" and len(probe["faces"]) == 7
+    assert figures["acquisitions"] == N_VISIBLE + N_HIDDEN + figures["n_retakes"]
+    page = (out / "report" / "report.html").read_text()
+    assert "data:image/png;base64" in page
 
 
 def test_the_quick_case_study_figures(quick_demo):
@@ -77,24 +76,32 @@ def test_the_quick_case_study_figures(quick_demo):
     assert figures["std_distance_mm"] <= 0.05
     assert figures["hidden_error_rms_mm"] <= 0.08
     assert figures["tip_calibration_error_rms_mm"] <= 0.05
-    assert figures["acquisitions_with_face_pct"] == 100.0
     # each point's predicted uncertainty is of the order of its true error
     assert 0.2 <= figures["tip_3d_error_rms_mm"] / figures["predicted_std_mean_mm"] <= 5.0
 
 
-def test_a_rerun_with_fewer_views_does_not_pick_up_old_renders(tmp_path):
-    # what is checked is the folder, not the accuracy: the cheapest renders do
-    cheap = {"binning": 4.0, "case_study": None, "board_refine_samples_per_side": 1}
-    run_demo(tmp_path, DemoConfig(n_calibration_views=4, n_holdout_views=1, **cheap))
-    result = run_demo(tmp_path, DemoConfig(n_calibration_views=3, n_holdout_views=1, **cheap))
-    assert result.metrics["n_calibration_views"] == 3
-    assert len(list((tmp_path / "calibration").glob("left_*.png"))) == 3
+def _tutorial_commands() -> list[list[str]]:
+    """The command lines of docs/tutorial.md's numbered steps (indented ``probescan``
+    lines, continued by a trailing backslash)."""
+    text = TUTORIAL.read_text(encoding="utf-8")
+    steps = text.split("\n## ")
+    body = "\n".join(s for s in steps if re.match(r"\d+\. ", s))
+    lines = body.replace("\\\n", " ").splitlines()
+    return [shlex.split(line)[1:] for line in lines if line.startswith("    probescan ")]
 
 
-def test_demo_refuses_a_config_it_cannot_check():
-    with pytest.raises(InputError, match="at least 3"):
-        DemoConfig(n_calibration_views=2)
-    with pytest.raises(InputError, match="noise"):
-        DemoConfig(noise_scale=-1)
-    with pytest.raises(InputError, match="full-size rig"):
-        DemoConfig(binning=2.0)
+def test_the_tutorial_lists_the_quick_demos_commands():
+    assert _tutorial_commands() == [argv for _key, argv in demo_commands(QUICK)]
+
+
+def test_the_default_demo_differs_only_in_its_world_and_binning():
+    default = dict(demo_commands(DemoConfig()))
+    assert "--realism" in default["world"] and "--binning" not in default["scan"]
+    assert default["calibrate"][default["calibrate"].index("--held-out") + 1] == "6"
+
+
+def test_a_folder_that_is_not_a_demos_is_refused(tmp_path, capsys):
+    (tmp_path / "mine.txt").write_text("keep")
+    assert main(["demo", "--quick", "-o", str(tmp_path)]) == 1
+    assert "not a demo's folder" in capsys.readouterr().err
+    assert (tmp_path / "mine.txt").read_text() == "keep"

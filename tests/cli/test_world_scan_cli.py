@@ -60,6 +60,12 @@ def test_scan_of_a_world_prints_its_table(tmp_path):
          "the virtual cameras see only the virtual projector"),
         (["world", "new", "--points", "3", "-o", "w.json"], 2, "expected two counts V,H"),
         (["world", "show", "missing.json"], 1, "missing.json: no such file"),
+        (["world", "compare", "w.json"], 1, "nothing to compare"),
+        (["world", "compare", "w.json", "--holdout", "h"], 1, "--holdout: the held-out pairs"),
+        (["world", "compare", "w.json", "--session", "s"], 1, "--session: the probed points"),
+        (["calibrate-cameras", "--left", "l*.png", "--right", "r*.png", "--held-out", "2",
+          "--cols", "11", "--rows", "8", "--square-mm", "15", "-o", "r.json"], 2,
+         "--held-out is for a capture"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line(tmp_path, monkeypatch, argv, status, fragment):
@@ -79,19 +85,40 @@ def test_scan_with_a_missing_rig_names_it(tmp_path):
     assert status == 1 and "none.json" in err and "no such file" in err
 
 
-def test_calibrate_cameras_captures_a_pair_per_press(tmp_path):
-    world = tmp_path / "world.json"
-    assert _run(["world", "new", "--part", "plane", "--binning", "4", "--board-views", "8",
-                 "--press-interval", "0.4", "-o", str(world)])[0] == 0  # fmt: skip
+def test_calibrate_cameras_captures_a_pair_per_press_and_checks_on_held_out_ones(tmp_path):
+    world, rig, true_rig = tmp_path / "world.json", tmp_path / "rig.json", tmp_path / "true.json"
+    assert _run(["world", "new", "--part", "plane", "--binning", "4", "--board-views", "10",
+                 "--true-rig", str(true_rig), "-o", str(world)])[0] == 0  # fmt: skip
     status, out, err = _run(["calibrate-cameras", "--cameras", f"sim:{world}", "--trigger",
-                             f"sim:{world}", "--views", "8", "--cols", "11", "--rows", "8",
-                             "--square-mm", "15", "-o", str(tmp_path / "rig.json"),
+                             f"sim:{world}", "--views", "8", "--held-out", "2", "--cols", "11",
+                             "--rows", "8", "--square-mm", "15", "-o", str(rig),
                              "--json"])  # fmt: skip
     assert status == 0, err
-    assert "pair 8 of 8: board in both; coverage left" in err
+    assert "pair 10 of 10: board in both; coverage left" in err
     report = json.loads(out)
     assert report["n_pairs_used"] == 8 and abs(report["baseline_mm"] - 300.0) < 0.2
-    assert len(list((tmp_path / "rig-views").glob("left_*.png"))) == 8
+    views = tmp_path / "rig-views"
+    assert len(list(views.glob("left_*.png"))) == 8
+    # the first and the last press held out, kept under their press numbers
+    assert sorted(p.name for p in (views / "holdout").glob("left_*.png")) == [
+        "left_00.png", "left_09.png"]  # fmt: skip
+    assert report["held_out"]["n_views_found"] == 2
+    assert report["held_out"]["reprojection_rms_px"] < 0.5
+    status, out, err = _run(["world", "compare", str(world), "--rig", str(rig), "--holdout",
+                             str(views / "holdout"), "--json"])  # fmt: skip
+    assert status == 0, err
+    doc = json.loads(out)
+    assert abs(doc["rig"]["baseline_error_mm"] - (report["baseline_mm"] - 300.0)) < 1e-6
+    h = doc["holdout"]
+    assert h["n_views_found"] == 2 and h["n_corners"] == 2 * 88
+    # 400x300 cameras: the corners within a tenth of a mm after one alignment
+    assert h["rms_mm"] < 0.1 and h["rms_mm"] <= h["absolute_rms_mm"]
+    # the true rig against itself: no error at all
+    status, out, _ = _run(["world", "compare", str(world), "--rig", str(true_rig), "--holdout",
+                           str(views / "holdout"), "--json"])  # fmt: skip
+    exact = json.loads(out)
+    assert exact["rig"]["baseline_error_mm"] == 0.0 and exact["rig"]["rotation_error_deg"] < 1e-6
+    assert exact["holdout"]["rms_mm"] < h["rms_mm"]
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,10 @@
-"""The virtual operator: pose k held from k to k + 1 press intervals after the cameras
-open, the button pressed half way; each press's pair is that pose's render."""
+"""The virtual operator: pose k held at press k on the world's virtual clock, each press's
+pair that pose's render; with retakes, a refused point taken again at its next alternate
+pose."""
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -10,20 +13,23 @@ from probescan.devices.open import open_cameras, open_trigger
 from probescan.devices.plan import new_world
 from probescan.devices.spec import parse_cameras, parse_trigger
 from probescan.devices.virtual import world_runtime
-from probescan.devices.world import Timing, write_world
+from probescan.devices.world import PlannedPress, Timing, next_press, write_world
 
 
-def test_each_press_keeps_the_pair_of_its_pose(tmp_path):
+def test_each_press_keeps_the_pair_of_its_pose_on_the_virtual_clock(tmp_path):
     world = tmp_path / "w.json"
     write_world(world, new_world("sphere", binning=4, seed=1, poses=2,
-                                 timing=Timing(press_interval_s=0.6)))  # fmt: skip
+                                 timing=Timing(press_interval_s=30.0)))  # fmt: skip
     spec = f"sim:{world}"
     stereo = open_cameras(parse_cameras(spec), scene="probe")
     trigger = open_trigger(parse_trigger(spec))
+    t0 = time.monotonic()
     result = probe_session(tmp_path / "s", stereo, trigger, idle_timeout_s=5.0)
+    assert time.monotonic() - t0 < 30.0  # a press a 30 s hold, and no wall time waited
     assert [a.event.seq for a in result.acquisitions] == [1, 2]
+    assert [a.event.time_s for a in result.acquisitions] == [15.0, 45.0]
     runtime = world_runtime(str(world))
-    views = runtime.press_views("probe")
+    views = [runtime.press_view("probe", k) for k in range(2)]
     for k, acq in enumerate(result.acquisitions):
         np.testing.assert_array_equal(acq.pair.left.image, views[k][0])
         np.testing.assert_array_equal(acq.pair.right.image, views[k][1])
@@ -31,27 +37,32 @@ def test_each_press_keeps_the_pair_of_its_pose(tmp_path):
     assert not np.array_equal(views[0][0], views[1][0])
 
 
-def test_a_slow_start_loses_no_pose(tmp_path, monkeypatch):
-    """The operator starts with the cameras' first frame, not their opening: a loop that
-    takes a second to start streaming (a detector starting up) still gets pose 0 first."""
-    import time
+def _press(alternates=()):
+    return PlannedPress(None, (0.0, 0.0, 0.0), 0.5, None, None, alternates=alternates)
 
-    from probescan.hardware.camera import StereoCapture
 
+def test_the_operator_takes_a_refused_point_again_at_its_next_alternate():
+    plan = (_press((_press(), _press())), _press())
+    assert next_press(plan, 0, 0, accepted=False) == (0, 1)
+    assert next_press(plan, 0, 1, accepted=False) == (0, 2)
+    assert next_press(plan, 0, 2, accepted=False) == (1, 0)  # no alternate left
+    assert next_press(plan, 0, 1, accepted=True) == (1, 0)
+    assert next_press(plan, 1, 0, accepted=False) == (2, 0)  # the plan is through
+
+
+def test_the_trigger_waits_for_each_outcome_and_ends_with_the_plan(tmp_path):
     world = tmp_path / "w.json"
-    write_world(world, new_world("sphere", binning=4, seed=2, poses=2,
-                                 timing=Timing(press_interval_s=0.5)))  # fmt: skip
-    start = StereoCapture.start
-
-    def slow_start(self):
-        time.sleep(1.2)
-        start(self)
-
-    monkeypatch.setattr(StereoCapture, "start", slow_start)
-    spec = f"sim:{world}"
-    result = probe_session(tmp_path / "s", open_cameras(parse_cameras(spec), scene="probe"),
-                           open_trigger(parse_trigger(spec)), idle_timeout_s=5.0)  # fmt: skip
-    views = world_runtime(str(world)).press_views("probe")
-    for k, acq in enumerate(result.acquisitions):
-        np.testing.assert_array_equal(acq.pair.left.image, views[k][0])
-        assert abs(acq.delay_s) < 0.1
+    write_world(world, new_world("case-study", seed=0, points=(1, 1), retakes=1))
+    runtime = world_runtime(str(world))
+    assert all(len(p.alternates) == 1 for p in runtime.world.plan)
+    trigger = open_trigger(parse_trigger(f"sim:{world}"), retakes=True)
+    runtime.start_over()
+    first = trigger.wait(0.1)
+    assert first.seq == 1 and runtime.held == (0, 0)
+    assert trigger.wait(0.05) is None  # no press before the operator saw the outcome
+    trigger.report_outcome(False)
+    assert trigger.wait(0.1).seq == 2 and runtime.held == (0, 1)
+    trigger.report_outcome(False)  # no alternate left: on to the next point
+    assert trigger.wait(0.1).seq == 3 and runtime.held == (1, 0)
+    trigger.report_outcome(True)
+    assert trigger.wait(0.1) is None and trigger.done

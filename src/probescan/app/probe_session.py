@@ -287,7 +287,9 @@ def probe_session(
         from the ring buffer; software-triggered ones, a pair fired at the press;
         hardware-triggered ones, the press's own pulse.
     trigger : TriggerSource
-        Closed here.
+        Closed here. A trigger with ``report_outcome(accepted)`` (the virtual operator) is
+        told each measured press's outcome, as an operator sees it on the feedback; one
+        whose ``done`` turns true (its presses through) ends the loop.
     count : int, optional
     idle_timeout_s : float, optional
         Seconds on ``clock`` without a press.
@@ -322,6 +324,8 @@ def probe_session(
     """
     t0 = time.monotonic()
     done: list[ProbeAcquisition] = []
+    # an operator who watches the feedback (the virtual one) is told each outcome
+    report_outcome = getattr(trigger, "report_outcome", None)
     session = None
     detector = None
     pinner = None
@@ -357,6 +361,8 @@ def probe_session(
                 done.append(acq)
                 if on_acquisition is not None:
                     on_acquisition(acq)
+                if report_outcome is not None and acq.outcome is not None:
+                    report_outcome(acq.measured)
         except KeyboardInterrupt:
             # the presses pinned before Ctrl-C keep their frames, unmeasured
             _stop_pinning(stop, trigger, pinner)
@@ -389,6 +395,7 @@ class _Pinned:
     pair: StereoFrame
     pressed_s: float
     host_clock: bool
+    where: dict
 
 
 _END = object()
@@ -407,10 +414,14 @@ def _pin_presses(
     """The pinning thread: each press's pair into ``pins`` as soon as the press arrives."""
     n = 0
     last = clock()
+    # a trigger that knows where each press was taken (the virtual operator's plan point)
+    press_target = getattr(trigger, "press_target", None)
     try:
         while not stop.is_set() and (count is None or n < count):
             event = trigger.wait(_POLL_S)
             if event is None:
+                if getattr(trigger, "done", False):  # a source that knows it is through
+                    break
                 if idle_timeout_s is not None and clock() - last > idle_timeout_s:
                     break
                 continue
@@ -418,7 +429,8 @@ def _pin_presses(
             # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
             pressed_s = event.time_s - event.latency_s
             pair = stereo.pair_of_press(pressed_s)
-            pins.put(_Pinned(event, pair, pressed_s, stereo.pair_by == "timestamp"))
+            where = {} if press_target is None else press_target(event.seq)
+            pins.put(_Pinned(event, pair, pressed_s, stereo.pair_by == "timestamp", where))
             n += 1
     except BaseException as exc:  # handed to the measuring thread, after the pinned presses
         if not stop.is_set():
@@ -464,7 +476,7 @@ def _store(
 ) -> ProbeAcquisition:
     """Measure a pinned press (with a measurer), commit its frames and outcome."""
     event, pair, pressed_s = item.event, item.pair, item.pressed_s
-    meta: dict = {"trigger_latency_s": event.latency_s}
+    meta: dict = {"trigger_latency_s": event.latency_s, **item.where}
     if item.host_clock:  # a triggered pair's stamps are on two camera clocks: no skew, no delay
         meta.update(skew_s=pair.skew_s, delay_s=pair.time_s - pressed_s)
     if event.handle is not None:

@@ -7,12 +7,13 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from probescan.app.world_compare import compare_world
 from probescan.devices.open import true_rig
 from probescan.devices.plan import new_world
 from probescan.devices.world import PARTS, REALISMS, Timing, World, read_world, write_world
 from probescan.io.rig import save_rig
 
-__all__ = ["PARTS", "REALISMS", "make_world", "show_world", "World"]
+__all__ = ["PARTS", "REALISMS", "compare_world", "make_world", "show_world", "World"]
 
 Progress = Callable[[str, int, int], None]
 
@@ -31,6 +32,8 @@ def make_world(
     points: tuple[int, int] = (0, 0),
     poses: int = 0,
     pivot: int = 0,
+    features: str = "none",
+    retakes: int = 0,
     press_interval_s: float | None = None,
     true_rig_out: str | os.PathLike | None = None,
     progress: Progress | None = None,
@@ -47,7 +50,8 @@ def make_world(
     world = new_world(part, binning=binning, scan_binning=scan_binning, seed=seed,
                       noise_scale=noise_scale,
                       realism=realism, clutter=clutter, board_views=board_views,
-                      points=points, poses=poses, pivot=pivot, timing=timing,
+                      points=points, poses=poses, pivot=pivot, features=features, retakes=retakes,
+                      timing=timing,
                       progress=progress)  # fmt: skip
     write_world(out, world)
     if true_rig_out is not None:
@@ -72,7 +76,9 @@ def show_world(path: str | os.PathLike) -> dict[str, Any]:
     d["board_poses"] = len(world.board_poses)
     d["presses"] = len(world.plan)
     d["presses_hidden"] = sum(p.hidden for p in world.plan)
+    d["presses_features"] = sum(p.feature is not None for p in world.plan)
     d["pivot_presses"] = len(world.pivot)
+    d["retake_poses"] = sum(len(p.alternates) for p in world.plan)
     d.pop("plan")
     d.pop("pivot")
     return d

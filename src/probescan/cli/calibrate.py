@@ -10,6 +10,7 @@ from rich.table import Table
 
 from probescan.app.calibrate import BOARDS, board_spec, calibrate_cameras
 from probescan.app.capture import CapturedPair, capture_board_pairs, open_board_devices
+from probescan.app.held_out import held_out_check, held_out_presses, hold_out
 from probescan.app.probe_session import CAMERAS_HELP
 from probescan.cli.common import (
     UsageError,
@@ -48,6 +49,10 @@ def register(subcommands: argparse._SubParsersAction) -> None:
                    help="capture: sim[:WORLD] | keyboard | serial:PATH")  # fmt: skip
     p.add_argument("--views", type=int_range(3, 500), metavar="N",
                    help="capture: pairs to keep (one per press)")  # fmt: skip
+    p.add_argument("--held-out", type=int_range(0, 100), default=0, metavar="K",
+                   help="capture: K more presses, spread through the capture, kept out of "
+                   "the calibration (DIR/holdout/) and triangulated with the calibrated rig: "
+                   "their reprojection RMS and the board's fit RMS")  # fmt: skip
     p.add_argument("--save", type=output_folder, metavar="DIR",
                    help="capture: the folder the pairs are written to (default: beside the "
                    "rig file, <rig>-views/)")  # fmt: skip
@@ -129,12 +134,16 @@ def run(args: argparse.Namespace) -> int:
         ) from None
     left, right = args.left, args.right
     capture = (args.cameras, args.trigger, args.views)
+    held_out = None
     if any(v is not None for v in capture):
         if left is not None or right is not None or any(v is None for v in capture):
             raise UsageError("calibrate-cameras: either --left and --right, or --cameras, "
                              "--trigger and --views (capture) (see 'probescan "
                              "calibrate-cameras --help')")  # fmt: skip
-        left, right = _capture(args, spec)
+        left, right, held_out = _capture(args, spec)
+    elif args.held_out:
+        raise UsageError("calibrate-cameras: --held-out is for a capture (--cameras, --trigger "
+                         "and --views)")  # fmt: skip
     elif left is None or right is None:
         raise UsageError("calibrate-cameras: needs --left and --right (or --cameras, --trigger "
                          "and --views to capture the pairs) (see 'probescan calibrate-cameras "
@@ -149,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
         )
     report = result.to_dict()
+    if held_out is not None:
+        report["held_out"] = held_out_check(result.rig, held_out, spec)
     save_rig(args.output, result.rig, report)
     if args.json:
         print_json(report)
@@ -157,26 +168,32 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _capture(args: argparse.Namespace, spec) -> tuple[str, str]:
-    """Keep a pair per press, print each with the coverage so far; the pairs' globs."""
+def _capture(args: argparse.Namespace, spec) -> tuple[str, str, Path | None]:
+    """Keep a pair per press, print each with the coverage so far; the calibration pairs'
+    globs and the held-out pairs' folder (None without)."""
     out = Path(args.save) if args.save else Path(args.output).with_suffix("")
     if not args.save:
         out = out.with_name(out.name + "-views")
-    stereo, trigger = open_board_devices(args.cameras, args.trigger, count=args.views)
+    n = args.views + args.held_out
+    stereo, trigger = open_board_devices(args.cameras, args.trigger, count=n)
 
     def on_pair(c: CapturedPair) -> None:
         found = {(True, True): "board in both", (True, False): "board in the left only",
                  (False, True): "board in the right only"}.get(  # fmt: skip
             (c.found_left, c.found_right), "NO BOARD: take it again"
         )
-        line = (f"pair {c.index + 1} of {args.views}: {found}; coverage left "
+        line = (f"pair {c.index + 1} of {n}: {found}; coverage left "
                 f"{c.coverage_left:.0%}, right {c.coverage_right:.0%}")  # fmt: skip
         print(line, file=sys.stderr if args.json else sys.stdout, flush=True)
 
-    pairs = capture_board_pairs(stereo, trigger, spec, args.views, out,
+    pairs = capture_board_pairs(stereo, trigger, spec, n, out,
                                 idle_timeout_s=args.timeout, on_pair=on_pair)  # fmt: skip
     print(f"probescan: {len(pairs)} pair(s) kept in {out}", file=sys.stderr)
-    return str(out / "left_*.png"), str(out / "right_*.png")
+    held_out = None
+    if args.held_out:
+        held_out = hold_out(out, held_out_presses(len(pairs), args.held_out))
+        print(f"probescan: {args.held_out} of them held out in {held_out}", file=sys.stderr)
+    return str(out / "left_*.png"), str(out / "right_*.png"), held_out
 
 
 def print_report(result, report: dict, output: str) -> None:
@@ -246,6 +263,12 @@ def print_report(result, report: dict, output: str) -> None:
             "used" if name in stereo else (vl["reason"] or vr["reason"] or "rejected"),
         )
     console.print(views)
+    h = report.get("held_out")
+    if h is not None:
+        console.print(f"held out: {h['n_views_found']} of {h['n_views']} pairs with the board, "
+                      f"{h['n_corners']} corners, reprojection RMS "
+                      f"{h['reprojection_rms_px']:.3f} px, board fit RMS "
+                      f"{h['board_shape_rms_mm']:.4f} mm")  # fmt: skip
     console.print(f"wrote {output}")
 
 

@@ -1,79 +1,66 @@
-"""``probescan demo``: the main job on the virtual paper rig."""
+"""``probescan demo``: the main job on the virtual paper rig, as the commands a user runs."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import contextlib
+import io
+import json
+import shlex
+import shutil
+import sys
+import time
+from pathlib import Path
 
 from rich.table import Table
 
-from probescan.app.case_study import PAPER
-from probescan.app.case_study import TARGETS as CASE_TARGETS
-from probescan.app.demo import QUICK, TARGETS, DemoConfig, DemoResult, run_demo
+from probescan.app.demo import PAPER, TARGETS, DemoConfig, demo_commands, gather
 from probescan.cli.common import (
     add_debug_option,
     add_world_options,
     int_range,
     output_folder,
     print_json,
-    progress_on_stderr,
     stdout_console,
 )
+from probescan.errors import InputError
 
 DEFAULT_OUT = "probescan-demo"
+
+PRODUCTS = ("world.json", "true_rig.json", "rig.json", "rig-views", "scan", "probe.json",
+            "session", "report", "demo.json")  # fmt: skip
+"""What the demo writes into its folder (removed before a run again)."""
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
     p = subcommands.add_parser(
         "demo",
-        help="the paper's case study end to end on the virtual paper rig",
+        help="the paper's case study end to end on the virtual paper rig, command by command",
         description=(
-            "On the virtual paper rig (two 1600x1200 cameras, 16 mm lenses, 300 mm baseline, "
-            "a DLP projector, realistic noise), everything on rendered images through the "
-            "code a user runs on real ones: calibrate the rig from hand-held board views "
-            "(checked against the true rig); scan the propeller blade on its fixture; "
-            "calibrate the probe's tip for all 7 faces by three planes; probe 27 points on "
-            "the scanned blade and 32 on an undercut the scanner cannot see; compare them "
-            "with the scan and the true surface; print the paper's figures beside ours. "
-            "Writes rig.json, cloud.ply, probe.json, probe_points.csv and report.html."
+            "Run the commands of the whole job on one virtual world (the paper rig: two "
+            "1600x1200 cameras, a DLP projector, the probe in the hand, realistic noise) in "
+            "the output folder, printing each command line as it runs (docs/tutorial.md "
+            "lists the same lines): world new; calibrate-cameras with held-out presses; "
+            "scan the propeller blade on its fixture; calibrate-probe planes for all 7 "
+            "faces; probe 27 points on the scanned blade and 32 on an undercut the scanner "
+            "cannot see, a refused press taken again; inspect; world compare against the "
+            "truth. Prints the paper's figures beside ours and the targets."
         ),
     )
-    p.add_argument(
-        "-o",
-        "--output",
-        default=DEFAULT_OUT,
-        type=output_folder,
-        metavar="DIR",
-        help="output folder",
-    )
+    p.add_argument("-o", "--output", default=DEFAULT_OUT, type=output_folder, metavar="DIR",
+                   help="output folder (a demo's own, or empty)")  # fmt: skip
     add_world_options(p, seed_help="seeds the poses and the noise")
-    p.add_argument(
-        "--views",
-        type=int_range(3, 500),
-        default=None,
-        metavar="N",
-        help="calibration views (default 18)",
-    )
-    p.add_argument(
-        "--quick",
-        action="store_true",
-        help="a lighter pass in about 2 minutes: 15 views (3 held out), the blade scanned at "
-        "800x600, 27 + 16 points, cheaper sub-pixel sampling and no tremor blur in the "
-        "acquisitions, no room clutter",
-    )
-    p.add_argument(
-        "--points",
-        type=_points,
-        default=None,
-        metavar="V,H",
-        help="points probed on the scanned blade and on the undercut (default 27,32; "
-        "--quick 27,16)",
-    )
-    p.add_argument(
-        "--calibration-only",
-        action="store_true",
-        help="stop after the stereo calibration (no scan, probe or inspection)",
-    )
+    p.add_argument("--views", type=int_range(3, 500), default=None, metavar="N",
+                   help="calibration views (default 18, --quick 15)")  # fmt: skip
+    p.add_argument("--quick", action="store_true",
+                   help="a lighter pass: 15 views (3 held out) at 1 ray a pixel, the blade and "
+                   "the plates scanned at 800x600, 27 + 16 points, no tremor blur, no room "
+                   "clutter")  # fmt: skip
+    p.add_argument("--points", type=_points, default=None, metavar="V,H",
+                   help="points probed on the scanned blade and on the undercut (default "
+                   "27,32; --quick 27,16)")  # fmt: skip
+    p.add_argument("--calibration-only", action="store_true",
+                   help="stop after the camera calibration and its check")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     add_debug_option(p)
     p.set_defaults(run=run)
@@ -89,169 +76,122 @@ def _points(text: str) -> tuple[int, int]:
     return n_visible, n_hidden
 
 
+def _prepare(out: Path) -> None:
+    """The folder made, or emptied of an earlier demo's products; a folder holding
+    anything else is refused (nothing of the user's is removed)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        entries = {e.name for e in out.iterdir()}
+        if entries and not (out / "demo.json").is_file():
+            raise InputError(str(out), "not empty and not a demo's folder: give an empty "
+                             "folder or a demo's (-o DIR)")  # fmt: skip
+        for name in PRODUCTS:
+            path = out / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+    except OSError as exc:
+        raise InputError(str(out), f"cannot write the output folder ({exc.strerror})") from None
+
+
 def run(args: argparse.Namespace) -> int:
-    config = QUICK if args.quick else DemoConfig()
-    changes = {"seed": args.seed, "noise_scale": args.noise_scale}
-    if args.views is not None:
-        changes["n_calibration_views"] = args.views
-    if args.calibration_only:
-        changes["case_study"] = None
-    elif args.points is not None:
-        n_visible, n_hidden = args.points
-        changes["case_study"] = dataclasses.replace(
-            config.case_study, n_visible=n_visible, n_hidden=n_hidden
-        )
-    config = dataclasses.replace(config, **changes)
-    with progress_on_stderr() as progress:
-        result = run_demo(args.output, config, progress=progress)
+    from probescan.cli.main import main
+
+    config = DemoConfig(quick=args.quick, seed=args.seed, noise_scale=args.noise_scale,
+                        views=args.views, points=args.points,
+                        calibration_only=args.calibration_only)  # fmt: skip
+    out = Path(args.output)
+    _prepare(out)
+    echo = sys.stderr if args.json else sys.stdout
+    outputs: dict = {}
+    seconds: dict[str, float] = {}
+    with contextlib.chdir(out):
+        for key, argv in demo_commands(config):
+            print(f"$ probescan {shlex.join(argv)}", file=echo, flush=True)
+            captured = io.StringIO()
+            t0 = time.perf_counter()
+            with contextlib.redirect_stdout(captured):
+                status = main([*argv, "--json"])
+            seconds[key] = time.perf_counter() - t0
+            if status != 0:
+                return status
+            text = captured.getvalue()
+            if key == "probe":  # one JSON object a press
+                outputs[key] = [json.loads(line) for line in text.splitlines() if line.strip()]
+            else:
+                outputs[key] = json.loads(text)
+    figures = {**gather(outputs, config), "seconds": seconds, "out_dir": str(out)}
+    (out / "demo.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     if args.json:
-        print_json(result.to_dict())
+        print_json(figures)
     else:
-        print_result(result)
+        print_figures(figures)
     return 0
 
 
-def print_result(result: DemoResult) -> None:
-    """Intrinsics true against recovered, the rig, the held-out 3-D error, the targets."""
+def _mm(x, digits: int = 4) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def print_figures(m: dict) -> None:
+    """The calibration against the truth, the paper's case study beside ours, the targets."""
     console = stdout_console()
-    m = result.metrics
-    intr = Table(title="intrinsics: true and recovered", title_justify="left")
-    for column in ("camera", "parameter", "true", "recovered", "error", "calibration std"):
-        intr.add_column(column, justify="left" if column in ("camera", "parameter") else "right")
-    for row in result.intrinsics:
-        digits = 3 if row["name"] in ("fx", "fy", "cx", "cy") else 5
-        std = "-" if row["std"] is None else f"{row['std']:.{digits}f}"
-        intr.add_row(
-            row["camera"],
-            row["name"],
-            f"{row['true']:.{digits}f}",
-            f"{row['estimated']:.{digits}f}",
-            f"{row['error']:+.{digits}f}",
-            std,
-        )
-    console.print(intr)
-
-    summary = Table(title="stereo calibration against the truth", title_justify="left")
-    summary.add_column("figure")
-    summary.add_column("value", justify="right")
-    summary.add_column("target", justify="right")
-    summary.add_column("", justify="left")
-    passed = result.passed
-    rows = [
-        ("pairs used", f"{m['n_pairs_used']} of {m['n_calibration_views']}", "", None),
-        ("RMS left / right / stereo, px",
-         f"{m['rms_left_px']:.3f} / {m['rms_right_px']:.3f} / {m['rms_stereo_px']:.3f}", "", None),
-        ("focal error left / right, %",
-         f"{m['focal_error_pct_left']:.4f} / {m['focal_error_pct_right']:.4f}",
-         f"<= {TARGETS['focal_error_pct']}", passed["focal_error_pct"]),
-        ("principal point error left / right, px",
-         f"{m['principal_point_error_px_left']:.2f} / {m['principal_point_error_px_right']:.2f}",
-         "", None),
-        ("baseline true / recovered, mm", f"{m['baseline_true_mm']:.3f} / {m['baseline_mm']:.3f}",
-         "", None),
-        ("baseline error, mm", f"{m['baseline_error_mm']:+.4f}",
-         f"<= {TARGETS['baseline_error_mm']}", passed["baseline_error_mm"]),
-        ("rotation error, deg", f"{m['rotation_error_deg']:.4f}", "", None),
-        (f"held-out corners ({m['n_holdout_corners']} in {m['n_holdout_views_found']} views): "
-         "3-D RMS, mm", f"{m['holdout_rms_mm']:.4f}", f"<= {TARGETS['holdout_rms_mm']}",
-         passed["holdout_rms_mm"]),
-        ("held-out 3-D max, mm", f"{m['holdout_max_mm']:.4f}", "", None),
-        ("held-out absolute RMS (no frame alignment), mm",
-         f"{m['holdout_absolute_rms_mm']:.4f}", "", None),
-        ("held-out board vs nominal flat board (each view alone), RMS mm",
-         f"{m['holdout_board_shape_rms_mm']:.4f}", "", None),
-    ]  # fmt: skip
-    for name, value, target, ok in rows:
-        summary.add_row(name, value, target, "" if ok is None else ("ok" if ok else "MISSED"))
-    console.print(summary)
-    if result.case_study is not None:
-        print_case_study(console, result)
-    t = result.to_dict()["timings_s"]
-    console.print("seconds: " + ", ".join(f"{k.replace('_', ' ')} {v:.1f}" for k, v in t.items()))
-    files = "rig.json, true_rig.json, demo.json, calibration/ and holdout/ images"
-    if result.case_study is not None:
-        files += ", cloud.ply, probe.json, probe_points.csv, report.html"
-    console.print(f"wrote {result.out_dir}/ ({files})")
-
-
-def _mm(x: float | None, digits: int = 4) -> str:
-    return "-" if x is None or x != x else f"{x:.{digits}f}"
-
-
-def print_case_study(console, result: DemoResult) -> None:
-    """The tip calibration per face, the failed acquisitions, and the paper beside us."""
-    case = result.case_study
-    m = case.metrics
-    faces = Table(title="tip calibration, three planes per face", title_justify="left")
-    for column in ("face", "plane points", "smallest angle, deg", "plane fit RMS, mm",
-                   "tip std, mm", "tip error (truth), mm", ""):  # fmt: skip
-        faces.add_column(column, justify="left" if column in ("", "plane points") else "right")
-    for f in case.faces:
-        if "error" in f:
-            faces.add_row(str(f["face"]), "", "", "", "", "", f["error"])
-            continue
-        faces.add_row(
-            str(f["face"]),
-            " / ".join(str(n) for n in f["plane_points"]),
-            f"{f['angle_deg']:.1f}",
-            _mm(f["rms_mm"]),
-            _mm(f["std_mm"]),
-            _mm(f["tip_error_mm"]),
-            "",
-        )
-    console.print(faces)
-    failed = [p for p in case.points if p["status"] != "ok"]
-    if failed:
-        bad = Table(title="acquisitions not measured", title_justify="left")
-        bad.add_column("point", justify="right")
-        bad.add_column("where")
-        bad.add_column("why")
-        for p in failed:
-            bad.add_row(str(p["index"]), "undercut" if p["hidden"] else "blade", p["status"])
-        console.print(bad)
-    table = Table(title="the paper's case study beside ours", title_justify="left")
-    table.add_column("figure")
-    table.add_column("paper", justify="right")
-    table.add_column("ours", justify="right")
-    table.add_column("target", justify="right")
-    table.add_column("", justify="left")
-    passed = result.passed
+    passed = m["passed"]
 
     def mark(key):
         return "ok" if passed[key] else "MISSED"
 
+    table = Table(title="the demo's figures (paper beside ours where it has one)",
+                  title_justify="left")  # fmt: skip
+    for column in ("figure", "paper", "ours", "target", ""):
+        table.add_column(column, justify="left" if column in ("figure", "") else "right")
     rows = [
-        ("points probed on the scanned blade", str(PAPER["n_visible"]),
-         f"{m['n_visible']} of {m['n_visible_planned']}", "", ""),
-        ("points probed on the undercut", str(PAPER["n_hidden"]),
-         f"{m['n_hidden']} of {m['n_hidden_planned']}", "", ""),
-        ("seen points to the scan: mean, mm", f"{PAPER['mean_distance_mm']:.3f}",
-         f"{m['mean_distance_mm']:+.4f}", f"|.| <= {CASE_TARGETS['mean_abs_distance_mm']}",
-         mark("mean_abs_distance_mm")),
-        ("seen points to the scan: std, mm", f"{PAPER['std_distance_mm']:.3f}",
-         _mm(m["std_distance_mm"]), f"<= {CASE_TARGETS['std_distance_mm']}",
-         mark("std_distance_mm")),
-        ("undercut points to the true surface: RMS, mm", "-", _mm(m["hidden_error_rms_mm"]),
-         f"<= {CASE_TARGETS['hidden_error_rms_mm']}", mark("hidden_error_rms_mm")),
-        ("seen points to the true surface: RMS, mm", "-", _mm(m["visible_error_true_rms_mm"]),
+        ("calibration pairs used", "", f"{m['n_pairs_used']} of {m['n_calibration_views']}",
          "", ""),
-        ("tips to the true contact points (3-D): RMS, mm", "-", _mm(m["tip_3d_error_rms_mm"]),
-         "", ""),
-        ("predicted tip std (mean), mm", "-", _mm(m["predicted_std_mean_mm"]), "", ""),
-        ("acquisitions with a face in both cameras, %", f"{PAPER['faces_found_pct']:.0f}",
-         f"{m['acquisitions_with_face_pct']:.0f} ({m['acquisitions']} acquisitions)", "", ""),
-        ("good-quality grids among those found, %", f"{PAPER['good_grids_pct']:.0f}",
-         _mm(m["good_grids_pct"], 1), "", ""),
-        ("points taken again after a rejection (live feedback)", "-",
-         f"{m['n_retaken']} ({m['n_retakes']} retakes, at most {m['max_tries']} tries; "
-         f"{m['n_failed']} still refused)", "", ""),
-        ("tip calibration: worst plane fit RMS, mm", "-", _mm(m["tip_calibration_rms_mm"]),
-         "", ""),
-        ("tip calibration: tip error against the truth, RMS mm", "-",
-         _mm(m["tip_calibration_error_rms_mm"]), "", ""),
-        ("scan against the true surface: std, mm", "0.05 (scanner)",
-         _mm(m["scan_to_truth_std_mm"]), "", ""),
+        ("focal error left / right, %", "",
+         f"{m['focal_error_pct_left']:.4f} / {m['focal_error_pct_right']:.4f}",
+         f"<= {TARGETS['focal_error_pct']}", mark("focal_error_pct")),
+        ("baseline error, mm", "", f"{m['baseline_error_mm']:+.4f}",
+         f"|.| <= {TARGETS['baseline_error_mm']}", mark("baseline_error_mm")),
+        (f"held-out corners ({m['n_holdout_corners']} in {m['n_holdout_views_found']} pairs): "
+         "3-D RMS, mm", "", _mm(m["holdout_rms_mm"]), f"<= {TARGETS['holdout_rms_mm']}",
+         mark("holdout_rms_mm")),
     ]  # fmt: skip
+    if "n_visible" in m:
+        rows += [
+            ("points probed on the scanned blade", str(PAPER["n_visible"]),
+             f"{m['n_visible']} of {m['n_visible_planned']}", "", ""),
+            ("points probed on the undercut", str(PAPER["n_hidden"]),
+             f"{m['n_hidden']} of {m['n_hidden_planned']}", "", ""),
+            ("seen points to the scan: mean, mm", f"{PAPER['mean_distance_mm']:.3f}",
+             "-" if m["mean_distance_mm"] is None else f"{m['mean_distance_mm']:+.4f}",
+             f"|.| <= {TARGETS['mean_abs_distance_mm']}", mark("mean_abs_distance_mm")),
+            ("seen points to the scan: std, mm", f"{PAPER['std_distance_mm']:.3f}",
+             _mm(m["std_distance_mm"]), f"<= {TARGETS['std_distance_mm']}",
+             mark("std_distance_mm")),
+            ("undercut points to the true surface: RMS, mm", "", _mm(m["hidden_error_rms_mm"]),
+             f"<= {TARGETS['hidden_error_rms_mm']}", mark("hidden_error_rms_mm")),
+            ("seen points to the true surface: RMS, mm", "",
+             _mm(m["visible_error_true_rms_mm"]), "", ""),
+            ("tips to the true contact points (3-D): RMS, mm", "",
+             _mm(m["tip_3d_error_rms_mm"]), "", ""),
+            ("predicted tip std (mean), mm", "", _mm(m["predicted_std_mean_mm"]), "", ""),
+            ("acquisitions with a tip (a face in both cameras), %",
+             f"{PAPER['faces_found_pct']:.0f}",
+             f"{m['acquisitions_with_tip_pct']:.0f} ({m['acquisitions']} acquisitions)", "", ""),
+            ("points taken again after a refusal", "",
+             f"{m['n_retaken']} ({m['n_retakes']} retakes; {m['n_failed']} still refused)",
+             "", ""),
+            ("tip calibration: worst plane fit RMS, mm", "", _mm(m["tip_calibration_rms_mm"]),
+             "", ""),
+            ("tip calibration: tips against the truth, RMS mm", "",
+             _mm(m["tip_calibration_error_rms_mm"]), "", ""),
+            ("scan against the true surface: std, mm", "0.05 (scanner)",
+             _mm(m["scan_to_truth_std_mm"]), "", ""),
+        ]  # fmt: skip
     for row in rows:
         table.add_row(*row)
     console.print(table)
+    console.print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in m["seconds"].items()))
+    console.print(f"wrote {m['out_dir']}/ (demo.json and every command's files)")

@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         limits = MeasureLimits(max_tip_std_mm=args.max_tip_std_mm)
         measurer = load_measurer(args.probe, args.rig, args.flag, limits=limits)
     stereo = open_cameras(cameras, probe=measurer is not None)
-    trigger = open_trigger(trigger_spec, count=args.count)
+    # the virtual operator takes a refused press again, at the point's next alternate pose
+    trigger = open_trigger(trigger_spec, count=args.count, retakes=measurer is not None)
 
     def on_open(recovery) -> None:
         if not recovery.clean:

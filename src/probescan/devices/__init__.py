@@ -16,8 +16,6 @@ from probescan._lazy import attach
 __getattr__, __dir__, __all__ = attach(
     __name__,
     {
-        "boards": ["BoardBench"],
-        "case_study": ["CaseStudyBench"],
         "open": ["Scanner", "open_cameras", "open_projector", "open_scanner", "open_trigger"],
         "plan": ["new_world"],
         "spec": [

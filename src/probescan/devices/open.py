@@ -189,17 +189,22 @@ def _genicam_cameras(spec: CameraSpec) -> StereoCapture:
     return StereoCapture(*cams, pair_by="sequence", timeout_s=5.0)
 
 
-def open_trigger(spec: TriggerSpec, *, count: int | None = None) -> TriggerSource:
+def open_trigger(spec: TriggerSpec, *, count: int | None = None,
+                 retakes: bool = False) -> TriggerSource:  # fmt: skip
     """The trigger for ``spec``.
 
     ``sim`` presses itself ``count`` times (default 5), every ``SIM_PRESS_INTERVAL_S``,
     starting one interval from now. ``sim:WORLD``: the world's operator presses once per
     pose (``count``, default the plan's presses, else the board's), half way through
-    each hold, from the moment the world's cameras open.
+    each hold, on the world's virtual clock, once the world's cameras are open; with
+    ``retakes`` the operator is told each outcome (``report_outcome``) and takes a refused
+    point again at its next alternate pose, until the plan is through (or ``count``).
     """
     if spec.kind == "sim" and spec.world is not None:
         runtime = world_runtime(spec.world)
         w = runtime.world
+        if retakes:
+            return WorldTrigger(runtime, count, retakes=True)
         n = count if count is not None else (len(w.plan) or len(w.board_poses) or 5)
         return WorldTrigger(runtime, n)
     if spec.kind == "sim":

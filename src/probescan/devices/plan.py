@@ -12,7 +12,15 @@ from probescan.errors import InputError
 from probescan.flag.model import nominal_flag
 from probescan.sim import flag as sim_flag
 from probescan.sim.boards import PAPER_BOARD, board_poses_handheld
-from probescan.sim.case_study import case_study_part, pivot_poses, probing_plan
+from probescan.sim.case_study import (
+    FEATURE_PROBING,
+    _Clearance,
+    case_study_part,
+    pivot_poses,
+    place_probe,
+    probing_plan,
+    upright_rotations,
+)
 from probescan.sim.rig import paper_rig
 
 Progress = Callable[[str, int, int], None]
@@ -31,6 +39,8 @@ def new_world(
     points: tuple[int, int] = (0, 0),
     poses: int = 0,
     pivot: int = 0,
+    retakes: int = 0,
+    features: str = "none",
     timing: Timing | None = None,
     progress: Progress | None = None,
 ) -> World:
@@ -57,15 +67,26 @@ def new_world(
     pivot : int
         Presses of the probe pivoting about its tip seated in a divot of the case study's
         fixture (:func:`~probescan.sim.case_study.pivot_poses`), one face in view.
+    retakes : int
+        Alternate poses of each plan point, for the retakes of a refused press: the
+        operator tilts the probe until two faces of the flag are seen whole (one face's
+        predicted tip std is above the probing limit), or failing that one.
+    features : str
+        ``none``, or the plan (``quick``, ``full``: :data:`~probescan.sim.case_study.
+        FEATURE_PROBING`) by which the fixture's datums, bore and slot are probed after
+        the blade and the undercut, each press labelled with its feature.
 
     Raises
     ------
     InputError
         A bad part or count, or a plan that cannot be placed (the message says why).
     """
-    if min(board_views, poses, pivot, *points) < 0:
+    if min(board_views, poses, pivot, retakes, *points) < 0:
         raise InputError("world", "counts must be zero or positive")
-    if (any(points) or pivot) and part != "case-study":
+    if features != "none" and features not in FEATURE_PROBING:
+        raise InputError("--features", f"not one of none, {', '.join(FEATURE_PROBING)}: "
+                         f"{features!r}")  # fmt: skip
+    if (any(points) or pivot or features != "none") and part != "case-study":
         raise InputError("--points", "the probing plan's points and the pivot's divot are on "
                          "the case study's part")  # fmt: skip
     world = World(part=part, binning=binning, scan_binning=scan_binning, seed=seed,
@@ -79,19 +100,29 @@ def new_world(
         boards = tuple(board_poses_handheld(sim_rig, PAPER_BOARD, board_views, seed))
         _tick(progress, "board poses", 1, 1)
     plan: list[PlannedPress] = []
-    if any(points):
+    if any(points) or features != "none":
         if binning != 1.0:
             raise InputError("--points", "the probing plan is made on the full-size rig "
                              "(binning 1)")  # fmt: skip
         _tick(progress, "probing plan", 0, 1)
         try:
             targets = probing_plan(sim_rig, flag, case_study_part(sim_rig),
-                                   n_visible=points[0], n_hidden=points[1], seed=seed)  # fmt: skip
+                                   n_visible=points[0], n_hidden=points[1],
+                                   features=FEATURE_PROBING.get(features), seed=seed)  # fmt: skip
         except ValueError as exc:
             raise InputError("--points", str(exc)) from None
         _tick(progress, "probing plan", 1, 1)
-        for t in targets:
-            plan.append(_press(t.pose, t.p_world, t.normal_world, t.hidden))
+        part_ = case_study_part(sim_rig)
+        rng = np.random.default_rng(seed + 313)
+        clearance = _Clearance(part_)  # one for every retake pose (its trees built once)
+        for i, t in enumerate(targets):
+            alternates = []
+            for _ in range(retakes):
+                pose = _aim_for_two_faces(sim_rig, flag, part_, t, rng, clearance)
+                alternates.append(_press(pose, feature=t.feature))
+            plan.append(_press(t.pose, t.p_world, t.normal_world, t.hidden, tuple(alternates),
+                               t.feature))  # fmt: skip
+            _tick(progress, "retake poses", i + 1, len(targets))
     if poses:
         for pose in sim_flag.probe_poses(sim_rig, flag, poses, seed=seed):
             plan.append(_press(pose))
@@ -112,7 +143,30 @@ def _fields(world: World) -> dict:
     return {k: getattr(world, k) for k in World.__dataclass_fields__}
 
 
-def _press(pose, p_contact=None, normal=None, hidden=False) -> PlannedPress:
+TWO_FACE_TRIES = 800
+"""Orientations tried for a retake pose showing two faces before one face is enough."""
+
+
+def _aim_for_two_faces(sim_rig, flag, part, target, rng, clearance):
+    """Another hand-held pose on ``target``'s point, two faces seen whole if one is found
+    among :data:`TWO_FACE_TRIES` orientations (on a feature of the fixture: the probe
+    upright, its tip turned into the surface)."""
+    R = None
+    if target.feature is not None:
+        toward = None if target.feature == "A" else -target.normal_world
+        R = upright_rotations(part, rng, 1500, toward)
+    p, n = target.p_world, target.normal_world
+    try:
+        return place_probe(sim_rig, flag, part, p, n, rng, clearance=clearance,
+                           max_tries=TWO_FACE_TRIES, min_faces=2,
+                           rotations=None if R is None else R[:TWO_FACE_TRIES])  # fmt: skip
+    except ValueError:
+        return place_probe(sim_rig, flag, part, p, n, rng, clearance=clearance,
+                           rotations=R)  # fmt: skip
+
+
+def _press(pose, p_contact=None, normal=None, hidden=False, alternates=(),
+           feature=None) -> PlannedPress:  # fmt: skip
     g = pose.grip
     return PlannedPress(
         pose.T_world_flag,
@@ -123,6 +177,8 @@ def _press(pose, p_contact=None, normal=None, hidden=False) -> PlannedPress:
         None if p_contact is None else np.asarray(p_contact, float),
         None if normal is None else np.asarray(normal, float),
         bool(hidden),
+        alternates,
+        feature,
     )
 
 

@@ -15,36 +15,44 @@ What the cameras see is what the command asks the operator to put in front of th
 - ``pivot``: the probe pivoting about its tip seated in the fixture's divot, at the
   world's pivot pose of each press.
 
-The operator holds pose ``k`` from ``k`` to ``k + 1`` press intervals after the cameras
-open and presses the button half way (:class:`WorldTrigger`). Each pose's stereo pair is
-rendered once, when the cameras open.
+The press scenes' cameras are triggered by the virtual operator's button, as cameras wired
+to it are: each grab gives the view of the pose held at the latest press
+(:class:`WorldTrigger`), on the world's virtual clock (press ``k`` half way through its
+hold, ``k + 0.5`` press intervals after the cameras open), so that a replay takes no
+wall time and gives the same images. Each pose's stereo pair is rendered once: the board's
+all when the cameras open, the plan's in the background from then on, in a thread per
+core; a retake's when it is taken. With retakes (``probescan probe``) the operator is
+told each press's outcome and takes a refused point again at its next alternate pose
+(:func:`~probescan.devices.world.next_press`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import threading
 import time
 import warnings
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from probescan.camera.model import StereoRig
-from probescan.devices.world import PlannedPress, World, read_world
+from probescan.devices.world import PlannedPress, World, next_press, read_world
 from probescan.errors import HardwareError, InputError
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
-from probescan.hardware.camera import Frame, StereoCapture
+from probescan.hardware.camera import CameraTimeoutError, Frame, StereoCapture
 from probescan.hardware.camera_virtual import VirtualCamera, genlock
 from probescan.hardware.projector import VirtualProjector
 from probescan.hardware.trigger import TriggerEvent
 from probescan.hardware.virtual_clock import VirtualClock
 from probescan.sim import flag as sim_flag
-from probescan.sim.boards import PAPER_BOARD, board_room, render_board_view
+from probescan.sim.boards import PAPER_BOARD, board_points_world, board_room, render_board_view
 from probescan.sim.case_study import (
     calibration_probe,
     calibration_setups,
@@ -80,7 +88,10 @@ class VirtualWorld:
         self.clock = VirtualClock()
         self._lock = threading.RLock()
         self._scan_scenes: dict[tuple, ScanScene] = {}
-        self._press_views: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._press_views: dict[tuple, Future] = {}
+        self._pool: ThreadPoolExecutor | None = None
+        self.held: tuple[int, int] = (0, 0)
+        self.press_seq = 0
         self.t0_s: float | None = None
 
     # ----------------------------------------------------------------- the truth
@@ -215,52 +226,87 @@ class VirtualWorld:
             threads=False,
         )  # fmt: skip
 
-    def press_views(self, scene: str) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The stereo pair of each press of ``scene`` (``board`` or ``probe``), rendered
-        once.
+    @property
+    def board_spec(self):
+        """The calibration board the operator holds (the paper's chessboard)."""
+        return PAPER_BOARD
+
+    def board_corners(self, k: int) -> np.ndarray:
+        """The true inner corners of the board at press ``k`` (the real board's bow held),
+        (N, 3) mm in the world frame."""
+        return board_points_world(PAPER_BOARD, self.world.board_poses[k])
+
+    def presses(self, scene: str) -> tuple[PlannedPress, ...] | tuple:
+        """The poses of ``scene``'s presses (``board``: the board's; ``probe``: the plan's;
+        ``pivot``: the pivot's; ``tip:F``: the one clamped pose).
 
         Raises
         ------
         InputError
             The world has no pose for this scene (the message says how to add them).
         """
-        with self._lock:
-            if scene not in self._press_views:
-                if scene == "board":
-                    views = self._board_views()
-                elif scene.startswith("tip:"):
-                    try:
-                        face = int(scene.split(":")[1])
-                        views = [self.clamped_pair(face)]
-                    except ValueError:
-                        raise InputError("world", f"no tip calibration setup for {scene!r} "
-                                         f"(faces {self.tip_faces})") from None  # fmt: skip
-                else:
-                    views = self._probe_views(scene)
-                for pair in views:
-                    for image in pair:
-                        image.flags.writeable = False
-                self._press_views[scene] = views
-            return self._press_views[scene]
-
-    def _board_views(self) -> list[tuple[np.ndarray, np.ndarray]]:
         w = self.world
-        if not w.board_poses:
-            raise InputError("world", "no board poses: make the world with --board-views N")
-        quick = w.realism == "quick"
-        room = board_room(
-            self.sim_rig,
-            samples_per_side=1 if quick else 2,
-            refine_samples_per_side=3 if quick else 6,
-        )
-        views = []
-        for k, T in enumerate(w.board_poses):
+        if scene == "board":
+            if not w.board_poses:
+                raise InputError("world", "no board poses: make the world with --board-views N")
+            return w.board_poses
+        if scene.startswith("tip:"):
+            try:
+                face = int(scene.split(":")[1])
+                self.tip_faces.index(face)
+            except ValueError:
+                raise InputError("world", f"no tip calibration setup for {scene!r} "
+                                 f"(faces {self.tip_faces})") from None  # fmt: skip
+            return (face,)
+        presses = w.plan if scene == "probe" else w.pivot
+        if not presses:
+            how = "--points or --poses" if scene == "probe" else "--pivot N"
+            raise InputError("world", f"no {'probing plan' if scene == 'probe' else 'pivot'} "
+                             f"presses: make the world with {how}")  # fmt: skip
+        return presses
+
+    def prefetch(self, scene: str) -> None:
+        """Start rendering every first take of ``scene``'s presses (a thread per core)."""
+        for k in range(len(self.presses(scene))):
+            self._view_future(scene, k, 0)
+
+    def press_view(self, scene: str, point: int, take: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The stereo pair of take ``take`` of press ``point`` of ``scene`` (rendered once,
+        read only); a point past the last is the last."""
+        point = min(point, len(self.presses(scene)) - 1)
+        return self._view_future(scene, point, take).result()
+
+    def _view_future(self, scene: str, point: int, take: int) -> Future:
+        key = (scene, point, take)
+        with self._lock:
+            if key not in self._press_views:
+                if self._pool is None:
+                    self._pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
+                                                    thread_name_prefix="world-render")  # fmt: skip
+                self._press_views[key] = self._pool.submit(self._render_press, *key)
+            return self._press_views[key]
+
+    def _render_press(self, scene: str, point: int, take: int):
+        w = self.world
+        if scene == "board":
             view = render_board_view(
-                self.sim_rig, PAPER_BOARD, T, seed=w.seed * 1000 + k,
-                noise_scale=w.noise_scale, room=room,
+                self.sim_rig, PAPER_BOARD, w.board_poses[point], seed=w.seed * 1000 + point,
+                noise_scale=w.noise_scale, room=self._board_room,
             )  # fmt: skip
-            views.append((view.left, view.right))
-        return views
+            pair = (view.left, view.right)
+        elif scene.startswith("tip:"):
+            pair = self.clamped_pair(int(scene.split(":")[1]))
+        else:
+            pair = self.probe_images(point, scene, take)
+        for image in pair:
+            image.flags.writeable = False
+        return pair
+
+    @functools.cached_property
+    def _board_room(self):
+        quick = self.world.realism == "quick"
+        return board_room(self.sim_rig, samples_per_side=1 if quick else 2,
+                          refine_samples_per_side=3 if quick else 6)  # fmt: skip
 
     @property
     def realism(self) -> sim_flag.FlagRealism:
@@ -288,45 +334,39 @@ class VirtualWorld:
             realism=self.realism,
         )  # fmt: skip
 
-    def probe_images(self, k: int, scene: str = "probe") -> tuple[np.ndarray, np.ndarray]:
-        """Both cameras' images of press ``k`` of the plan (``probe``) or of the pivot
-        (``pivot``)."""
+    def probe_images(self, k: int, scene: str = "probe", take: int = 0):
+        """Both cameras' images of take ``take`` of press ``k`` of the plan (``probe``) or
+        of the pivot (``pivot``)."""
         w = self.world
         near = self.part_objects if self.case_study is not None else ()
         presses, offset = (w.plan, 5000) if scene == "probe" else (w.pivot, 9000)
         return sim_flag.render_probe_images(
-            self.sim_rig, self.flag, self.probe_pose(presses[k]), self.probe_room,
-            seed=w.seed * 7919 + offset + k, realism=self.realism, near=near,
+            self.sim_rig, self.flag, self.probe_pose(presses[k].hold(take)), self.probe_room,
+            seed=w.seed * 7919 + offset + k + 1000 * take, realism=self.realism, near=near,
+            threads=False,
         )  # fmt: skip
 
-    def _probe_views(self, scene: str) -> list[tuple[np.ndarray, np.ndarray]]:
-        presses = self.world.plan if scene == "probe" else self.world.pivot
-        if not presses:
-            how = "--points or --poses" if scene == "probe" else "--pivot N"
-            raise InputError("world", f"no {'probing plan' if scene == 'probe' else 'pivot'} "
-                             f"presses: make the world with {how}")  # fmt: skip
-        return [self.probe_images(k, scene) for k in range(len(presses))]
-
     # ----------------------------------------------------------------- the operator
-    def start(self) -> float:
-        """The operator's start on the host's clock: the cameras' first frame after they
-        open (no press comes before: the first pose is held while they stream)."""
+    def start_over(self) -> None:
+        """The cameras opened: the operator starts over with the first pose, at the
+        virtual clock's now."""
+        with self._lock:
+            self.held, self.press_seq = (0, 0), 0
+            self.t0_s = self.clock.now()
+
+    def press(self, point: int, take: int) -> float:
+        """The operator holds take ``take`` of pose ``point`` and presses: the press's
+        time on the virtual clock (half way through its hold, one hold per press)."""
         with self._lock:
             if self.t0_s is None:
-                self.t0_s = time.monotonic()
-            return self.t0_s
-
-    def stop(self) -> None:
-        """The cameras opened again: the operator starts over at their first frame (a later
-        command in the same process)."""
-        with self._lock:
-            self.t0_s = None
-
-    def pose_at(self, time_s: float, n: int) -> int:
-        """The pose the operator holds at ``time_s`` (host clock), 0 to n - 1."""
-        t0 = self.start()
-        k = int(np.floor((time_s - t0) / self.world.timing.press_interval_s))
-        return min(max(k, 0), n - 1)
+                self.t0_s = self.clock.now()
+            due = self.t0_s + (self.press_seq + 0.5) * self.world.timing.press_interval_s
+            now = self.clock.now()
+            if due > now:
+                self.clock.sleep(due - now)
+            self.held = (point, take)
+            self.press_seq += 1
+            return self.clock.now()
 
 
 class ScanScene:
@@ -408,7 +448,8 @@ def _default_runtime() -> VirtualWorld:
 class WorldCamera(VirtualCamera):
     """A virtual camera of a world: renders what ``scene`` puts in front of it (a scan
     scene, ``part`` or ``plate:F:I``, lit by ``projector`` on the world's clock; else the
-    press views of ``board``, ``probe``, ``pivot`` or ``tip:F`` on the host's clock)."""
+    view of the pose held at the latest press of ``board``, ``probe``, ``pivot`` or
+    ``tip:F``)."""
 
     def __init__(self, runtime: VirtualWorld, side: int, scene: str, projector=None,
                  windows=None):  # fmt: skip
@@ -421,29 +462,48 @@ class WorldCamera(VirtualCamera):
                 self.scan = runtime.scan_scene(scene, windows)
             except (ValueError, IndexError) as exc:
                 raise InputError("world", str(exc)) from None
-            super().__init__(
-                self._scan_frame, name=name, period_s=t.camera_period_s,
-                clock=runtime.clock.now, sleep=runtime.clock.sleep,
-            )  # fmt: skip
-        else:
-            super().__init__(self._press_frame, name=name, period_s=t.camera_period_s)
+        super().__init__(
+            self._scan_frame, name=name, period_s=t.camera_period_s,
+            clock=runtime.clock.now, sleep=runtime.clock.sleep,
+        )  # fmt: skip
         self.projector = projector
+        self._grabbed = -1
 
     def open(self) -> None:
         if self.scan is None:
-            self.runtime.press_views(self.scene)  # rendered before the operator starts
+            self.runtime.presses(self.scene)  # a world without this scene's poses: refused
+            if self.scene == "board":  # every view before the operator starts
+                self.runtime.prefetch(self.scene)
+                self.runtime.press_view(self.scene, len(self.runtime.presses("board")) - 1)
+            elif self.scene in ("probe", "pivot"):
+                self.runtime.prefetch(self.scene)
             if self.side == 0:  # the left camera opens first
-                self.runtime.stop()
+                self.runtime.start_over()
+            self._grabbed, self._frames = -1, 0
+            self._open = True
+            return
         super().open()
 
     def grab(self, timeout_s: float) -> Frame:
-        if self.scan is None:
-            self.runtime.start()
-        return super().grab(timeout_s)
+        if self.scan is not None:
+            return super().grab(timeout_s)
+        if not getattr(self, "_open", False):
+            raise HardwareError(f"camera {self.name!r}: grab before open")
+        r = self.runtime
+        self._frames += 1
+        if self._frames - 1 in self.dropouts:  # a frame that never comes
+            raise CameraTimeoutError(f"camera {self.name!r}: no frame within {timeout_s:g} s")
+        with r._lock:
+            seq, (point, take) = r.press_seq, r.held
+        if seq == self._grabbed:  # no press since the last frame: the next frame, same pose
+            time.sleep(min(timeout_s, self.period_s))
+        self._grabbed = seq
+        image = r.press_view(self.scene, point, take)[self.side]
+        return Frame(image, r.clock.now(), seq, self.name)
 
-    def _press_frame(self, seq: int, time_s: float) -> np.ndarray:
-        views = self.runtime.press_views(self.scene)
-        return views[self.runtime.pose_at(time_s, len(views))][self.side]
+    def close(self) -> None:
+        self._open = False
+        super().close()
 
     def _scan_frame(self, seq: int, time_s: float) -> np.ndarray:
         exposure = self.runtime.world.timing.exposure_s
@@ -493,38 +553,68 @@ class WorldProjector(VirtualProjector):
 
 
 class WorldTrigger:
-    """The virtual operator's button: press ``k`` half way through pose ``k``'s hold, on
-    the host's clock, ``count`` presses; none before the cameras open."""
+    """The virtual operator's button, on the world's virtual clock: ``count`` presses
+    (None: one per pose of the plan, retakes included), the first pose's once the
+    cameras are open.
 
-    def __init__(self, runtime: VirtualWorld, count: int, *, source: str = "sim"):
-        self.runtime, self.count, self.source = runtime, int(count), source
-        self._next = 0
-        self._closed = threading.Event()
+    With ``retakes`` the operator waits for each press's outcome (:meth:`report_outcome`,
+    told by the probing loop) and takes a refused point again at its next alternate pose
+    (:func:`~probescan.devices.world.next_press`); :attr:`done` once the plan is through.
+    """
 
-    def _due_s(self, k: int) -> float | None:
-        t0 = self.runtime.t0_s
-        if t0 is None:
-            return None
-        return t0 + (k + 0.5) * self.runtime.world.timing.press_interval_s
+    def __init__(self, runtime: VirtualWorld, count: int | None, *, source: str = "sim",
+                 retakes: bool = False):  # fmt: skip
+        self.runtime, self.count, self.source = runtime, count, source
+        self.retakes = retakes
+        self._n = 0
+        self._at = (0, 0)
+        self._targets: dict[int, tuple[int, int]] = {}
+        self._waiting = False
+        self._cond = threading.Condition()
+        self._closed = False
+
+    @property
+    def done(self) -> bool:
+        """No press is left (the count, or the plan with its retakes, is through)."""
+        if self.count is not None and self._n >= self.count:
+            return True
+        return self.retakes and self._at[0] >= len(self.runtime.world.plan)
 
     def wait(self, timeout_s: float) -> TriggerEvent | None:
-        deadline = time.monotonic() + max(0.0, timeout_s)
-        while not self._closed.is_set() and self._next < self.count:
-            due = self._due_s(self._next)
-            now = time.monotonic()
-            if due is not None and now >= due:
-                self._next += 1
-                return TriggerEvent(seq=self._next, time_s=due, source=self.source)
-            if now >= deadline:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._closed or not self._waiting,
+                                       timeout=max(0.0, timeout_s)):  # fmt: skip
                 return None
-            until = deadline if due is None else min(deadline, due)
-            self._closed.wait(max(0.0, min(until - now, 0.05)))
-        if not self._closed.is_set():
-            self._closed.wait(max(0.0, deadline - time.monotonic()))
-        return None
+            if self._closed or self.done:
+                return None
+            point, take = self._at
+            if self.retakes:
+                self._waiting = True
+            else:
+                self._at = (point + 1, 0)
+            self._n += 1
+            self._targets[self._n] = (point, take)
+        time_s = self.runtime.press(point, take)
+        return TriggerEvent(seq=self._n, time_s=time_s, source=self.source)
+
+    def press_target(self, seq: int) -> dict[str, int]:
+        """Where press ``seq`` was taken: ``plan_point`` (the plan's index, from 0) and
+        ``take`` (0 the point's first take, k its alternate k)."""
+        point, take = self._targets[seq]
+        return {"plan_point": point, "take": take}
+
+    def report_outcome(self, accepted: bool) -> None:
+        """The outcome of the latest press, as the operator sees it on the feedback."""
+        with self._cond:
+            if self.retakes and self._waiting:
+                self._at = next_press(self.runtime.world.plan, *self._at, accepted)
+                self._waiting = False
+                self._cond.notify_all()
 
     def close(self) -> None:
-        self._closed.set()
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
 
 
 def world_cameras(
@@ -538,6 +628,8 @@ def world_cameras(
     cams = [WorldCamera(runtime, side, scene, projector, windows) for side in (0, 1)]
     if isinstance(projector, WorldProjector):
         projector.cameras.extend(cams)
+    if cams[0].scan is None:  # triggered by the operator's button: a pair per press
+        return StereoCapture(*cams, pair_by="sequence")
     return StereoCapture(*genlock(*cams), tolerance_s=0.002)
 
 

@@ -18,8 +18,13 @@ Format ``probescan.world``, version 1 (docs/formats.md)::
      "board_poses": [{"R": [[..]..], "t": [..]}, ..],
      "plan": [{"R": .., "t": .., "grip": [azimuth_deg, thumb_top_mm, forearm_drop_deg],
                "skin_albedo": .., "tremor_direction": [..], "tremor_axis": [..],
-               "p_contact": [..] | null, "normal": [..] | null, "hidden": false}, ..],
+               "p_contact": [..] | null, "normal": [..] | null, "hidden": false,
+               "feature": "A" | "B" | "bore" | "slot_a" | "slot_b" (absent: none),
+               "alternates": [ .. the same point held other ways, as "plan" ..]}, ..],
      "pivot": [ .. presses of the probe pivoting about its tip in a divot, as "plan" ..]}
+
+A plan point's ``alternates`` are the poses the virtual operator takes it again with when
+a press is refused (the probing loop's live feedback), in order (:func:`next_press`).
 """
 
 from __future__ import annotations
@@ -88,6 +93,12 @@ class PlannedPress:
         The part's outward normal there.
     hidden : bool
         On a surface no ray of the scanner reaches (an undercut).
+    alternates : tuple of PlannedPress
+        The same point held other ways: the poses of the retakes of a refused press, in
+        order (their own ``alternates`` empty).
+    feature : str or None
+        The case study fixture's feature the point is on (its inspection plan's label:
+        :data:`~probescan.sim.case_study.FEATURE_LABELS`); None elsewhere.
     """
 
     T_world_flag: RigidTransform
@@ -98,6 +109,22 @@ class PlannedPress:
     p_contact: np.ndarray | None = None
     normal: np.ndarray | None = None
     hidden: bool = False
+    alternates: tuple[PlannedPress, ...] = ()
+    feature: str | None = None
+
+    def hold(self, take: int) -> PlannedPress:
+        """The pose of take ``take`` of this point (0: this one, k: alternate k)."""
+        return self if take == 0 else self.alternates[take - 1]
+
+
+def next_press(plan: tuple[PlannedPress, ...], point: int, take: int,
+               accepted: bool) -> tuple[int, int]:  # fmt: skip
+    """The virtual operator's next press after take ``take`` of point ``point``:
+    ``(point, take + 1)`` when it was refused and the point has another alternate, else
+    ``(point + 1, 0)`` (``point == len(plan)``: the plan is done)."""
+    if not accepted and point < len(plan) and take < len(plan[point].alternates):
+        return point, take + 1
+    return point + 1, 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,7 +203,7 @@ def _vec(v: np.ndarray | None) -> list[float] | None:
 
 
 def _press_dict(p: PlannedPress) -> dict[str, Any]:
-    return {
+    out = {
         **_pose_dict(p.T_world_flag),
         "grip": list(p.grip),
         "skin_albedo": p.skin_albedo,
@@ -186,6 +213,11 @@ def _press_dict(p: PlannedPress) -> dict[str, Any]:
         "normal": _vec(p.normal),
         "hidden": p.hidden,
     }
+    if p.feature is not None:
+        out["feature"] = p.feature
+    if p.alternates:
+        out["alternates"] = [_press_dict(a) for a in p.alternates]
+    return out
 
 
 def write_world(path: str | os.PathLike, world: World) -> None:
@@ -284,4 +316,6 @@ def _press(d: dict[str, Any]) -> PlannedPress:
         _opt(d.get("p_contact")),
         _opt(d.get("normal")),
         bool(d.get("hidden", False)),
+        tuple(_press(a) for a in d.get("alternates", [])),
+        None if d.get("feature") is None else str(d["feature"]),
     )
