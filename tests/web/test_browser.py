@@ -75,6 +75,14 @@ def test_the_live_overlay_updates(page):
     page.wait_for_selector("#pose.pose-ok", timeout=WAIT_MS)
     width = page.evaluate("document.getElementById('live-left').naturalWidth")
     assert width == 800
+    # the page draws the accepted faces' corners over the image: green dots
+    green = page.evaluate(
+        "(() => { const c = document.getElementById('faces-left');"
+        " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data; let n = 0;"
+        " for (let i = 0; i < d.length; i += 4) if (d[i + 1] > 150 && d[i] < 80 && d[i + 3] > 200)"
+        " n++; return n; })()"
+    )
+    assert green > 50, green
 
 
 def test_a_press_adds_a_row_with_its_uncertainty(page):

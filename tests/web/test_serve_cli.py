@@ -49,3 +49,9 @@ def test_bad_specs_and_addresses(tmp_path, probe_files, capsys):
     assert main(_argv(tmp_path, probe_files, "--port", "70000")) == 2
     capsys.readouterr()
     assert main(_argv(tmp_path, probe_files, "--max-tip-std-mm", "-1")) == 2
+    capsys.readouterr()
+    assert main(_argv(tmp_path, probe_files, "--projector", "beamer")) == 1
+    assert "--projector" in _one_error_line(capsys)
+    # the virtual cameras see no real projector
+    assert main(_argv(tmp_path, probe_files, "--projector", "sdl:0")) == 1
+    assert "--projector" in _one_error_line(capsys)

@@ -43,6 +43,17 @@ def client(tmp_path, probe_files):
         op.close()
 
 
+@pytest.fixture(scope="module")
+def refusing_client(tmp_path_factory, probe_files):
+    """One server for the table of bad requests: each is refused, none changes its state."""
+    op = _operator(tmp_path_factory.mktemp("refusing"), probe_files)
+    try:
+        with TestClient(create_app(op)) as c:
+            yield c
+    finally:
+        op.close()
+
+
 def _nearest_truth(p_mm) -> float:
     return min(float(np.linalg.norm(np.asarray(p_mm) - v[2])) for v in sim_probe_views())
 
@@ -141,10 +152,13 @@ def test_exports_hold_the_points_not_deleted(client):
         ("get", "/static/..%2F..%2F..%2Fetc%2Fpasswd", None, 404),
         ("get", "/static/index.html", None, 404),  # only the page's listed files
         ("get", "/api/live/middle.jpg", None, 404),
+        ("post", "/api/scans", None, 404),  # served without a projector
+        ("get", "/api/scans/1/cloud", None, 404),
+        ("get", "/api/scans/0", None, 422),
     ],
 )
-def test_bad_requests_get_a_clear_4xx(client, method, path, body, status):
-    r = client.request(method.upper(), path, json=body)
+def test_bad_requests_get_a_clear_4xx(refusing_client, method, path, body, status):
+    r = refusing_client.request(method.upper(), path, json=body)
     assert r.status_code == status, r.text
     assert "detail" in r.json()
 
@@ -182,7 +196,8 @@ _ROUTES = ["/api/state", "/api/calibration", "/api/press", "/api/points",
            "/api/points/{point_id}/delete", "/api/points/{point_id}/restore", "/api/undo",
            "/api/edits", "/api/plan", "/api/export.csv", "/api/export.ply",
            "/api/live/{camera}.jpg", "/api/check/sphere", "/static/{name}", "/openapi.json",
-           "/"]  # fmt: skip
+           "/api/scans", "/api/scans/{scan_id}", "/api/scans/{scan_id}/cancel",
+           "/api/scans/{scan_id}/cloud", "/"]  # fmt: skip
 
 
 @settings(max_examples=100, deadline=None,
@@ -307,6 +322,13 @@ def test_with_a_plan_the_feature_being_probed_and_its_live_fit(tmp_path, probe_f
             assert a["fit"]["form_mm"] == pytest.approx(0, abs=1e-9)
             assert b["fit"]["radius_mm"] == pytest.approx(10, abs=1e-9)
             assert b["fit"]["form_mm"] == pytest.approx(0, abs=1e-9)
+            # what the 3-D view draws them from: the plane's normal, the sphere's centre
+            ga, gb = a["fit"]["geometry"], b["fit"]["geometry"]
+            assert abs(ga["normal"][2]) == pytest.approx(1, abs=1e-9)
+            assert gb["centre"] == pytest.approx(centre, abs=1e-9)
+            assert gb["radius_mm"] == pytest.approx(10, abs=1e-9)
+            assert b["fit"]["residuals_mm"] == pytest.approx([0] * 5, abs=1e-9)
+            assert np.array(a["fit"]["contact_mm"]) == pytest.approx(np.array(plane), abs=1e-9)
             assert progress["current"] is None  # complete
             c.post("/api/undo")  # point 1 back: A's first again, off its plane
             a, b = c.get("/api/plan").json()["features"]

@@ -55,9 +55,9 @@ from probescan.flag.records import FaceDetection
 from probescan.flag.stereo import StereoDetector
 from probescan.hardware.camera import StereoCapture, StereoFrame
 from probescan.hardware.trigger import TriggerSource
+from probescan.inspection.cloud_deviation import deviations_from_cloud
 from probescan.inspection.features import fit_feature
 from probescan.inspection.plan import Plan
-from probescan.inspection.probed import deviations_from_cloud
 from probescan.io.probe import read_probe_calibration
 from probescan.io.rig import read_rig
 from probescan.probe.measure import MeasureLimits
@@ -75,7 +75,7 @@ DISPLAY_WIDTH_PX = 800
 
 JPEG_QUALITY = 80
 
-LIVE_DETECTION_NICE = 10
+LIVE_DETECTION_NICE = 5
 """The live detection process's niceness: on a busy machine the live images and the
 presses get the CPU first, the faces drawn grow older instead."""
 
@@ -567,7 +567,7 @@ class Operator:
     def _scan_deviations(self, rows: list[dict]) -> None:
         """Each accepted row's ``dev_scan_mm``: its ball's signed distance to the newest
         done scan's surface (a local plane fit of the cloud,
-        :func:`~probescan.inspection.probed.deviations_from_cloud`; positive towards the
+        :func:`~probescan.inspection.cloud_deviation.deviations_from_cloud`; positive towards the
         scanner) less the ball's radius, None where the scan does not reach it
         (``dev_scan_status`` says why); ``dev_scan_id``, that scan's id."""
         sid = None if self.scans is None else self.scans.latest_done()
