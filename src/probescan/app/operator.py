@@ -548,17 +548,17 @@ class Operator:
         return job.to_dict()
 
     def _scan(self, job) -> None:
-        try:
-            self.scans.run(job)
-        finally:
-            with self._cameras_lock:
-                try:
-                    self.stereo.open()
-                    if self.stereo.pair_by == "timestamp":
-                        self.stereo.start()
-                except ProbescanError as exc:
-                    self.live_error = f"the cameras after the scan: {exc}"
-                self._cameras_lent = False
+        self.scans.run(job)  # never raises: the job says how it ended
+        with self._cameras_lock:
+            if self._stop.is_set():  # closed meanwhile: the cameras stay closed
+                return
+            try:
+                self.stereo.open()
+                if self.stereo.pair_by == "timestamp":
+                    self.stereo.start()
+            except ProbescanError as exc:
+                self.live_error = f"the cameras after the scan: {exc}"
+            self._cameras_lent = False
 
     def _changed(self) -> None:
         with self._lock:
