@@ -20,8 +20,8 @@ from probescan.sim.probe_geometry import (
     prism_mesh,
     probe_body_mesh,
 )
-from probescan.sim.rig import paper_rig
-from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, rig_axes
+from probescan.sim.rig import paper_rig, rig_axes
+from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO
 
 SHARP = dataclasses.replace(sf.REALISTIC, noise_scale=0.0, motion_poses=1)
 
@@ -156,7 +156,7 @@ def test_hidden_corners_are_where_the_image_shows_no_saddle(rig2, flag, dark_roo
 
 def test_poses_are_hand_held_across_the_volume(rig2, flag, poses):
     volume = measuring_volume(rig2)
-    up = -rig_axes(rig2)[1]
+    up = -rig_axes(rig2)[:, 1]
     tips = np.array([p.p_tip_world for p in poses])
     assert volume.contains(tips).all()
     tilts = np.degrees([np.arccos(p.T_world_flag.R[:, 2] @ up) for p in poses])

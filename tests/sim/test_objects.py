@@ -9,7 +9,7 @@ import trimesh
 from probescan.geometry.fitting import fit_sphere
 from probescan.sim import objects as O
 from probescan.sim.render import visible_points
-from probescan.sim.rig import paper_rig
+from probescan.sim.rig import paper_rig, rig_axes
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +131,7 @@ def test_measuring_volume_is_seen_by_all_three(rig):
     q = pr.camera.project(pr.T_world_proj.inverse().apply(p))
     assert np.all((q >= 5) & (q <= (1024 - 6, 768 - 6)))
     # 600-800 mm from the baseline
-    depth = (p - rig.rig_centre_world) @ O.rig_axes(rig)[:, 2]
+    depth = (p - rig.rig_centre_world) @ rig_axes(rig)[:, 2]
     assert depth.min() == pytest.approx(600.0) and depth.max() == pytest.approx(800.0)
     # the VDI/VDE 2634-2 sizes
     assert 0.1 <= 2 * O.sphere().truth.radius_mm / vol.diagonal_mm <= 0.2

@@ -10,11 +10,10 @@ import trimesh
 from probescan.geometry.transform import RigidTransform
 from probescan.sim.boards import PAPER_BOARD, board_object, board_poses_handheld
 from probescan.sim.render import Lamp, Lighting, Material, SceneObject, render_view, visible_points
-from probescan.sim.rig import paper_rig
+from probescan.sim.rig import paper_rig, rig_axes
 from probescan.sim.scene import (
     _qr_like,
     clutter_objects,
-    rig_axes,
     room_lighting,
     value_noise,
 )
@@ -143,7 +142,7 @@ def test_room_light_varies_20_to_40_percent_across_handheld_boards(rig4, poses):
 
 
 def test_lamp_follows_inverse_square_and_cosine_and_casts_shadows(rig4):
-    right, down, forward = rig_axes(rig4)
+    right, down, forward = rig_axes(rig4).T
     centre = rig4.rig_centre_world
     plane = SceneObject(
         trimesh.creation.box(

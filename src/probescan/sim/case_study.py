@@ -61,7 +61,7 @@ from probescan.sim.flag import (
     flag_truth,
     probe_objects,
 )
-from probescan.sim.objects import MATTE, SimObject, default_object, plane, rig_axes
+from probescan.sim.objects import MATTE, SimObject, default_object, plane
 from probescan.sim.probe_geometry import (
     BEND_DEG,
     BEND_LENGTH_MM,
@@ -77,7 +77,7 @@ from probescan.sim.probe_geometry import (
     prism_mesh,
 )
 from probescan.sim.render import SceneObject, render_signal, visible_points
-from probescan.sim.rig import SimRig, paper_rig
+from probescan.sim.rig import SimRig, paper_rig, rig_axes
 from probescan.sim.scene import clutter_objects
 
 FIXTURE_BOXES_MM = {
@@ -670,14 +670,12 @@ def place_probe(
     max_tries: int = 4000,
     rotations: np.ndarray | None = None,
     face_index: int | None = None,
-    min_faces: int = 1,
 ) -> ProbePose:
     """A hand-held probe pose with its tip at ``p_world`` (module docstring's tests).
 
     ``rotations`` (K, 3, 3): the flag orientations to try, in order (default
     ``max_tries`` random ones); ``face_index``: the face (index in ``flag.faces``) that
-    must be the one seen whole (default any); ``min_faces``: how many faces must be seen
-    whole (2: the pose an operator aims for after a one-face view was refused).
+    must be the one seen whole (default any).
 
     Raises
     ------
@@ -702,7 +700,7 @@ def place_probe(
         faces = _well_seen_faces(sim_rig, flag, T)
         if face_index is not None:
             faces = [k for k in faces if k == face_index]
-        if len(faces) < min_faces:
+        if not faces:
             continue
         if not clearance.clear(T.apply(_AXIS_PTS), _AXIS_R + 1.0):
             continue
@@ -720,7 +718,7 @@ def place_probe(
             continue
         probe = probe_objects(flag, T, grip=grip)
         _, _, vis = flag_truth(sim_rig, flag, T, probe, scene)
-        if sum(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces) < min_faces:
+        if not any(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces):
             continue
         u = rng.normal(size=(2, 3))
         u /= np.linalg.norm(u, axis=1, keepdims=True)

@@ -55,8 +55,8 @@ from probescan.sim.render import (
     render_signal,
     visible_points,
 )
-from probescan.sim.rig import SimRig
-from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, _quad, clutter_objects, rig_axes
+from probescan.sim.rig import SimRig, inside_both, rig_axes
+from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, _quad, clutter_objects
 from probescan.sim.sensor import sensor_readout
 
 TEXTURE_PX_PER_MM = 20.0
@@ -290,24 +290,6 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _inside_both(sim_rig: SimRig, p_world: np.ndarray, margin_px: float) -> bool:
-    for cam in sim_rig.cameras:
-        p_cam = cam.T_world_cam.inverse().apply(p_world)
-        if np.any(p_cam[:, 2] <= 0):
-            return False
-        q = cam.camera.project(p_cam)
-        w, h = cam.camera.image_size
-        if not (
-            np.all(np.isfinite(q))
-            and q[:, 0].min() >= margin_px
-            and q[:, 1].min() >= margin_px
-            and q[:, 0].max() <= w - 1 - margin_px
-            and q[:, 1].max() <= h - 1 - margin_px
-        ):
-            return False
-    return True
-
-
 def probe_poses(
     sim_rig: SimRig,
     flag: FlagModel,
@@ -354,7 +336,7 @@ def probe_poses(
     rng = np.random.default_rng(seed)
     volume = measuring_volume(sim_rig)
     half_depth = 0.5 * volume.size_mm[2]
-    right, down, forward = rig_axes(sim_rig)
+    right, down, forward = rig_axes(sim_rig).T
     up = -down
     prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
     cos_max = np.cos(np.radians(max_tilt_deg))
@@ -378,7 +360,7 @@ def probe_poses(
         depth = volume.T_world_volume.inverse().apply(p_prism)[:, 2]
         if np.abs(depth).max() > half_depth:
             continue
-        if not _inside_both(sim_rig, p_prism, margin_px):
+        if not inside_both(sim_rig, p_prism, margin_px):
             continue
         if rng.random() < occluding_grip_fraction:
             thumb = rng.uniform(-42.0, -24.0)
@@ -447,7 +429,7 @@ def decoy_textures(
 
 def _decoy_objects(sim_rig: SimRig, flag: FlagModel, rng: np.random.Generator) -> list[SceneObject]:
     """The decoys on small cards 850-980 mm from the rig, facing it within 35 deg."""
-    right, down, forward = rig_axes(sim_rig)
+    right, down, forward = rig_axes(sim_rig).T
     objects = []
     for k, (tex, origin) in enumerate(decoy_textures(flag, rng)):
         h, w = tex.shape
@@ -494,7 +476,7 @@ def flag_lighting(sim_rig: SimRig, rng: np.random.Generator) -> Lighting:
     random (left or right, 0.3-0.6 m up, 0-0.3 m forward), that makes highlights on glossy
     surfaces; its irradiance at the working distance 0.7-1.1 (under the full well on a
     facing white face; a highlight may clip)."""
-    right, down, forward = rig_axes(sim_rig)
+    right, down, forward = rig_axes(sim_rig).T
     scale = sim_rig.config.convergence_mm / 700.0
     offset = np.array(
         [rng.choice([-1, 1]) * rng.uniform(150, 400), -rng.uniform(300, 600), rng.uniform(0, 300)]

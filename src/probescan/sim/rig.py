@@ -355,6 +355,40 @@ class SimRig:
         return _rig_frames(self.config)[0]
 
 
+def rig_axes(sim_rig: SimRig) -> np.ndarray:
+    """The rig's axes in the world: (3, 3) rotation ``R_world_rig`` whose columns are
+    right (x, along the baseline towards the right camera), down (y = z x x) and forward
+    (z, from the baseline's midpoint to the convergence point)."""
+    x = sim_rig.right.T_world_cam.t - sim_rig.left.T_world_cam.t
+    z = sim_rig.convergence_point_world - sim_rig.rig_centre_world
+    z = z / np.linalg.norm(z)
+    x = x - (x @ z) * z
+    x = x / np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def inside_both(
+    sim_rig: SimRig, p_world: np.ndarray, margin_px: float, *, min_depth_mm: float = 0.0
+) -> bool:
+    """Whether both cameras see every point (M, 3) of ``p_world`` (mm) deeper than
+    ``min_depth_mm`` and at least ``margin_px`` inside the image."""
+    for cam in sim_rig.cameras:
+        p_cam = cam.T_world_cam.inverse().apply(p_world)
+        if np.any(p_cam[:, 2] <= min_depth_mm):
+            return False
+        q = cam.camera.project(p_cam)
+        w, h = cam.camera.image_size
+        if not (
+            np.all(np.isfinite(q))
+            and q[:, 0].min() >= margin_px
+            and q[:, 1].min() >= margin_px
+            and q[:, 0].max() <= w - 1 - margin_px
+            and q[:, 1].max() <= h - 1 - margin_px
+        ):
+            return False
+    return True
+
+
 def _coc(depth_mm, focal_mm, f_number, focus_mm, pixel_um) -> np.ndarray:
     d = np.asarray(depth_mm, dtype=np.float64)
     aperture_mm = focal_mm / f_number

@@ -24,7 +24,7 @@ import trimesh
 
 from probescan.geometry.transform import RigidTransform
 from probescan.sim.render import Lamp, Lighting, Material, SceneObject
-from probescan.sim.rig import SimRig
+from probescan.sim.rig import SimRig, rig_axes
 
 WALL_ALBEDO = 0.5
 """Mean albedo of the wall: a light grey painted or concrete wall (35-60 %)."""
@@ -232,22 +232,6 @@ def _qr_like(module_mm: float, seed: int, n: int = 25) -> Albedo2D:
     return albedo
 
 
-# -------------------------------------------------------------------------- frames
-def rig_axes(sim_rig: SimRig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The rig's (right, down, forward) unit vectors in the world frame.
-
-    Returns
-    -------
-    right, down, forward : ndarray of shape (3,)
-    """
-    forward = sim_rig.convergence_point_world - sim_rig.rig_centre_world
-    forward /= np.linalg.norm(forward)
-    down = sim_rig.left.T_world_cam.R[:, 1]
-    down = down - (down @ forward) * forward
-    down /= np.linalg.norm(down)
-    return np.cross(down, forward), down, forward
-
-
 def _quad(x0: float, x1: float, y0: float, y1: float) -> trimesh.Trimesh:
     """Two triangles spanning [x0, x1] x [y0, y1] at z = 0, normal -z."""
     v = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x0, y1, 0.0], [x1, y1, 0.0]])
@@ -334,7 +318,7 @@ def clutter_objects(
     bench_drop_mm = 180.0 * scale if bench_drop_mm is None else bench_drop_mm
     bench_near_mm = 1000.0 * scale if bench_near_mm is None else bench_near_mm
     rng = np.random.default_rng(seed)
-    right, down, forward = rig_axes(sim_rig)
+    right, down, forward = rig_axes(sim_rig).T
     centre = sim_rig.rig_centre_world
     d_wall = rng.uniform(*wall_distance_mm)
     yaw, pitch = np.radians(rng.uniform(-1.0, 1.0, 2) * max_wall_tilt_deg * np.array([1.0, 0.5]))
@@ -482,7 +466,7 @@ def room_lighting(
     -------
     Lighting
     """
-    right, down, forward = rig_axes(sim_rig)
+    right, down, forward = rig_axes(sim_rig).T
     if lamp_position_rig_mm is None:
         offset = np.array([-300.0, -400.0, 100.0]) * sim_rig.config.convergence_mm / 700.0
     else:
