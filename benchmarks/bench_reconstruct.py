@@ -17,7 +17,7 @@ the first is its reconstruction part alone.
 
 Peer, in the same run: OpenCV's triangulation of the same 1.9 million pixel pairs
 (``cv2.undistortPoints`` of both cameras, ``cv2.triangulatePoints`` with the two
-projection matrices, division by w) against :func:`triangulate_optimal` (which also
+projection matrices, division by w) against ``triangulate_pixels(method="optimal")`` (which also
 corrects each pair onto its epipolar constraint), with the ratio of their times.
 
 Images and maps are in memory; reading files and writing the PLY are not timed. The
@@ -50,14 +50,16 @@ import cv2
 import numpy as np
 
 from probescan.app.scan import default_sequence
+from probescan.camera.stereo import triangulate_pixels
 from probescan.io.opencv_yaml import import_opencv
 from probescan.sim.rig import paper_rig
-from probescan.structured_light import matching
 from probescan.structured_light.cloud import local_noise
 from probescan.structured_light.decode import DecodedMaps, decode
+from probescan.structured_light.one_direction import _Runs
 from probescan.structured_light.patterns import frame_intensity
 from probescan.structured_light.presets import complementary_graycode
-from probescan.structured_light.reconstruct import reconstruct, triangulate_optimal
+from probescan.structured_light.reconstruct import reconstruct
+from probescan.structured_light.rectification import _rectified, _resample
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 SLMASTER = complementary_graycode(steps=12, gray_images=7, direction="vertical", width=1280)
@@ -142,15 +144,15 @@ def slmaster_bound(left: DecodedMaps, right: DecodedMaps, rig) -> dict:
     among the right runs of its row; ``held`` counts the runs whose range holds it
     (``held_slack``: allowing one more sample step beyond each end).
     """
-    rect, sampler_left, sampler_right = matching._rectified(rig)
-    L = matching._resample(left.u.astype(np.float64), left.valid, sampler_left, 4.0)
-    R = matching._resample(right.u.astype(np.float64), right.valid, sampler_right, 4.0)
+    rect, sampler_left, sampler_right = _rectified(rig)
+    L = _resample(left.u.astype(np.float64), left.valid, sampler_left, 4.0)
+    R = _resample(right.u.astype(np.float64), right.valid, sampler_right, 4.0)
     index = np.flatnonzero(np.isfinite(L.ravel()))
     row, col = np.divmod(index, L.shape[1])
     value = L.ravel()[index]
-    runs = matching._Runs(R, 4.0, 3)
+    runs = _Runs(R, 4.0, 3)
     x_right = runs.crossing(row, value)
-    x_self = matching._Runs(L, 4.0, 3).crossing(row, value)
+    x_self = _Runs(L, 4.0, 3).crossing(row, value)
     matched = np.isfinite(x_right) & (np.abs(x_self - col) <= 1.0)
     order = np.argsort(runs.row, kind="stable")
     run_row, lo, hi = runs.row[order], runs.lo[order], runs.hi[order]
@@ -298,7 +300,7 @@ def bench_triangulation(sim, coords, repeat: int) -> dict:
         return (X[:3] / X[3]).T
 
     def ours() -> np.ndarray:
-        return triangulate_optimal(rig, q_left, q_right).p
+        return triangulate_pixels(rig, q_left, q_right, method="optimal").p
 
     ours()  # the ray grids, built once per camera model
     times = {}

@@ -29,7 +29,7 @@ ALLOWED["devices"] = set(PURE_ORDER) | {"hardware", "sim"}
 ALLOWED["app"] = set(PURE_ORDER) | {"devices", "hardware", "io", "session"}
 ALLOWED["cli"] = {"app", "io"}
 ALLOWED["web"] = {"app"}
-LEAVES = {"errors", "_lazy"}  # imported by any layer: they import nothing of ours
+LEAVES = {"errors", "_lazy", "_workers"}  # imported by any layer: they import nothing of ours
 
 SIM_STUDIES = {
     "app/bench_tracking.py",

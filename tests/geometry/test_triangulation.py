@@ -7,9 +7,14 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from probescan.errors import InputError
-from probescan.geometry.triangulation import triangulate_linear, triangulate_refined
+from probescan.geometry.triangulation import triangulate
 
 K = np.array([[3636.0, 0.0, 800.0], [0.0, 3630.0, 600.0], [0.0, 0.0, 1.0]])
+
+
+
+def _midpoint(xl, xr, R, t):
+    return triangulate(xl, xr, R, t, K_left=K, K_right=K, method="midpoint").p
 
 
 def _rig(yaw=-0.35, baseline=200.0, tilt=(0.0, 0.0)):
@@ -51,8 +56,10 @@ def test_exact_recovery_without_noise(seed, yaw, baseline, tilt_x, tilt_z):
     R, t = _rig(yaw, baseline, (tilt_x, tilt_z))
     p = _points(rng, 50)
     xl, xr = _views(p, R, t)
-    np.testing.assert_allclose(triangulate_linear(xl, xr, R, t), p, atol=1e-7)
-    tri = triangulate_refined(xl, xr, R, t, K_left=K, K_right=K)
+    np.testing.assert_allclose(_midpoint(xl, xr, R, t), p, atol=1e-7)
+    tri = triangulate(xl, xr, R, t, K_left=K, K_right=K)
+    optimal = triangulate(xl, xr, R, t, K_left=K, K_right=K, method="optimal")
+    np.testing.assert_allclose(optimal.p, p, atol=1e-7)
     assert tri.valid.all() and tri.n_valid == 50
     np.testing.assert_allclose(tri.p, p, atol=1e-7)
     assert tri.reprojection_px.max() < 1e-7
@@ -63,7 +70,7 @@ def test_midpoint_is_halfway_along_the_common_perpendicular():
     R, t = _rig()
     xl, xr = _views(_points(rng, 200), R, t)
     xl = xl + rng.normal(0.0, 1e-3, xl.shape)  # rays that miss each other by ~1 mm
-    p = triangulate_linear(xl, xr, R, t)
+    p = _midpoint(xl, xr, R, t)
     a = np.c_[xl, np.ones(200)]
     b = np.c_[xr, np.ones(200)] @ R  # right rays in the left frame
     c = -R.T @ t
@@ -84,8 +91,8 @@ def test_refined_never_reprojects_worse_than_linear_and_residuals_are_right():
     xl, xr = _views(p_true, R, t)
     xl = xl + rng.normal(0.0, 0.3 / K[0, 0], xl.shape)
     xr = xr + rng.normal(0.0, 0.3 / Kr[0, 0], xr.shape)
-    p_lin = triangulate_linear(xl, xr, R, t)
-    tri = triangulate_refined(xl, xr, R, t, K_left=K, K_right=Kr)
+    p_lin = _midpoint(xl, xr, R, t)
+    tri = triangulate(xl, xr, R, t, K_left=K, K_right=Kr)
     assert tri.valid.all()
     expected = _reprojection_px(tri.p, xl, xr, R, t, K, Kr)
     np.testing.assert_allclose(tri.reprojection_px, expected, rtol=1e-9, atol=1e-12)
@@ -105,8 +112,8 @@ def test_refined_is_more_accurate_when_depths_differ():
     xl, xr = _views(p_true, R, t)
     xl = xl + rng.normal(0.0, 0.3 / K[0, 0], xl.shape)
     xr = xr + rng.normal(0.0, 0.3 / K[0, 0], xr.shape)
-    rms_lin = np.sqrt(np.mean(np.sum((triangulate_linear(xl, xr, R, t) - p_true) ** 2, 1)))
-    tri = triangulate_refined(xl, xr, R, t, K_left=K, K_right=K)
+    rms_lin = np.sqrt(np.mean(np.sum((_midpoint(xl, xr, R, t) - p_true) ** 2, 1)))
+    tri = triangulate(xl, xr, R, t, K_left=K, K_right=K)
     rms_ref = np.sqrt(np.mean(np.sum((tri.p - p_true) ** 2, 1)))
     assert rms_ref < 0.97 * rms_lin
 
@@ -116,7 +123,7 @@ def test_failures_are_flagged_not_returned():
     p = np.array([[0.0, 0.0, 500.0], [10.0, 5.0, -500.0], [0.0, 0.0, 600.0], [5.0, 5.0, 500.0]])
     xl, xr = _views(p, R, t)
     xr[2] = [np.nan, 0.0]  # an undistortion failure upstream
-    tri = triangulate_refined(xl, xr, R, t, K_left=K, K_right=K)
+    tri = triangulate(xl, xr, R, t, K_left=K, K_right=K)
     np.testing.assert_array_equal(tri.valid, [True, False, False, True])
     assert np.all(np.isnan(tri.p[~tri.valid])) and np.all(np.isnan(tri.reprojection_px[1:3]))
     np.testing.assert_allclose(tri.p[tri.valid], p[[0, 3]], atol=1e-8)
@@ -127,9 +134,9 @@ def test_failures_are_flagged_not_returned():
 def test_parallel_rays_give_nan():
     R, t = np.eye(3), np.array([-100.0, 0.0, 0.0])  # parallel cameras
     x = np.array([[0.1, 0.2], [0.0, 0.0]])
-    p = triangulate_linear(x, x, R, t)  # equal coordinates: a point at infinity
+    p = _midpoint(x, x, R, t)  # equal coordinates: a point at infinity
     assert np.all(np.isnan(p))
-    tri = triangulate_refined(x, x, R, t, K_left=K, K_right=K)
+    tri = triangulate(x, x, R, t, K_left=K, K_right=K)
     assert not tri.valid.any()
 
 
@@ -137,12 +144,19 @@ def test_shapes_are_checked_and_inputs_kept():
     R, t = _rig()
     xl = np.zeros((3, 2))
     with pytest.raises(InputError, match="x_right"):
-        triangulate_linear(xl, np.zeros((4, 2)), R, t)
+        _midpoint(xl, np.zeros((4, 2)), R, t)
     with pytest.raises(InputError, match=r"shape \(N, 2\)"):
-        triangulate_linear(np.zeros((3, 3)), np.zeros((3, 3)), R, t)
+        _midpoint(np.zeros((3, 3)), np.zeros((3, 3)), R, t)
     rng = np.random.default_rng(4)
     xl, xr = _views(_points(rng, 5), R, t)
     xl_before, xr_before = xl.copy(), xr.copy()
-    triangulate_refined(xl, xr, R, t, K_left=K, K_right=K)
+    triangulate(xl, xr, R, t, K_left=K, K_right=K)
     np.testing.assert_array_equal(xl, xl_before)
     np.testing.assert_array_equal(xr, xr_before)
+
+
+def test_an_unknown_method_is_refused():
+    xl, xr = np.zeros((1, 2)), np.zeros((1, 2))
+    with pytest.raises(ValueError, match="unknown triangulation method"):
+        triangulate(xl, xr, np.eye(3), np.array([-100.0, 0, 0]), K_left=K, K_right=K,
+                    method="dlt")  # fmt: skip

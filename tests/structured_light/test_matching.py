@@ -16,14 +16,11 @@ import pytest
 from probescan.camera.model import Camera
 from probescan.errors import EstimationError
 from probescan.sim.rig import ProjectorConfig, SimRig, paper_rig
+from probescan.structured_light.codes import match_codes
 from probescan.structured_light.decode import DecodedMaps
-from probescan.structured_light.matching import (
-    ideal_coordinates,
-    match_codes,
-    match_one_direction,
-    match_two_direction,
-    rectify,
-)
+from probescan.structured_light.one_direction import match_one_direction
+from probescan.structured_light.rectification import rectify
+from probescan.structured_light.two_direction import match_two_direction
 
 
 @dataclass(frozen=True)
@@ -122,20 +119,6 @@ def sim() -> SimRig:
 @pytest.fixture(scope="module")
 def plane_views(sim):
     return synthetic_views(sim)
-
-
-# ----------------------------------------------------------------------------- rays
-def test_ideal_coordinates_match_the_camera_model(sim):
-    """The cached grid, interpolated, agrees with Camera.unproject to 1e-4 px."""
-    cam = sim.stereo.left
-    rng = np.random.default_rng(3)
-    w, h = cam.image_size
-    q = rng.uniform([0, 0], [w - 1, h - 1], (20_000, 2))
-    error_px = (ideal_coordinates(cam, q) - cam.unproject(q)[:, :2]) * cam.fx
-    assert np.abs(error_px).max() < 1e-4
-    corners = np.array([[0.0, 0.0], [w - 1.0, h - 1.0], [-0.1, 5.0], [5.0, h - 0.9]])
-    x = ideal_coordinates(cam, corners)
-    assert np.isfinite(x[:2]).all() and np.isnan(x[2:]).all()  # outside the image: NaN
 
 
 def test_rectification_puts_epipolar_lines_on_rows(sim):

@@ -25,12 +25,11 @@ from probescan.structured_light.cloud import (
     small_clusters,
     statistical_outliers,
 )
-from probescan.structured_light.matching import match_two_direction
 from probescan.structured_light.reconstruct import (
     CalibrationWarning,
     reconstruct,
-    triangulate_optimal,
 )
+from probescan.structured_light.two_direction import match_two_direction
 
 
 @pytest.fixture(scope="module")
@@ -180,33 +179,33 @@ def test_wrong_matches_are_removed_as_outliers(sim, plane_views):
 
 
 # ----------------------------------------------------------------------------- triangulation
-def test_triangulate_optimal_is_the_reprojection_optimum(sim):
+def test_the_optimal_method_is_the_reprojection_optimum(sim):
     rig = sim.stereo
     rng = np.random.default_rng(11)
     p = rng.uniform([-80, -60, 600], [80, 60, 800], (3000, 3))
     q_left = rig.left.project(p) + rng.normal(0, 0.7, (3000, 2))
     q_right = rig.right.project(rig.T_right_left.apply(p)) + rng.normal(0, 0.7, (3000, 2))
-    fast = triangulate_optimal(rig, q_left, q_right)
+    fast = triangulate_pixels(rig, q_left, q_right, method="optimal")
     slow = triangulate_pixels(rig, q_left, q_right)
     both = fast.valid & slow.valid
     assert both.sum() > 2900 and fast.valid.sum() == both.sum()
     # equal to the interpolation of the cached pixel grid (1e-5 px on this 4x binned rig)
     assert np.abs(fast.p[both] - slow.p[both]).max() < 1e-4
     assert np.abs(fast.reprojection_px[both] - slow.reprojection_px[both]).max() < 1e-4
-    exact = triangulate_optimal(
-        rig, rig.left.project(p), rig.right.project(rig.T_right_left.apply(p))
+    exact = triangulate_pixels(
+        rig, rig.left.project(p), rig.right.project(rig.T_right_left.apply(p)), method="optimal"
     )
     assert np.abs(exact.p - p)[exact.valid].max() < 1e-4
 
 
-def test_triangulate_optimal_marks_points_outside_the_images(sim):
+def test_the_optimal_method_marks_points_outside_the_images(sim):
     rig = sim.stereo
     p = np.array([[0.0, 0.0, 700.0]] * 3)
     q_left = rig.left.project(p)
     q_right = rig.right.project(rig.T_right_left.apply(p))
     q_left[1, 0] = -0.5  # outside the image
     q_right[2, 1] = np.nan
-    result = triangulate_optimal(rig, q_left, q_right)
+    result = triangulate_pixels(rig, q_left, q_right, method="optimal")
     assert result.valid.tolist() == [True, False, False]
     assert np.isnan(result.p[1:]).all() and np.isnan(result.reprojection_px[1:]).all()
 

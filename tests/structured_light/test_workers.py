@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from test_matching import synthetic_views
 
+from probescan._workers import resolve_workers
+from probescan.camera.rays import ideal_coordinates
 from probescan.sim.rig import paper_rig
-from probescan.structured_light.matching import ideal_coordinates, resolve_workers
 from probescan.structured_light.reconstruct import reconstruct
 
 

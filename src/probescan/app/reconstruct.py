@@ -4,7 +4,7 @@ Each camera's images are loaded and checked as :mod:`probescan.app.decode` does 
 against the sequence, one size and bit depth, readability, dark frames as errors,
 saturation as warnings), their size is checked against the rig's cameras, both are
 decoded, then :func:`probescan.structured_light.reconstruct.reconstruct` matches,
-triangulates and filters, and the cloud is written as PLY (:mod:`.cloud_io`).
+triangulates and filters, and the cloud is written as PLY (:mod:`probescan.io.ply`).
 """
 
 from __future__ import annotations

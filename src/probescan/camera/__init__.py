@@ -15,6 +15,7 @@ __getattr__, __dir__, __all__ = attach(
         "grey": ["to_grey"],
         "detection": ["BoardDetection", "charuco_board", "detect_board", "refine_corners"],
         "model": ["Camera", "StereoRig"],
+        "rays": ["ideal_coordinates"],
         "stereo": ["epipolar_distance_px", "triangulate_pixels"],
     },
 )  # fmt: skip

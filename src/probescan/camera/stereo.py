@@ -11,12 +11,18 @@ from __future__ import annotations
 import numpy as np
 
 from probescan.camera.model import StereoRig
+from probescan.camera.rays import ideal_coordinates
 from probescan.errors import InputError
-from probescan.geometry.triangulation import Triangulation, triangulate_refined
+from probescan.geometry.triangulation import Triangulation, triangulate
 
 
 def _normalised_pair(
-    rig: StereoRig, q_left_px: np.ndarray, q_right_px: np.ndarray
+    rig: StereoRig,
+    q_left_px: np.ndarray,
+    q_right_px: np.ndarray,
+    *,
+    cached: bool = False,
+    workers: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     ql = np.asarray(q_left_px, dtype=np.float64)
     qr = np.asarray(q_right_px, dtype=np.float64)
@@ -25,11 +31,21 @@ def _normalised_pair(
             raise InputError(name, f"expected pixels of shape (N, 2), got {q.shape}")
     if ql.shape != qr.shape:
         raise InputError("q_right_px", f"has {qr.shape[0]} points, q_left_px has {ql.shape[0]}")
+    if cached:
+        return (
+            ideal_coordinates(rig.left, ql, workers=workers),
+            ideal_coordinates(rig.right, qr, workers=workers),
+        )
     return rig.left.unproject(ql)[:, :2], rig.right.unproject(qr)[:, :2]
 
 
 def triangulate_pixels(
-    rig: StereoRig, q_left_px: np.ndarray, q_right_px: np.ndarray
+    rig: StereoRig,
+    q_left_px: np.ndarray,
+    q_right_px: np.ndarray,
+    *,
+    method: str = "refined",
+    workers: int | None = None,
 ) -> Triangulation:
     """3-D points from corresponding pixels of the two cameras.
 
@@ -38,18 +54,31 @@ def triangulate_pixels(
     rig : StereoRig
     q_left_px, q_right_px : ndarray of shape (N, 2), float64, pixels
         The same points as seen (distorted) by the left and right cameras.
+    method : {"refined", "optimal", "midpoint"}
+        :data:`probescan.geometry.triangulation.METHODS`. ``refined`` undistorts each pixel
+        by the camera model (:meth:`~probescan.camera.model.Camera.unproject`); ``optimal``,
+        for many points (a scan), through the cached per-pixel grids of
+        :func:`~probescan.camera.rays.ideal_coordinates` (pixels outside the image are then
+        invalid); both reach the minimum of the reprojection error.
+    workers : int, optional
+        Threads of ``optimal`` (:func:`probescan._workers.resolve_workers`).
 
     Returns
     -------
     Triangulation
         ``p`` (N, 3) in mm in the left camera's frame (``cam_left``, the scanner's
-        ``world``), minimising the reprojection error; ``reprojection_px`` (N, 2) its
-        residual lengths in the left and right undistorted pixels; ``valid`` False where a
-        pixel cannot be undistorted, the rays are parallel or the point is behind a camera.
+        ``world``); ``reprojection_px`` (N, 2) its residual lengths in the left and right
+        undistorted pixels; ``valid`` False where a pixel cannot be undistorted, the rays
+        are parallel or the point is behind a camera.
     """
-    x_left, x_right = _normalised_pair(rig, q_left_px, q_right_px)
+    x_left, x_right = _normalised_pair(
+        rig, q_left_px, q_right_px, cached=method == "optimal", workers=workers
+    )
     T = rig.T_right_left
-    return triangulate_refined(x_left, x_right, T.R, T.t, K_left=rig.left.K, K_right=rig.right.K)
+    return triangulate(
+        x_left, x_right, T.R, T.t, K_left=rig.left.K, K_right=rig.right.K, method=method,
+        workers=workers,
+    )  # fmt: skip
 
 
 def epipolar_distance_px(

@@ -18,7 +18,7 @@ __getattr__, __dir__, __all__ = attach(
         "pivot": ["PivotCalibration", "pivot_calibration"],
         "registration": ["Registration", "register_rigid"],
         "transform": ["RigidTransform"],
-        "triangulation": ["Triangulation", "triangulate_linear", "triangulate_refined"],
+        "triangulation": ["Triangulation", "triangulate"],
     },
     submodules=["features"],
 )  # fmt: skip

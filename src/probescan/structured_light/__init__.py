@@ -26,7 +26,6 @@ __getattr__, __dir__, _lazy_all = attach(
         "presets": ["complementary_graycode", "opencv_graycode", "phase_shift_graycode"],
         "reconstruct": [
             "OUTLIER_FILTERS", "CalibrationWarning", "Reconstruction", "ReconstructionWarning",
-            "triangulate_optimal",
         ],
         "sequence": ["DirectionCode", "PatternSequence"],
         "smoothing": ["smooth_maps"],

@@ -16,24 +16,18 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from probescan._workers import resolve_workers
 from probescan.camera.model import StereoRig
+from probescan.camera.rays import ideal_coordinates, pixel_ideal_coordinates
 from probescan.errors import EstimationError, InputError
-from probescan.geometry.triangulation import Triangulation
+from probescan.geometry.triangulation import Triangulation, triangulate
 from probescan.structured_light.cloud import PointCloud, grid_outliers, spacing_outliers
+from probescan.structured_light.codes import match_codes
 from probescan.structured_light.decode import DecodedMaps
-from probescan.structured_light.matching import (
-    Matches,
-    _nearest,
-    affine,
-    ideal_coordinates,
-    in_chunks,
-    match_codes,
-    match_one_direction,
-    match_two_direction,
-    pixel_ideal_coordinates,
-    resolve_workers,
-)
+from probescan.structured_light.matches import Matches, _nearest, affine
+from probescan.structured_light.one_direction import match_one_direction
 from probescan.structured_light.smoothing import smooth_maps
+from probescan.structured_light.two_direction import match_two_direction
 
 EPIPOLAR_SAMPLE = 20_000
 """Matches drawn (evenly spaced) for the median epipolar error: its standard error is then
@@ -58,8 +52,6 @@ _BLAME = {
     "small_clusters": " (the {} outlier filter: another one, or none, may keep them)",
 }
 _TEXTURE_WINDOW_PX = 15  # the local mean removed from the intensity before correlating
-_SECOND_ITERATION_PX = 0.05  # Lindstrom's second iteration only for corrections above this
-_PARALLEL_SIN2 = 1e-24  # rays closer to parallel than a sine of 1e-12 meet nowhere
 
 
 class CalibrationWarning(UserWarning):
@@ -177,7 +169,7 @@ def reconstruct(
         :data:`SMOOTHING_WINDOW_PX`, divides the point noise by about 3.
     workers : int, optional
         Threads for the smoothing, matching, undistortion and triangulation
-        (:func:`~.matching.resolve_workers`: two where the CPU has them by default).
+        (:func:`probescan._workers.resolve_workers`: two where the CPU has them by default).
 
     Returns
     -------
@@ -234,7 +226,11 @@ def reconstruct(
     timings["epipolar"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    tri = triangulate_ideal(rig, x_left, x_right, workers=workers)
+    T = rig.T_right_left
+    tri = triangulate(
+        x_left, x_right, T.R, T.t, K_left=rig.left.K, K_right=rig.right.K, method="optimal",
+        workers=workers,
+    )  # fmt: skip
     timings["triangulating"] = undistorting + time.perf_counter() - start
 
     start = time.perf_counter()
@@ -528,184 +524,3 @@ def _warnings(
 
 
 # ----------------------------------------------------------------------------- triangulation
-def triangulate_optimal(
-    rig: StereoRig,
-    q_left_px: np.ndarray,
-    q_right_px: np.ndarray,
-    *,
-    workers: int | None = None,
-) -> Triangulation:
-    """Triangulate many correspondences at the minimum of the reprojection error, fast.
-
-    The same estimate as :func:`probescan.camera.stereo.triangulate_pixels` (the point
-    that minimises the squared reprojection residuals in both cameras' undistorted
-    pixels), reached differently: the pixels' ideal coordinates come from the cached
-    per-pixel grids of :func:`~.matching.ideal_coordinates`, and each pair is moved onto
-    its epipolar constraint by the smallest correction in pixels (Lindstrom's iteration,
-    "Triangulation made easy", CVPR 2010; a second iteration where the first corrects
-    by more than 0.05 px, converged to 1e-9 px for
-    matches within pixels of their epipolar lines), then the corrected
-    rays are intersected. A hundred vector operations on cache-sized chunks instead of an
-    iterative solver: about 0.1 s a million points.
-
-    Parameters
-    ----------
-    rig : StereoRig
-    q_left_px, q_right_px : ndarray of shape (N, 2), float64, pixels
-        Corresponding (distorted) pixels of the left and right cameras.
-    workers : int, optional
-        Threads (:func:`~.matching.resolve_workers`).
-
-    Returns
-    -------
-    Triangulation
-        ``p`` (N, 3) mm in the left camera's frame, ``reprojection_px`` (N, 2) the
-        correction of the left and right pixel (the reprojection residuals), ``valid``
-        False where a pixel is outside its image or not undistortable, or the point lies
-        behind a camera.
-    """
-    ql = np.asarray(q_left_px, dtype=np.float64)
-    qr = np.asarray(q_right_px, dtype=np.float64)
-    if ql.ndim != 2 or ql.shape[1] != 2 or ql.shape != qr.shape:
-        raise InputError("q_left_px, q_right_px", f"shapes {ql.shape} and {qr.shape}")
-    x_left = ideal_coordinates(rig.left, ql, workers=workers)
-    x_right = ideal_coordinates(rig.right, qr, workers=workers)
-    return triangulate_ideal(rig, x_left, x_right, workers=workers)
-
-
-def triangulate_ideal(
-    rig: StereoRig, x_left: np.ndarray, x_right: np.ndarray, *, workers: int | None = None
-) -> Triangulation:
-    """:func:`triangulate_optimal` from ideal normalised coordinates (N, 2) of both cameras
-    (undistorted, on the z = 1 planes), in chunks that stay in the CPU's cache, on
-    ``workers`` threads (:func:`~.matching.resolve_workers`)."""
-    n = x_left.shape[0]
-    p = np.empty((n, 3))
-    reproj = np.empty((n, 2))
-    valid = np.empty(n, bool)
-    constants = _Constants.of(rig)
-
-    def work(part: slice) -> None:
-        _triangulate_chunk(
-            constants, x_left[part], x_right[part], p[part], reproj[part], valid[part]
-        )
-
-    in_chunks(n, work, workers)
-    p[~valid] = np.nan
-    reproj[~valid] = np.nan
-    for array in (p, reproj, valid):
-        array.setflags(write=False)
-    return Triangulation(p=p, reprojection_px=reproj, valid=valid)
-
-
-@dataclass(frozen=True)
-class _Constants:
-    """The rig's numbers as plain floats, for the per-chunk arithmetic."""
-
-    Kl: tuple[float, ...]  # fx, skew, cx, fy, cy
-    Kr: tuple[float, ...]
-    F: tuple[tuple[float, ...], ...]  # x_r^T F x_l = 0 in ideal pixels
-    R: tuple[tuple[float, ...], ...]  # left frame to right frame: p_right = R p + t
-    t: tuple[float, ...]
-
-    @classmethod
-    def of(cls, rig: StereoRig) -> _Constants:
-        T = rig.T_right_left
-        tx = np.array([[0.0, -T.t[2], T.t[1]], [T.t[2], 0.0, -T.t[0]], [-T.t[1], T.t[0], 0.0]])
-        F = np.linalg.inv(rig.right.K).T @ (tx @ T.R) @ np.linalg.inv(rig.left.K)
-
-        def k(K):
-            return (K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2])
-
-        return cls(
-            k(rig.left.K),
-            k(rig.right.K),
-            tuple(map(tuple, F.tolist())),
-            tuple(map(tuple, T.R.tolist())),
-            tuple(T.t.tolist()),
-        )
-
-
-def _triangulate_chunk(
-    k: _Constants,
-    x_left: np.ndarray,
-    x_right: np.ndarray,
-    p: np.ndarray,
-    reproj: np.ndarray,
-    valid: np.ndarray,
-) -> None:
-    """Lindstrom's correction and the intersection of the corrected rays, column-wise,
-    into ``p`` (M, 3), ``reproj`` (M, 2) and ``valid`` (M,).
-
-    Everything runs on 1-D arrays with scalar coefficients: no (N, 2) x (2, 3) products
-    (numpy would hand them to BLAS, whose threads cost more than the arithmetic).
-    """
-    (fxl, sl, cxl, fyl, cyl), (fxr, sr, cxr, fyr, cyr) = k.Kl, k.Kr
-    (F00, F01, F02), (F10, F11, F12), (F20, F21, F22) = k.F
-    # ideal pixels
-    l0 = fxl * x_left[:, 0] + sl * x_left[:, 1] + cxl
-    l1 = fyl * x_left[:, 1] + cyl
-    r0 = fxr * x_right[:, 0] + sr * x_right[:, 1] + cxr
-    r1 = fyr * x_right[:, 1] + cyr
-    Fl0 = F00 * l0 + F01 * l1 + F02  # F [x_l, 1]
-    Fl1 = F10 * l0 + F11 * l1 + F12
-    Fr0 = F00 * r0 + F10 * r1 + F20  # F^T [x_r, 1]
-    Fr1 = F01 * r0 + F11 * r1 + F21
-    c = Fl0 * r0 + Fl1 * r1 + (F20 * l0 + F21 * l1 + F22)  # the epipolar constraint
-    # Lindstrom's first iteration, at the measured pixels: the constraint's gradients
-    # there are F x_l (in x_r) and F^T x_r (in x_l) themselves
-    a = Fl0 * (F00 * Fr0 + F01 * Fr1) + Fl1 * (F10 * Fr0 + F11 * Fr1)
-    b = Fl0 * Fl0 + Fl1 * Fl1 + Fr0 * Fr0 + Fr1 * Fr1
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lam = 2.0 * c / (b + np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0)))
-    hr0, hr1 = r0 - lam * Fl0, r1 - lam * Fl1
-    hl0, hl1 = l0 - lam * Fr0, l1 - lam * Fr1
-    # the second iteration moves a point by ~3e-4 mm x (correction in px)^2 on the paper's
-    # rig: only corrections above _SECOND_ITERATION_PX need it (1e-6 mm below)
-    again = np.flatnonzero(~(lam * lam * b <= _SECOND_ITERATION_PX**2))
-    if again.size:
-        g = again
-        el0, el1, er0, er1 = hl0[g], hl1[g], hr0[g], hr1[g]
-        nr0 = F00 * el0 + F01 * el1 + F02  # gradient of the constraint in x_r at the estimate
-        nr1 = F10 * el0 + F11 * el1 + F12
-        nl0 = F00 * er0 + F10 * er1 + F20  # in x_l
-        nl1 = F01 * er0 + F11 * er1 + F21
-        a = nr0 * (F00 * nl0 + F01 * nl1) + nr1 * (F10 * nl0 + F11 * nl1)
-        b = nr0 * Fl0[g] + nr1 * Fl1[g] + nl0 * Fr0[g] + nl1 * Fr1[g]
-        cg = c[g]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            lam = 2.0 * cg / (b + np.sqrt(np.maximum(b * b - 4.0 * a * cg, 0.0)))
-        hr0[g], hr1[g] = r0[g] - lam * nr0, r1[g] - lam * nr1
-        hl0[g], hl1[g] = l0[g] - lam * nl0, l1[g] - lam * nl1
-    reproj[:, 0] = np.hypot(l0 - hl0, l1 - hl1)
-    reproj[:, 1] = np.hypot(r0 - hr0, r1 - hr1)
-
-    # the corrected rays meet (to 1e-6 mm): the depth along the left ray m = (xl, yl, 1)
-    # at which R p + t lies on the right ray (xr, yr, 1), by least squares over its two
-    # equations depth (R0 m - xr R2 m) = xr t2 - t0 and the same in y
-    yl = (hl1 - cyl) / fyl
-    xl = (hl0 - cxl - sl * yl) / fxl
-    yr = (hr1 - cyr) / fyr
-    xr = (hr0 - cxr - sr * yr) / fxr
-    (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = k.R
-    t0, t1, t2 = k.t
-    m2 = R20 * xl + R21 * yl + R22
-    a0 = R00 * xl + R01 * yl + R02 - xr * m2
-    a1 = R10 * xl + R11 * yl + R12 - yr * m2
-    b0 = xr * t2 - t0
-    b1 = yr * t2 - t1
-    den = a0 * a0 + a1 * a1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (a0 * b0 + a1 * b1) / den
-    p[:, 0] = depth * xl
-    p[:, 1] = depth * yl
-    p[:, 2] = depth
-    z_right = depth * m2 + t2
-    with np.errstate(invalid="ignore"):
-        # den = |(R m) x (xr, yr, 1)|^2 less its third component: 0 for parallel rays
-        valid[:] = (
-            (den > _PARALLEL_SIN2 * (xl * xl + yl * yl + 1.0) * (xr * xr + yr * yr + 1.0))
-            & (depth > 0)
-            & (z_right > 0)
-            & np.isfinite(depth)
-        )
