@@ -10,15 +10,14 @@ import trimesh
 
 from probescan.errors import EstimationError, InputError
 from probescan.geometry.transform import RigidTransform
-from probescan.inspection.probed import (
+from probescan.inspection.cloud_deviation import deviations_from_cloud
+from probescan.inspection.mesh_alignment import align_mesh
+from probescan.inspection.mesh_distance import (
     MeshIndex,
     _closest_on_triangles,
-    align_mesh,
-    deviations_from_cloud,
     deviations_from_mesh,
-    inspect_points,
-    summarize,
 )
+from probescan.inspection.probed import inspect_points, summarize
 
 CENTRE = np.array([0.0, 0.0, 700.0])
 R = 50.0

@@ -13,7 +13,8 @@ from probe_scenes import TIP_FLAG, pose_showing
 from scipy.spatial.transform import Rotation
 
 from probescan.geometry.transform import RigidTransform
-from probescan.inspection.probed import align_mesh, inspect_measurements
+from probescan.inspection.mesh_alignment import align_mesh
+from probescan.inspection.probed import inspect_measurements
 from probescan.inspection.report import render_report
 from probescan.io.points_csv import read_probe_points, write_probe_points
 from probescan.io.probe import read_probe_calibration, write_probe_calibration

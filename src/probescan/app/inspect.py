@@ -36,16 +36,11 @@ from probescan.devices.world import read_world
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.alignment import feature_location
+from probescan.inspection.mesh_alignment import align_mesh
+from probescan.inspection.mesh_distance import MeshIndex, deviations_from_mesh
 from probescan.inspection.plan import N_DRAWS, Plan, PlanResult, evaluate_plan, plan_from_dict
 from probescan.inspection.plan_report import render_plan_pdf, render_plan_report
-from probescan.inspection.probed import (
-    Inspection,
-    MeshIndex,
-    align_mesh,
-    deviations_from_mesh,
-    inspect_points,
-    summarize,
-)
+from probescan.inspection.probed import Inspection, inspect_points, summarize
 from probescan.inspection.report import render_report
 from probescan.io.files import check_output_folder, read_text, write_atomic, write_text_atomic
 from probescan.io.ply import read_ply

@@ -33,7 +33,8 @@ from probescan.devices import open as devices
 from probescan.devices.spec import parse_cameras, parse_projector
 from probescan.devices.world import PARTS, World
 from probescan.errors import EstimationError, InputError
-from probescan.inspection.probed import MeshIndex, align_mesh
+from probescan.inspection.mesh_alignment import align_mesh
+from probescan.inspection.mesh_distance import MeshIndex
 from probescan.io.rig import save_rig
 from probescan.io.sequence import read_sequence, write_sequence
 from probescan.structured_light.decode import decode

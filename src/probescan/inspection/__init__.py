@@ -5,8 +5,9 @@
 points of the test bodies; ``features`` fits features to probed points with the tip's
 compensation, ``alignment`` aligns a part to its nominal features, ``characteristics``
 and ``plan`` evaluate an inspection plan, ``probed`` compares probed points with a scan
-or a nominal mesh, ``report`` and ``plan_report`` render them. The names below are
-imported on first use (trimesh and matplotlib only with the modules that need them).
+(``cloud_deviation``) or a nominal mesh (``mesh_distance``, ``mesh_alignment``),
+``report`` and ``plan_report`` render them. The names below are imported on first use
+(trimesh and matplotlib only with the modules that need them).
 """
 
 from probescan._lazy import attach
@@ -31,10 +32,12 @@ __getattr__, __dir__, __all__ = attach(
             "plan_from_dict",
         ],
         "plan_report": ["render_plan_pdf", "render_plan_report"],
+        "cloud_deviation": ["CloudDeviation", "deviations_from_cloud"],
+        "mesh_alignment": ["MeshAlignment", "align_mesh"],
+        "mesh_distance": ["MeshDeviation", "MeshIndex", "deviations_from_mesh"],
         "probed": [
-            "CloudDeviation", "DeviationSummary", "Inspection", "MeshAlignment", "MeshDeviation",
-            "MeshIndex", "ProbedPoint", "align_mesh", "deviations_from_cloud",
-            "deviations_from_mesh", "inspect_measurements", "inspect_points", "summarize",
+            "DeviationSummary", "Inspection", "ProbedPoint", "inspect_measurements",
+            "inspect_points", "summarize",
         ],
         "report": ["render_report"],
     },

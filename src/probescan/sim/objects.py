@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from probescan.geometry.transform import RigidTransform
+from probescan.inspection.mesh_distance import MeshIndex
 from probescan.sim.render import Material, SceneObject
-from probescan.sim.rig import SimRig
+from probescan.sim.rig import SimRig, rig_axes
 
 MATTE = Material(albedo=0.7)
 """Matte grey of a part sprayed for scanning."""
@@ -188,8 +188,8 @@ class BladeTruth:
     """The propeller blade (a mesh) on its hub stub (two coaxial cylinders about z).
 
     Distances to the blade are exact to its mesh (what the renderer casts rays
-    against): closest points on candidate triangles (nearest centroids, extended until no
-    farther triangle can be closer), signed by the angle-weighted pseudo-normal there.
+    against: :class:`~probescan.inspection.mesh_distance.MeshIndex`), signed by the
+    angle-weighted pseudo-normal at the closest point.
     The hub and flange are analytic (their 512-section meshes lie within 0.001 mm).
     """
 
@@ -230,99 +230,12 @@ def _box_sdf(p: np.ndarray, half: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
 
 
-class _MeshIndex:
-    """Exact closest-point queries on one mesh.
-
-    A triangle can only be closer than the best distance d found so far when its
-    centroid lies within d + its reach (largest centroid-to-vertex distance), so the k
-    nearest centroids are a complete candidate set once the k-th lies beyond d + the
-    largest reach. Triangles are grouped by reach (up to 1.15, 3 and more than 3 times
-    the median), a k-d tree per group, so that the few large ones (caps, fans) do not
-    widen every query.
-    """
-
-    def __init__(self, mesh: trimesh.Trimesh):
-        self.triangles = mesh.triangles
-        centroids = self.triangles.mean(axis=1)
-        reach = np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(axis=1)
-        group = np.searchsorted(np.median(reach) * np.array([1.15, 3.0]), reach)
-        self.groups = []
-        for g in range(3):
-            faces = np.flatnonzero(group == g)
-            if len(faces):
-                self.groups.append((faces, cKDTree(centroids[faces]), float(reach[faces].max())))
-        self.normals = mesh.face_normals
-        self.angles = mesh.face_angles
-
-    def signed_distance(self, p: np.ndarray, chunk: int = 8192) -> np.ndarray:
-        out = np.empty(len(p))
-        for s in range(0, len(p), chunk):
-            out[s : s + chunk] = self._chunk(p[s : s + chunk])
-        return out
-
-    def _candidates(self, p: np.ndarray, bound: np.ndarray, faces, tree, reach):
-        """Faces of one group that may be the closest to each point, given an upper
-        bound of the distance (from other groups): (N, k) face indices, distances (inf
-        where padded) and (N, k, 3) closest points."""
-        kmax = len(faces)
-        idx_out = np.zeros((len(p), 0), np.int64)
-        d_out = np.zeros((len(p), 0))
-        c_out = np.zeros((len(p), 0, 3))
-        todo = np.arange(len(p))
-        k = min(32, kmax)
-        while len(todo):
-            dc, idx = tree.query(p[todo], k=k)
-            dc, idx = dc.reshape(len(todo), k), faces[idx.reshape(len(todo), k)]
-            pk = np.repeat(p[todo], k, axis=0)
-            c = trimesh.triangles.closest_point(self.triangles[idx.ravel()], pk)
-            d = np.linalg.norm(pk - c, axis=1).reshape(len(todo), k)
-            done = (k == kmax) | (dc[:, -1] - reach >= np.minimum(d.min(axis=1), bound[todo]))
-            if k > idx_out.shape[1]:  # widen the padded outputs
-                pad = k - idx_out.shape[1]
-                idx_out = np.pad(idx_out, ((0, 0), (0, pad)))
-                d_out = np.pad(d_out, ((0, 0), (0, pad)), constant_values=np.inf)
-                c_out = np.pad(c_out, ((0, 0), (0, pad), (0, 0)))
-            rows = todo[done]
-            idx_out[rows, :k] = idx[done]
-            d_out[rows, :k] = d[done]
-            c_out[rows, :k] = c.reshape(len(todo), k, 3)[done]
-            todo = todo[~done]
-            k = min(4 * k, kmax)
-        return idx_out, d_out, c_out
-
-    def _chunk(self, p: np.ndarray) -> np.ndarray:
-        bound = np.full(len(p), np.inf)
-        found = []
-        for g in self.groups:  # the largest group first: it sets the bound for the rest
-            found.append(self._candidates(p, bound, *g))
-            bound = np.minimum(bound, found[-1][1].min(axis=1))
-        idx = np.concatenate([f[0] for f in found], axis=1)
-        d = np.concatenate([f[1] for f in found], axis=1)
-        c = np.concatenate([f[2] for f in found], axis=1)
-        rows = np.arange(len(p))
-        best = np.argmin(d, axis=1)
-        d_min = d[rows, best]
-        c_best = c[rows, best]
-        pseudo = self.normals[idx[rows, best]]
-        tied = d <= d_min[:, None] + 1e-9
-        shared = np.flatnonzero(tied.sum(axis=1) > 1)  # closest point on an edge or vertex
-        if len(shared):
-            i, t, cb = idx[shared], tied[shared], c_best[shared]
-            at_vertex = np.linalg.norm(self.triangles[i] - cb[:, None, None], axis=3) < 1e-9
-            weight = np.where(
-                at_vertex.any(axis=2), np.sum(self.angles[i] * at_vertex, axis=2), 1.0
-            )
-            pseudo[shared] = np.sum((t * weight)[..., None] * self.normals[i], axis=1)
-        sign = np.einsum("ij,ij->i", p - c_best, pseudo)
-        return np.where(sign < 0, -d_min, d_min)
-
-
 @functools.lru_cache(maxsize=16)
-def _mesh_index_cached(mesh_id: int, mesh: trimesh.Trimesh) -> _MeshIndex:
-    return _MeshIndex(mesh)
+def _mesh_index_cached(mesh_id: int, mesh: trimesh.Trimesh) -> MeshIndex:
+    return MeshIndex(mesh)
 
 
-def _mesh_index(mesh: trimesh.Trimesh) -> _MeshIndex:
+def _mesh_index(mesh: trimesh.Trimesh) -> MeshIndex:
     return _mesh_index_cached(id(mesh), mesh)
 
 
@@ -761,17 +674,6 @@ class MeasuringVolume:
 PAPER_VOLUME_MM = (240.0, 180.0, 200.0)
 """Paper rig: the box 600-800 mm from the baseline that both cameras (10 px margin) and
 the projector (5 px margin) see whole; diagonal 360.6 mm."""
-
-
-def rig_axes(sim_rig: SimRig) -> np.ndarray:
-    """(3, 3) rotation ``R_world_rig``: x along the baseline towards the right camera, z
-    from the baseline's midpoint to the convergence point, y down."""
-    x = sim_rig.right.T_world_cam.t - sim_rig.left.T_world_cam.t
-    z = sim_rig.convergence_point_world - sim_rig.rig_centre_world
-    z = z / np.linalg.norm(z)
-    x = x - (x @ z) * z
-    x = x / np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def measuring_volume(
