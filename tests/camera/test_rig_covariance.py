@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from probescan.camera.model import Camera, StereoRig
 from probescan.camera.rig_covariance import perturb_rig, rig_covariance, rig_parameter_names
+from probescan.errors import InputError
 from probescan.flag.model import nominal_flag
 from probescan.geometry.transform import RigidTransform
 from probescan.probe.measure import MeasureLimits, measure_tip
@@ -77,6 +78,7 @@ def test_parameter_covariance_covers_the_errors(fits):
         e = _params(est) - _params(truth)
         e[8:11] = Rotation.from_matrix(est.T_right_left.R @ truth.T_right_left.R.T).as_rotvec()
         d2.append(e @ np.linalg.solve(c.cov, e))
+    print(f"rig parameters: mean d2 / 24 = {np.mean(d2) / 24:.2f} over {SEEDS} seeds")
     # 24 dof per seed: the mean of d2 / 24 over 8 seeds is 1 +- 0.10 for an exact prediction
     assert 0.6 < np.mean(d2) / 24 < 1.5, np.mean(d2) / 24
 
@@ -103,6 +105,8 @@ def test_rig_term_of_the_tip_covers_the_rig_error(fits):
             d2.append(e @ np.linalg.solve(m.cov_rig, e))
             std_rig.append(m.std_rig_mm)
             assert m.std_press_mm < 0.01 * m.std_rig_mm
+    print(f"tip: mean d2 / 3 = {np.mean(d2) / 3:.2f}, the rig's std at the tip "
+          f"{min(std_rig):.3f}-{max(std_rig):.3f} mm")  # fmt: skip
     # 3 dof, 16 tips (two per rig: not independent): mean d2 / 3 is 1 for an exact prediction
     assert 0.4 < np.mean(d2) / 3 < 2.0, np.mean(d2) / 3
     assert 0.05 < np.median(std_rig) < 1.0  # mm: a rig calibration's error at 700 mm
@@ -120,3 +124,31 @@ def test_perturbing_moves_the_named_parameters():
     assert moved.T_right_left.t[2] == pytest.approx(rig.T_right_left.t[2] + 0.1)
     assert moved.left.dist[0] == pytest.approx(rig.left.dist[0] + 1e-3)
     assert np.array_equal(perturb_rig(rig, theta[:14]).left.dist, rig.left.dist)
+
+
+def test_rig_file_keeps_the_covariance_and_old_rigs_read_without_it(fits, tmp_path):
+    from probescan.io.rig import read_rig, save_rig
+    from probescan.io.rig_covariance import KEY, covariance_from_metadata, covariance_to_dict
+
+    _, runs = fits
+    est, c = runs[0]
+    path = tmp_path / "rig.json"
+    save_rig(path, est, {"rms_stereo_px": 0.07}, metadata={KEY: covariance_to_dict(c)})
+    back = read_rig(path)
+    got = covariance_from_metadata(back.metadata, back.rig, source=str(path))
+    assert got.names == c.names and np.array_equal(got.cov, c.cov)  # bit for bit
+    assert got.sigma_px == c.sigma_px and got.n_parameters == c.n_parameters
+    old = tmp_path / "old.json"
+    save_rig(old, est, {"rms_stereo_px": 0.07})
+    assert covariance_from_metadata(read_rig(old).metadata, est, source="old.json") is None
+    bad = covariance_to_dict(c)
+    bad["parameters"] = bad["parameters"][:14]  # another distortion model's
+    with pytest.raises(InputError, match="not this rig's"):
+        covariance_from_metadata({KEY: bad}, est, source="rig.json")
+    bad = covariance_to_dict(c) | {"version": 2}
+    with pytest.raises(InputError, match="newer"):
+        covariance_from_metadata({KEY: bad}, est, source="rig.json")
+    asym = covariance_to_dict(c)
+    asym["cov"][0][1] += 1.0
+    with pytest.raises(InputError, match="symmetric"):
+        covariance_from_metadata({KEY: asym}, est, source="rig.json")

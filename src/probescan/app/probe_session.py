@@ -59,13 +59,15 @@ from probescan.hardware.trigger import (
 )
 from probescan.io.flag import load_flag_model
 from probescan.io.probe import read_probe_calibration
-from probescan.io.rig import load_rig
+from probescan.io.rig import read_rig
+from probescan.io.rig_covariance import covariance_from_metadata
 from probescan.probe.measure import (
     MeasureLimits,
     TipMeasurement,
     check_calibration,
     measure_tip_from_detections,
 )
+from probescan.probe.pose import RigUncertainty
 from probescan.probe.tip_calibration import ProbeCalibration
 from probescan.session.journal import AcquisitionRecord, RawFrame, RecoveryReport, open_session
 
@@ -133,6 +135,9 @@ class TipMeasurer:
     files : tuple of (str, str)
         ``(kind, path)`` of the files the parts were read from, copied into the session
         (``rig``, ``tip``, ``flag``).
+    rig_uncertainty : RigUncertainty or None
+        The rig calibration's covariance (the rig file's ``calibration_covariance``),
+        propagated into every tip's covariance; None leaves the rig's part out.
     """
 
     rig: StereoRig
@@ -140,6 +145,7 @@ class TipMeasurer:
     calibration: ProbeCalibration
     limits: MeasureLimits = MeasureLimits()
     files: tuple[tuple[str, str], ...] = ()
+    rig_uncertainty: RigUncertainty | None = None
 
     def __post_init__(self) -> None:
         check_calibration(self.calibration, self.flag)
@@ -170,8 +176,9 @@ class TipMeasurer:
             dl, dr = detector.detect(left, right)
         try:
             m = measure_tip_from_detections(
-                dl, dr, self.rig, self.flag, self.calibration, limits=self.limits
-            )
+                dl, dr, self.rig, self.flag, self.calibration, limits=self.limits,
+                rig_uncertainty=self.rig_uncertainty,
+            )  # fmt: skip
         except ProbescanError as exc:
             return TipOutcome("failed", str(exc))
         return TipOutcome("ok" if m.accepted else "rejected", m.reason, m)
@@ -185,7 +192,8 @@ def load_measurer(
     limits: MeasureLimits | None = None,
 ) -> TipMeasurer:
     """The measurer of ``probe.json`` (the tip calibration), ``rig.json`` and the flag model
-    (``flag.json``; default the nominal flag).
+    (``flag.json``; default the nominal flag). The rig file's calibration covariance, where
+    it holds one (:mod:`probescan.io.rig_covariance`), is the measurer's rig uncertainty.
 
     Raises
     ------
@@ -195,11 +203,14 @@ def load_measurer(
     """
     flag = nominal_flag() if flag_json is None else load_flag_model(flag_json)
     calibration = read_probe_calibration(probe_json, flag=flag)
-    rig = load_rig(rig_json)
+    rig_file = read_rig(rig_json)
+    rig = rig_file.rig
+    cov = covariance_from_metadata(rig_file.metadata, rig, source=str(rig_json))
+    unc = None if cov is None else RigUncertainty.from_covariance(cov.cov)
     files = [("tip", str(probe_json)), ("rig", str(rig_json))]
     if flag_json is not None:
         files.append(("flag", str(flag_json)))
-    return TipMeasurer(rig, flag, calibration, limits or MeasureLimits(), tuple(files))
+    return TipMeasurer(rig, flag, calibration, limits or MeasureLimits(), tuple(files), unc)
 
 
 @dataclass(frozen=True, eq=False)
@@ -517,6 +528,7 @@ def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int 
         "reason": outcome.reason,
         "std_mm": m.std_mm,
         "std_tracking_mm": m.std_tracking_mm,
+        "std_rig_mm": m.std_rig_mm,
         "faces": list(m.face_ids),
         "faces_ignored": list(m.faces_ignored),
         "mode": m.mode,

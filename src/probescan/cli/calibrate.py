@@ -25,6 +25,8 @@ from probescan.cli.common import (
 )
 from probescan.errors import InputError
 from probescan.io.rig import save_rig
+from probescan.io.rig_covariance import KEY as COVARIANCE_KEY
+from probescan.io.rig_covariance import covariance_to_dict
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -160,7 +162,9 @@ def run(args: argparse.Namespace) -> int:
     report = result.to_dict()
     if held_out is not None:
         report["held_out"] = held_out_check(result.rig, held_out, spec)
-    save_rig(args.output, result.rig, report)
+    cov = result.rig_covariance
+    extra = None if cov is None else {COVARIANCE_KEY: covariance_to_dict(cov)}
+    save_rig(args.output, result.rig, report, metadata=extra)
     if args.json:
         print_json(report)
     else:
@@ -269,6 +273,12 @@ def print_report(result, report: dict, output: str) -> None:
                       f"{h['n_corners']} corners, reprojection RMS "
                       f"{h['reprojection_rms_px']:.3f} px, board fit RMS "
                       f"{h['board_shape_rms_mm']:.4f} mm")  # fmt: skip
+    cov = result.rig_covariance
+    console.print(
+        "rig covariance: none (the stereo fit leaves a parameter undetermined)" if cov is None
+        else f"rig covariance: {len(cov.names)} parameters from the stereo fit (corner noise "
+        f"{cov.sigma_px:.3f} px), written as calibration_covariance"
+    )  # fmt: skip
     console.print(f"wrote {output}")
 
 

@@ -71,6 +71,10 @@ def run(args: argparse.Namespace) -> int:
     if args.probe is not None:
         limits = MeasureLimits(max_tip_std_mm=args.max_tip_std_mm)
         measurer = load_measurer(args.probe, args.rig, args.flag, limits=limits)
+        if measurer.rig_uncertainty is None:
+            print(f"probescan: {args.rig} holds no calibration covariance: the tips' "
+                  "uncertainty leaves the rig calibration's out (calibrate-cameras "
+                  "writes it)", file=sys.stderr)  # fmt: skip
     stereo = open_cameras(cameras, probe=measurer is not None)
     # the virtual operator takes a refused press again, at the point's next alternate pose
     trigger = open_trigger(trigger_spec, count=args.count, retakes=measurer is not None)
@@ -123,7 +127,8 @@ def _feedback(a: ProbeAcquisition) -> str:
     m = o.measurement
     x, y, z = m.p_world
     faces = ",".join(map(str, m.face_ids))
-    tip = f"tip ({x:.3f}, {y:.3f}, {z:.3f}) mm +- {m.std_mm:.3f} mm (faces {faces})"
+    rig = f", rig calibration +- {m.std_rig_mm:.3f} mm" if m.std_rig_mm > 0 else ""
+    tip = f"tip ({x:.3f}, {y:.3f}, {z:.3f}) mm +- {m.std_press_mm:.3f} mm{rig} (faces {faces})"
     if o.status == "ok":
         return tip
     return f"REJECTED: {o.reason}; {tip}; take it again"
@@ -154,6 +159,8 @@ def _measurement(a: ProbeAcquisition) -> dict:
         out.update(
             p_world_mm=[float(v) for v in m.p_world],
             std_mm=m.std_mm,
+            std_press_mm=m.std_press_mm,
+            std_rig_mm=m.std_rig_mm,
             cov_mm2=[[float(v) for v in row] for row in m.cov],
             faces=list(m.face_ids),
         )
