@@ -101,6 +101,8 @@ function statusUpdate(msg) {
 
 // ------------------------------------------------------------------ scans
 let cloudShown = null; // the id of the scan whose cloud the 3-D view shows
+let scanning = false; // a scan has the cameras: no press
+let pressing = false; // a press is on its way
 function showScan(job) {
   if (!job) return;
   const status = $("scan-status");
@@ -108,7 +110,8 @@ function showScan(job) {
   const running = job.status === "running";
   $("scan").disabled = running;
   $("scan-cancel").hidden = !running;
-  $("press").disabled = running;
+  scanning = running;
+  $("press").disabled = scanning || pressing;
   bar.hidden = !running;
   status.dataset.status = job.status;
   status.dataset.scan = job.id;
@@ -253,6 +256,7 @@ function showPress(r) {
 }
 
 $("press").addEventListener("click", () => {
+  pressing = true;
   $("press").disabled = true;
   api("/api/press", { method: "POST" })
     .then((r) => {
@@ -261,7 +265,8 @@ $("press").addEventListener("click", () => {
     })
     .catch((e) => showError(e))
     .finally(() => {
-      $("press").disabled = false;
+      pressing = false;
+      $("press").disabled = scanning;
     });
 });
 

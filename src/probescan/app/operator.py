@@ -385,9 +385,11 @@ class Operator:
                 done, pair = self._newest
             t0 = time.perf_counter()
             try:
-                found, pose = self._pool.submit(
-                    _live_analyse, pair.left.image, pair.right.image
-                ).result()
+                future = self._pool.submit(_live_analyse, pair.left.image, pair.right.image)
+                while not future.done():  # closing does not wait for a detection to end
+                    if self._stop.wait(0.05):
+                        return
+                found, pose = future.result()
             except (BrokenProcessPool, CancelledError, RuntimeError) as exc:
                 if not self._stop.is_set():
                     self.live_error = f"the live detection stopped: {exc or type(exc).__name__}"
