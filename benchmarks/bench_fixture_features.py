@@ -15,7 +15,8 @@ within twice it, and (form, orientation, position, whose truth is 0) the noise f
 With ``--rendered N``: the first N presses of seed 0's plan rendered as the case study
 renders them and measured from the detected faces with the true rig and tip; prints the
 corner noise the pose fits estimate from their residuals and the tips' errors against
-the true contact points beside their predicted std (the noise to give the study).
+the true contact points beside their predicted std. The default ``--sigma-px`` 0.025 lies
+above the RMS corner noise that ``--rendered 29`` prints for the quick plan.
 
     python benchmarks/bench_fixture_features.py [--plan quick|full] [--seeds N]
         [--sigma-px S] [--calibration-std-mm C] [--draws D] [--rendered N]
@@ -58,7 +59,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--plan", choices=sorted(FEATURE_PROBING), default="full")
     parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--sigma-px", type=float, default=0.02)
+    parser.add_argument("--sigma-px", type=float, default=0.025)
     parser.add_argument("--calibration-std-mm", type=float, default=0.0035)
     parser.add_argument("--draws", type=int, default=60)
     parser.add_argument("--rendered", type=int, default=0, metavar="N")
