@@ -475,7 +475,8 @@ function drawCloud(xyz) {
 }
 
 // A plan's fitted features: planes as patches over their points, circles as rings,
-// cylinders as open tubes over their points' length, spheres as wire spheres.
+// cylinders as open tubes and lines as segments over their points' length, spheres as
+// wire spheres (cones, slots and points are listed in the plan panel only).
 const FEATURE_COLOUR = 0x66aaff;
 function drawFeatures(features) {
   featureGroup.clear();
@@ -516,6 +517,9 @@ function featureMesh(kind, g, contact) {
     centre.add(dir.clone().multiplyScalar((lo + hi) / 2));
   } else if (kind === "sphere") {
     mesh = new THREE.Mesh(new THREE.SphereGeometry(g.radius_mm, 24, 16), wire);
+  } else if (kind === "line") {
+    const ends = [Math.min(...along), Math.max(...along)].map((t) => centre.clone().add(dir.clone().multiplyScalar(t)));
+    return new THREE.Line(new THREE.BufferGeometry().setFromPoints(ends), new THREE.LineBasicMaterial({ color: FEATURE_COLOUR }));
   } else {
     return null;
   }
