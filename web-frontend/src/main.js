@@ -395,12 +395,27 @@ scene.add(cloudGroup);
 const featureGroup = new THREE.Group();
 scene.add(featureGroup);
 
+// Drawn when something changed (the view moved, new content), not at every animation
+// frame: on a machine without a GPU the software renderer would take a core.
+let renderPending = false;
+function requestRender() {
+  if (renderPending) return;
+  renderPending = true;
+  requestAnimationFrame(() => {
+    renderPending = false;
+    renderer.render(scene, camera);
+  });
+}
+controls.addEventListener("change", requestRender);
+requestRender();
+
 function resize() {
   const w = holder.clientWidth || 400;
   const h = holder.clientHeight || 300;
   renderer.setSize(w, h);
   camera.aspect = w / h;
   camera.updateProjectionMatrix();
+  requestRender();
 }
 window.addEventListener("resize", resize);
 resize();
@@ -488,6 +503,7 @@ function drawFeatures(features) {
     }
   }
   $("view3d").dataset.features = featureGroup.children.length;
+  requestRender();
 }
 
 function featureMesh(kind, g, contact) {
@@ -530,6 +546,7 @@ function featureMesh(kind, g, contact) {
 
 // The camera framed on what is drawn (the points and the cloud) when either changes.
 function frame() {
+  requestRender();
   const box = new THREE.Box3();
   for (const group of [pointGroup, cloudGroup]) {
     if (group.children.length) box.union(new THREE.Box3().setFromObject(group));
@@ -543,12 +560,6 @@ function frame() {
   controls.update();
 }
 
-function animate() {
-  controls.update();
-  renderer.render(scene, camera);
-  requestAnimationFrame(animate);
-}
-animate();
 
 function escapeHtml(s) {
   return String(s).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
