@@ -136,7 +136,7 @@ def test_a_windowed_rig_renders_the_window_of_the_full_images():
 
 def _facing(sim_rig):
     from probescan.geometry.transform import RigidTransform
-    from probescan.sim.objects import facing
+    from probescan.sim.volume import facing
 
     c = sim_rig.convergence_point_world
     return RigidTransform(facing(sim_rig, c), c, "world", "obj")

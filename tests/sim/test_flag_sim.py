@@ -12,7 +12,6 @@ import pytest
 from probescan.flag.codes import decode_face_code
 from probescan.flag.model import nominal_flag
 from probescan.sim import flag as sf
-from probescan.sim.objects import measuring_volume
 from probescan.sim.probe_geometry import (
     P_TIP_FLAG,
     Grip,
@@ -22,6 +21,7 @@ from probescan.sim.probe_geometry import (
 )
 from probescan.sim.rig import paper_rig, rig_axes
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO
+from probescan.sim.volume import measuring_volume
 
 SHARP = dataclasses.replace(sf.REALISTIC, noise_scale=0.0, motion_poses=1)
 

@@ -8,6 +8,7 @@ import trimesh
 
 from probescan.geometry.fitting import fit_sphere
 from probescan.sim import objects as O
+from probescan.sim import volume as V
 from probescan.sim.render import visible_points
 from probescan.sim.rig import paper_rig, rig_axes
 
@@ -116,8 +117,8 @@ def test_distance_is_exact_off_the_surface(placed, name):
 
 
 def test_measuring_volume_is_seen_by_all_three(rig):
-    vol = O.measuring_volume(rig)
-    assert vol.size_mm == O.PAPER_VOLUME_MM
+    vol = V.measuring_volume(rig)
+    assert vol.size_mm == V.PAPER_VOLUME_MM
     assert vol.diagonal_mm == pytest.approx(360.555, abs=1e-3)
     f = np.linspace(-1, 1, 9)
     grid = np.array(np.meshgrid(f, f, f, indexing="ij")).reshape(3, -1).T
@@ -143,8 +144,8 @@ def test_measuring_volume_is_seen_by_all_three(rig):
 
 @pytest.mark.parametrize(("kind", "count"), [("sphere", 9), ("dumbbell", 7), ("plane", 6)])
 def test_acceptance_poses(rig, kind, count):
-    vol = O.measuring_volume(rig)
-    poses = O.acceptance_poses(vol, kind)
+    vol = V.measuring_volume(rig)
+    poses = V.acceptance_poses(vol, kind)
     assert len(poses) == count
     obj = {"sphere": O.sphere, "dumbbell": O.dumbbell, "plane": O.plane}[kind]()
     centres = []
@@ -168,7 +169,7 @@ def test_acceptance_poses(rig, kind, count):
 
 def test_place_moves_the_truth_with_the_meshes(rig):
     obj = O.sphere(radius_mm=10.0)
-    R = O.facing(rig, rig.convergence_point_world, tilt_x_deg=10.0, spin_deg=30.0)
+    R = V.facing(rig, rig.convergence_point_world, tilt_x_deg=10.0, spin_deg=30.0)
     moved = O.place(obj, rig.convergence_point_world, R)
     np.testing.assert_allclose(moved.truth.centre_world, rig.convergence_point_world)
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)

@@ -8,6 +8,7 @@ import pytest
 
 from probescan.sim import objects as O
 from probescan.sim import render
+from probescan.sim import volume as V
 from probescan.sim.render import Lighting, render_view, visible_points
 from probescan.sim.rig import paper_rig
 from probescan.sim.scan import SCAN_LIGHTING, _antithetic, render_scan
@@ -27,7 +28,7 @@ def rig4():
 def plane_scan(rig4):
     """The plate behind the volume's centre with a sphere in front of it: the sphere
     casts a shadow on the plate."""
-    vol = O.measuring_volume(rig4)
+    vol = V.measuring_volume(rig4)
     R = vol.T_world_volume.R
     plate = O.place(O.plane(), vol.point_world([0.0, 0.0, 0.3])[0], R)
     ball = O.place(O.sphere(), vol.point_world([0.2, -0.2, -0.6])[0], R)

@@ -2,7 +2,7 @@
 
 Three test bodies of :mod:`probescan.sim.objects`, sized from the rig's measuring volume
 (240 x 180 x 200 mm, diagonal 360.6 mm), each scanned at the positions of
-:func:`~probescan.sim.objects.acceptance_poses` with our default sequence and
+:func:`~probescan.sim.volume.acceptance_poses` with our default sequence and
 realistic noise, one scan per position, every scan with its own noise seed:
 
 - the sphere (50 mm, 0.14 of the diagonal) at the centre and 8 corners: probing error
@@ -43,6 +43,7 @@ from probescan.inspection.acceptance import (
 )
 from probescan.sim import objects as O
 from probescan.sim.rig import paper_rig
+from probescan.sim.volume import acceptance_poses, measuring_volume
 
 Progress = Callable[[str, int, int], None]
 
@@ -64,7 +65,7 @@ class AcceptanceRow:
     kind : str
         ``"sphere"``, ``"dumbbell"`` or ``"plane"``.
     position : int
-        Index in :func:`~probescan.sim.objects.acceptance_poses`.
+        Index in :func:`~probescan.sim.volume.acceptance_poses`.
     centre_volume_mm : tuple of float
         The body's origin in the measuring volume's frame (x along the baseline, y down,
         z away from the rig, from the volume's centre).
@@ -212,12 +213,12 @@ def acceptance_sim(
         raise InputError("kinds", f"must be some of {', '.join(KINDS)}, got {kinds!r}")
     start = time.perf_counter()
     sim_rig = paper_rig(binning=binning)
-    volume = O.measuring_volume(sim_rig)
+    volume = measuring_volume(sim_rig)
     sequence = default_sequence(sim_rig)
     plan = [
         (kind, i, pose)
         for kind in kinds
-        for poses in [O.acceptance_poses(volume, kind)]
+        for poses in [acceptance_poses(volume, kind)]
         for i in _chosen(len(poses), positions)
         for pose in [poses[i]]
     ]

@@ -17,7 +17,7 @@ post       x -85..-50, y 30..80, z -5..30 (from the hub to the base)
 stop       x -128..-108, y 50..80, z -120..-60 (its face x = -108: datum B)
 =========  ========================================================================
 
-The truth of the part is exact: the blade's mesh distance (:class:`~probescan.sim.objects.
+The truth of the part is exact: the blade's mesh distance (:class:`~probescan.sim.truths.
 BladeTruth`) and the fixture's signed distances (boxes, the base less its bore and slot:
 exact on the faces, a lower bound of the distance near the hole's edges). The fixture's
 features and their true characteristics are :data:`FIXTURE_TRUTH`; :func:`feature_points`

@@ -36,7 +36,6 @@ from probescan.flag.layout import FaceLayout
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.objects import measuring_volume
 from probescan.sim.probe_geometry import (
     P_TIP_FLAG,
     SKIN_ALBEDO,
@@ -58,6 +57,7 @@ from probescan.sim.render import (
 from probescan.sim.rig import SimRig, inside_both, rig_axes
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, _quad, clutter_objects
 from probescan.sim.sensor import sensor_readout
+from probescan.sim.volume import measuring_volume
 
 TEXTURE_PX_PER_MM = 20.0
 """Raster of the face artwork used as texture: 0.05 mm, a quarter of a camera pixel's
@@ -303,7 +303,7 @@ def probe_poses(
     """Poses of a hand-held probe across the working volume.
 
     The tip is drawn uniformly in the rig's measuring volume
-    (:func:`~probescan.sim.objects.measuring_volume`, for the paper rig 240 x 180 x 200 mm
+    (:func:`~probescan.sim.volume.measuring_volume`, for the paper rig 240 x 180 x 200 mm
     at 600-800 mm from the baseline), and the flag must be at a working distance too: all
     12 vertices of its prism within the volume's depth range (the paper rig: 600-800 mm
     along the rig's forward axis: no camera sees a point of the flag beyond about 845 mm);

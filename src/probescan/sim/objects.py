@@ -14,9 +14,8 @@ pushed out so that the surface's mean radius is the true one: the truth's radius
 centre are those of the least-squares sphere of the rendered surface to 1e-5 mm.
 Cylinders (bars, bores, the hub) use 256 or more sections (sagitta < 0.001 mm).
 
-The measuring volume of the paper rig (:func:`measuring_volume`) is the box that both
-cameras and the projector see whole: 240 x 180 mm across, 600-800 mm from the
-baseline, diagonal 360.6 mm. The VDI/VDE 2634-2 test bodies are sized from it.
+The truths are :mod:`probescan.sim.truths`; the measuring volume and the placements facing
+the rig are :mod:`probescan.sim.volume`.
 """
 
 from __future__ import annotations
@@ -31,22 +30,23 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from probescan.geometry.transform import RigidTransform
-from probescan.inspection.mesh_distance import MeshIndex
 from probescan.sim.render import Material, SceneObject
-from probescan.sim.rig import SimRig, rig_axes
+from probescan.sim.rig import SimRig
+from probescan.sim.truths import (
+    BladeTruth,
+    BoreBlockTruth,
+    DumbbellTruth,
+    PlaneTruth,
+    SphereTruth,
+    Truth,
+)
+from probescan.sim.volume import facing
 
 MATTE = Material(albedo=0.7)
 """Matte grey of a part sprayed for scanning."""
 
 _SPHERE_SAGITTA_MM = 0.0005
 _CYLINDER_SECTIONS = 256
-
-
-def _points(p: np.ndarray) -> np.ndarray:
-    p = np.asarray(p, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {p.shape}")
-    return p
 
 
 def _obj_pose(T_world_obj: RigidTransform | None) -> RigidTransform:
@@ -57,192 +57,6 @@ def _obj_pose(T_world_obj: RigidTransform | None) -> RigidTransform:
     return T_world_obj
 
 
-# ------------------------------------------------------------------------------ truths
-@dataclass(frozen=True, eq=False)
-class PlaneTruth:
-    """A flat plate: the box ``|x| <= w/2, |y| <= h/2, 0 <= z <= t`` of its frame.
-
-    The measured surface is the front face z = 0 (outward normal -z).
-    """
-
-    T_world_obj: RigidTransform
-    size_mm: tuple[float, float, float]
-
-    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the plate (positive outside), exact, (N,) mm."""
-        w, h, t = self.size_mm
-        p = self.T_world_obj.inverse().apply(_points(p_world)) - (0.0, 0.0, t / 2)
-        return _box_sdf(p, np.array([w, h, t]) / 2)
-
-    @property
-    def normal_world(self) -> np.ndarray:
-        """Outward normal of the front face, world frame."""
-        return -self.T_world_obj.R[:, 2]
-
-    @property
-    def point_world(self) -> np.ndarray:
-        """Centre of the front face, world frame, mm."""
-        return self.T_world_obj.t.copy()
-
-    def front_distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the (unbounded) front plane, positive in front, (N,) mm."""
-        return (_points(p_world) - self.point_world) @ self.normal_world
-
-
-@dataclass(frozen=True, eq=False)
-class SphereTruth:
-    """A sphere of ``radius_mm`` centred at the origin of its frame."""
-
-    T_world_obj: RigidTransform
-    radius_mm: float
-
-    @property
-    def centre_world(self) -> np.ndarray:
-        return self.T_world_obj.t.copy()
-
-    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the sphere (positive outside), exact, (N,) mm."""
-        return np.linalg.norm(_points(p_world) - self.T_world_obj.t, axis=1) - self.radius_mm
-
-
-@dataclass(frozen=True, eq=False)
-class DumbbellTruth:
-    """Two spheres of ``radius_mm`` at x = -L/2 and +L/2 of the frame, joined by a bar
-    (a cylinder of ``bar_radius_mm`` along x between them)."""
-
-    T_world_obj: RigidTransform
-    centre_distance_mm: float
-    radius_mm: float
-    bar_radius_mm: float
-
-    @property
-    def centres_world(self) -> np.ndarray:
-        """(2, 3) sphere centres, world frame, mm."""
-        half = self.centre_distance_mm / 2
-        return self.T_world_obj.apply(np.array([[-half, 0.0, 0.0], [half, 0.0, 0.0]]))
-
-    @property
-    def spheres(self) -> tuple[SphereTruth, SphereTruth]:
-        return tuple(
-            SphereTruth(RigidTransform(self.T_world_obj.R, c, "world", "obj"), self.radius_mm)
-            for c in self.centres_world
-        )
-
-    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the dumbbell (positive outside; exact outside the body),
-        (N,) mm."""
-        p = self.T_world_obj.inverse().apply(_points(p_world))
-        half = self.centre_distance_mm / 2
-        d = [np.linalg.norm(p - (s * half, 0.0, 0.0), axis=1) - self.radius_mm for s in (-1, 1)]
-        radial = np.hypot(p[:, 1], p[:, 2]) - self.bar_radius_mm
-        axial = np.abs(p[:, 0]) - half
-        q = np.stack([radial, axial], axis=1)
-        bar = np.minimum(q.max(axis=1), 0.0) + np.linalg.norm(np.maximum(q, 0.0), axis=1)
-        return np.minimum(np.minimum(d[0], d[1]), bar)
-
-
-@dataclass(frozen=True, eq=False)
-class BoreBlockTruth:
-    """A block ``|x| <= w/2, |y| <= h/2, 0 <= z <= d`` with a blind bore of
-    ``bore_radius_mm`` along z from the front face z = 0 down to ``bore_depth_mm``."""
-
-    T_world_obj: RigidTransform
-    size_mm: tuple[float, float, float]
-    bore_radius_mm: float
-    bore_depth_mm: float
-
-    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the block's surface (positive outside), exact, (N,) mm.
-
-        The minimum over the surface's pieces: the front face less the bore's mouth,
-        the other five faces, the bore's wall and its bottom.
-        """
-        p = self.T_world_obj.inverse().apply(_points(p_world))
-        w, h, d = self.size_mm
-        r, depth = self.bore_radius_mm, self.bore_depth_mm
-        half = np.array([w / 2, h / 2, d / 2])
-        c = p - (0.0, 0.0, d / 2)
-        dist = np.full(len(p), np.inf)
-        for axis in range(3):
-            for sign in (-1.0, 1.0):
-                q = np.clip(c, -half, half)
-                q[:, axis] = sign * half[axis]
-                if axis == 2 and sign < 0:  # the front face, less the bore's mouth
-                    rho = np.hypot(q[:, 0], q[:, 1])
-                    mouth = rho < r
-                    scale = r / np.maximum(rho[mouth], 1e-300)
-                    q[mouth, 0] *= scale
-                    q[mouth, 1] *= scale
-                    q[mouth & (rho == 0), 0] = r
-                dist = np.minimum(dist, np.linalg.norm(c - q, axis=1))
-        rho = np.hypot(p[:, 0], p[:, 1])
-        dz = np.maximum.reduce([np.zeros(len(p)), -p[:, 2], p[:, 2] - depth])
-        dist = np.minimum(dist, np.hypot(rho - r, dz))  # the wall
-        dist = np.minimum(dist, np.hypot(np.maximum(rho - r, 0.0), p[:, 2] - depth))  # bottom
-        inside = np.all(np.abs(c) < half, axis=1) & ~((rho < r) & (p[:, 2] < depth))
-        return np.where(inside, -dist, dist)
-
-
-@dataclass(frozen=True, eq=False)
-class BladeTruth:
-    """The propeller blade (a mesh) on its hub stub (two coaxial cylinders about z).
-
-    Distances to the blade are exact to its mesh (what the renderer casts rays
-    against: :class:`~probescan.inspection.mesh_distance.MeshIndex`), signed by the
-    angle-weighted pseudo-normal at the closest point.
-    The hub and flange are analytic (their 512-section meshes lie within 0.001 mm).
-    """
-
-    T_world_obj: RigidTransform
-    mesh: trimesh.Trimesh
-    config: BladeConfig
-
-    def distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the blade and hub (positive outside; exact outside the
-        body), (N,) mm."""
-        p = self.T_world_obj.inverse().apply(_points(p_world))
-        c = self.config
-        z0, z1 = c.hub_z_mm
-        rho = np.hypot(p[:, 0], p[:, 1])
-        hub = _cylinder_sdf(rho, p[:, 2], c.hub_radius_mm, z0, z1)
-        flange = _cylinder_sdf(rho, p[:, 2], c.flange_radius_mm, z0 - c.flange_thickness_mm, z0)
-        return np.minimum(_mesh_index(self.mesh).signed_distance(p), np.minimum(hub, flange))
-
-    def hub_distance_mm(self, p_world: np.ndarray) -> np.ndarray:
-        """Signed distance to the hub and its flange alone, (N,) mm."""
-        p = self.T_world_obj.inverse().apply(_points(p_world))
-        c = self.config
-        z0, z1 = c.hub_z_mm
-        rho = np.hypot(p[:, 0], p[:, 1])
-        hub = _cylinder_sdf(rho, p[:, 2], c.hub_radius_mm, z0, z1)
-        flange = _cylinder_sdf(rho, p[:, 2], c.flange_radius_mm, z0 - c.flange_thickness_mm, z0)
-        return np.minimum(hub, flange)
-
-
-def _cylinder_sdf(rho: np.ndarray, z: np.ndarray, radius: float, z0: float, z1: float):
-    """Exact signed distance to the solid cylinder rho <= radius, z0 <= z <= z1."""
-    q = np.stack([rho - radius, np.abs(z - (z0 + z1) / 2) - (z1 - z0) / 2], axis=1)
-    return np.minimum(q.max(axis=1), 0.0) + np.linalg.norm(np.maximum(q, 0.0), axis=1)
-
-
-def _box_sdf(p: np.ndarray, half: np.ndarray) -> np.ndarray:
-    q = np.abs(p) - half
-    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
-
-
-@functools.lru_cache(maxsize=16)
-def _mesh_index_cached(mesh_id: int, mesh: trimesh.Trimesh) -> MeshIndex:
-    return MeshIndex(mesh)
-
-
-def _mesh_index(mesh: trimesh.Trimesh) -> MeshIndex:
-    return _mesh_index_cached(id(mesh), mesh)
-
-
-Truth = PlaneTruth | SphereTruth | DumbbellTruth | BoreBlockTruth | BladeTruth
-
-
-# ----------------------------------------------------------------------------- objects
 @dataclass(frozen=True, eq=False)
 class SimObject:
     """A test object: what the renderer sees and the truth to compare with.
@@ -630,85 +444,6 @@ def blade(
     )
 
 
-# ------------------------------------------------------------------------------ volume
-@dataclass(frozen=True, eq=False)
-class MeasuringVolume:
-    """A box in the rig's working space.
-
-    Parameters
-    ----------
-    T_world_volume : RigidTransform
-        ``dst="world"``, ``src="volume"``: origin at the box's centre, axes those of the
-        rig (x along the baseline towards the right camera, y down, z away from the rig).
-    size_mm : tuple of float
-        Edge lengths along x, y, z.
-    """
-
-    T_world_volume: RigidTransform
-    size_mm: tuple[float, float, float]
-
-    @property
-    def diagonal_mm(self) -> float:
-        return float(np.linalg.norm(self.size_mm))
-
-    @property
-    def centre_world(self) -> np.ndarray:
-        return self.T_world_volume.t.copy()
-
-    def point_world(self, fraction: np.ndarray) -> np.ndarray:
-        """Points given as fractions of the half-sizes (-1..1 per axis), (N, 3) world."""
-        f = np.atleast_2d(np.asarray(fraction, dtype=np.float64))
-        return self.T_world_volume.apply(f * np.asarray(self.size_mm) / 2)
-
-    def corners_world(self) -> np.ndarray:
-        """(8, 3) corners, world frame."""
-        s = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-        return self.point_world(s)
-
-    def contains(self, p_world: np.ndarray) -> np.ndarray:
-        """Whether points lie in the box (its faces included, to 1e-9 mm), (N,) bool."""
-        p = self.T_world_volume.inverse().apply(_points(p_world))
-        return np.all(np.abs(p) <= np.asarray(self.size_mm) / 2 + 1e-9, axis=1)
-
-
-PAPER_VOLUME_MM = (240.0, 180.0, 200.0)
-"""Paper rig: the box 600-800 mm from the baseline that both cameras (10 px margin) and
-the projector (5 px margin) see whole; diagonal 360.6 mm."""
-
-
-def measuring_volume(
-    sim_rig: SimRig, *, size_mm: tuple[float, float, float] = PAPER_VOLUME_MM
-) -> MeasuringVolume:
-    """The measuring volume: a box of ``size_mm`` centred at the rig's convergence point
-    with the rig's axes (:data:`PAPER_VOLUME_MM` for the paper rig: 600-800 mm)."""
-    T = RigidTransform(rig_axes(sim_rig), sim_rig.convergence_point_world, "world", "volume")
-    return MeasuringVolume(T, tuple(map(float, size_mm)))
-
-
-def facing(
-    sim_rig: SimRig,
-    position_world: np.ndarray,
-    *,
-    tilt_x_deg: float = 0.0,
-    tilt_y_deg: float = 0.0,
-    spin_deg: float = 0.0,
-) -> np.ndarray:
-    """Orientation ``R_world_obj`` of an object at ``position_world`` facing the rig.
-
-    The object's z axis points from the baseline's midpoint to the position, its x
-    axis stays in the plane of the rig's x and that line; then the object is spun
-    about its z and tilted about its x and y (degrees, in that order).
-    """
-    z = np.asarray(position_world, dtype=np.float64) - sim_rig.rig_centre_world
-    z = z / np.linalg.norm(z)
-    y_rig = rig_axes(sim_rig)[:, 1]
-    x = np.cross(y_rig, z)
-    x = x / np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z], axis=1)
-    turn = Rotation.from_euler("zxy", [spin_deg, tilt_x_deg, tilt_y_deg], degrees=True)
-    return R @ turn.as_matrix()
-
-
 OBJECT_NAMES = ("plane", "sphere", "dumbbell", "blade", "bore-block")
 
 _FACTORIES = {
@@ -732,51 +467,3 @@ def default_object(name: str, sim_rig: SimRig) -> SimObject:
     R = facing(sim_rig, target, tilt_x_deg=-20.0 if name == "blade" else 0.0)
     centre_obj = obj.bounds_obj.mean(axis=0)
     return place(obj, target - R @ centre_obj, R)
-
-
-def acceptance_poses(volume: MeasuringVolume, kind: str) -> list[RigidTransform]:
-    """Poses ``T_world_obj`` across the volume for a VDI/VDE 2634-2 style test of the
-    default :func:`sphere`, :func:`dumbbell` or :func:`plane`.
-
-    - ``"sphere"``: 9 positions, the centre and the 8 corners of the box at 0.6 of the
-      half-sizes (the 50 mm sphere stays inside the volume).
-    - ``"dumbbell"``: 7 orientations of the bar centred in the volume: its 4 space
-      diagonals, the x axis and the two diagonals of the x-y plane (a bar along z would
-      hide one sphere behind the other; along y, 190 mm long, it leaves the volume).
-    - ``"plane"``: 6 poses: facing the rig at 0.5 of the half-depth before, at and
-      behind the centre, and at the centre tilted 30 deg about the rig's y axis both ways
-      and about its x axis.
-    """
-    R_vol = volume.T_world_volume.R
-    half = np.asarray(volume.size_mm) / 2
-
-    def pose(R_vol_obj: np.ndarray, p_vol: np.ndarray) -> RigidTransform:
-        return RigidTransform(R_vol @ R_vol_obj, volume.T_world_volume.apply(p_vol), "world", "obj")
-
-    if kind == "sphere":
-        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-        points = np.concatenate([np.zeros((1, 3)), 0.6 * signs * half])
-        return [pose(np.eye(3), p) for p in points]
-    if kind == "dumbbell":
-        dirs = [np.array([sx, sy, 1.0]) * half for sx in (-1, 1) for sy in (-1, 1)]
-        dirs += [np.array([1.0, 0, 0]), np.array([half[0], half[1], 0])]
-        dirs += [np.array([-half[0], half[1], 0])]
-        return [pose(_x_along(d), np.zeros(3)) for d in dirs]
-    if kind == "plane":
-        poses = [pose(np.eye(3), np.array([0, 0, f * half[2]])) for f in (-0.5, 0.0, 0.5)]
-        for axis, angle in (("y", 30.0), ("y", -30.0), ("x", 30.0)):
-            R = Rotation.from_euler(axis, angle, degrees=True).as_matrix()
-            poses.append(pose(R, np.zeros(3)))
-        return poses
-    raise ValueError(f"kind must be 'sphere', 'dumbbell' or 'plane', got {kind!r}")
-
-
-def _x_along(direction: np.ndarray) -> np.ndarray:
-    """A rotation whose x axis is ``direction`` and whose z axis is as close to +z as
-    possible (the bar's frame)."""
-    x = direction / np.linalg.norm(direction)
-    z = np.array([0.0, 0.0, 1.0]) - x[2] * x
-    if np.linalg.norm(z) < 1e-9:
-        z = np.array([0.0, 1.0, 0.0]) - x[1] * x
-    z = z / np.linalg.norm(z)
-    return np.stack([x, np.cross(z, x), z], axis=1)
