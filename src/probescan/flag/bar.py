@@ -86,35 +86,29 @@ def read_bar_early(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple
 MIN_CLEAR_CELLS = 3
 """Bar cells that must read clearly for a bar that is not read to name candidates."""
 
-MIN_AGREEING_MISREAD = 5
-"""Bar cells that must read clearly as a face's code word for that face to be a candidate
-when some of its white cells read black (a thumb's shade)."""
-
 
 def bar_candidates(grey: np.ndarray, H: np.ndarray, layout: FaceLayout) -> tuple[int, ...]:
     """The face ids whose code words agree with the bar cells that read clearly (as
-    :func:`read_bar` reads a cell), at least :data:`MIN_CLEAR_CELLS` of them; or agree
-    with at least :data:`MIN_AGREEING_MISREAD` of them but for at most
-    :data:`MAX_MISREAD_CELLS` white cells read black. A thumb over the bar's end leaves
-    its cells unclear, or reads them black in its shade (it never makes a black cell
-    white). Empty otherwise. One image never names such a grid; the stereo tracker may,
-    from the pose of the other faces."""
+    :func:`read_bar` reads a cell), at least :data:`MIN_CLEAR_CELLS` of them, but for at
+    most :data:`MAX_MISREAD_CELLS` cells at the bar's end under one shade: a thumb over
+    the bar's end leaves its cells unclear, or reads them all black or all white (its
+    skin against the face's ink and paper), from the first misread cell on. Empty
+    otherwise. One image never names such a grid; the stereo tracker may, from the pose
+    of the other faces."""
     level = _bar_levels(grey, H, layout)
     if level is None:
         return ()
     dark = (level < 0.35).all(axis=1)
     light = (level > 0.65).all(axis=1)
     clear = dark | light
-    if clear.sum() < MIN_CLEAR_CELLS:
-        return ()
     out = []
     for k in FACE_IDS:
-        code = face_code(k)
-        misread = np.count_nonzero(~code & dark)
-        agree = np.count_nonzero(clear) - misread
-        if np.any(code & light) or misread > MAX_MISREAD_CELLS:
-            continue
-        if agree >= (MIN_CLEAR_CELLS if misread == 0 else MIN_AGREEING_MISREAD):
+        wrong = clear & (face_code(k) != dark)
+        n_wrong = np.count_nonzero(wrong)
+        end = int(np.flatnonzero(wrong)[0]) if n_wrong else clear.size
+        if n_wrong > MAX_MISREAD_CELLS or len(set(dark[end:][clear[end:]])) > 1:
+            continue  # more misread, or cells of both shades beyond the first misread one
+        if np.count_nonzero(clear[:end]) >= MIN_CLEAR_CELLS:
             out.append(k)
     return tuple(out)
 
