@@ -124,3 +124,15 @@ def test_plan_on_projected_corners_meets_the_targets(part):
         assert 0 <= c[name].measured < 0.02, name
     # the position (zero on the true part) reads no more than the probing noise's own
     assert c["bore position"].measured < 2 * c["bore position"].noise_floor
+
+
+def test_an_uncertainty_wider_than_the_tolerance_is_warned(part):
+    p, _, groups = _contacts(part, 1)
+    rng = np.random.default_rng(4)
+    cov = np.tile(np.eye(3) * 0.05**2, (len(p), 1, 1))
+    plan = plan_from_dict(cs.fixture_inspection_plan(groups), "fixture")
+    result = evaluate_plan(plan, p + rng.normal(0, 0.05, p.shape), ids=range(1, len(p) + 1),
+                           cov=cov, n_draws=12, rng=2)  # fmt: skip
+    assert any(w.startswith("bore diameter: its uncertainty") for w in result.warnings)
+    quiet = evaluate_plan(plan, p, ids=range(1, len(p) + 1), cov=cov / 1e4, n_draws=12, rng=2)
+    assert not any("its uncertainty" in w for w in quiet.warnings)

@@ -524,6 +524,14 @@ def evaluate_plan(
         if len(draws) > 1
         else np.full(len(values), np.nan)
     )
+    for spec, ui in zip(plan.characteristics, u, strict=True):
+        half = 0.5 * (spec.upper - spec.lower)
+        if spec.type in LIMITED and np.isfinite(ui) and COVERAGE * ui > half:
+            warnings.append(
+                f"{spec.name}: its uncertainty ({COVERAGE:g} u = {COVERAGE * ui:.4g} {spec.unit}) "
+                f"exceeds half its tolerance ({half:.4g}): the measurement cannot decide it "
+                f"(too few points, or points that leave the feature ill-determined)"
+            )
     results = []
     for spec, value, err, ui, fl in zip(
         plan.characteristics, values, errors, u, floor, strict=True
