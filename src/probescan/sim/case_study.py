@@ -670,12 +670,14 @@ def place_probe(
     max_tries: int = 4000,
     rotations: np.ndarray | None = None,
     face_index: int | None = None,
+    min_faces: int = 1,
 ) -> ProbePose:
     """A hand-held probe pose with its tip at ``p_world`` (module docstring's tests).
 
     ``rotations`` (K, 3, 3): the flag orientations to try, in order (default
     ``max_tries`` random ones); ``face_index``: the face (index in ``flag.faces``) that
-    must be the one seen whole (default any).
+    must be the one seen whole (default any); ``min_faces``: how many faces must be seen
+    whole (2: the pose an operator aims for after a one-face view was refused).
 
     Raises
     ------
@@ -700,7 +702,7 @@ def place_probe(
         faces = _well_seen_faces(sim_rig, flag, T)
         if face_index is not None:
             faces = [k for k in faces if k == face_index]
-        if not faces:
+        if len(faces) < min_faces:
             continue
         if not clearance.clear(T.apply(_AXIS_PTS), _AXIS_R + 1.0):
             continue
@@ -718,7 +720,7 @@ def place_probe(
             continue
         probe = probe_objects(flag, T, grip=grip)
         _, _, vis = flag_truth(sim_rig, flag, T, probe, scene)
-        if not any(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces):
+        if sum(vis[:, k].mean(axis=1).min() >= 0.95 for k in faces) < min_faces:
             continue
         u = rng.normal(size=(2, 3))
         u /= np.linalg.norm(u, axis=1, keepdims=True)
