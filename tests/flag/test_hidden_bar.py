@@ -116,11 +116,11 @@ def test_the_detector_leaves_a_grid_unnamed_when_the_bar_end_is_hidden(face_id):
     assert [x.face_id for x in detect_faces(sc.image, FLAG) if x.accepted] == [face_id]
 
 
-@pytest.mark.parametrize("face_id", [5, 6])
-def test_a_dark_grey_thumb_over_the_bar_end_leaves_candidates(face_id):
-    # the campaign's thumb over a bar's last cells: a shade that reads black without the
-    # early margin (a level 0.3 of the way from the face's black to its white), so the
-    # bar reads clearly in full as no code word, 2 cells off the face's
+@pytest.mark.parametrize(("face_id", "shade", "first"), [(5, 0.3, 6), (6, 0.3, 6), (6, 0.85, 5)])
+def test_a_thumb_over_the_bar_end_leaves_candidates(face_id, shade, first):
+    # the campaign's thumb over a bar's end, cells ``first`` to 7 under one shade (a level
+    # ``shade`` of the way from the face's black to its white): dark grey reads black
+    # without the early margin, light skin reads white over black ink; 1-2 cells misread
     H = face_homography((700, 520), px_per_mm=5.0, tilt_deg=20.0, tilt_axis_deg=30.0)
     sc = scene([(face_id, H)], size=(1400, 1040), seed=face_id, n_clutter=4, gradient=0.0)
     x0, y0 = LAYOUT.board_origin_mm
@@ -129,17 +129,17 @@ def test_a_dark_grey_thumb_over_the_bar_end_leaves_candidates(face_id):
     black, white = (float(sc.image[int(round(v)), int(round(u))]) for u, v in centres)
     cells = LAYOUT.bar_cells_mm()  # (8, 4): x0, y0, x1, y1 of each cell, mm
     code = face_code(face_id)
-    last_white = [c for c in range(8) if not code[c]][-2:]  # two white cells made dark
     image = sc.image.copy()
-    for c in last_white:
+    for c in range(first, 8):
         r = H @ np.c_[cells[c].reshape(2, 2), np.ones(2)].T
         (u0, v0), (u1, v1) = (r[:2] / r[2]).T.round().astype(int)
         image[min(v0, v1) - 1 : max(v0, v1) + 2, min(u0, u1) - 2 : max(u0, u1) + 3] = (
-            black + 0.3 * (white - black)
+            black + shade * (white - black)
         )
+    assert 1 <= np.count_nonzero(code[first:] != (shade < 0.5)) <= 2
     dets = detect_faces(image, FLAG)
     assert not any(d.accepted for d in dets)  # one image names no face from a misread bar
     unnamed = [d for d in dets if d.face_id == 0]
     assert len(unnamed) == 1 and face_id in unnamed[0].candidates
-    for k in unnamed[0].candidates:  # within 2 cells of what the bar reads
-        assert np.count_nonzero(face_code(k) != code) <= 4
+    for k in unnamed[0].candidates:  # the cells before the thumb are the face's
+        assert np.array_equal(face_code(k)[:first], code[:first])
