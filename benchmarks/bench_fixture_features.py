@@ -18,8 +18,13 @@ corner noise the pose fits estimate from their residuals and the tips' errors ag
 the true contact points beside their predicted std. The default ``--sigma-px`` 0.025 lies
 above the RMS corner noise that ``--rendered 29`` prints for the quick plan.
 
+With ``--exact-probe probe.json``: writes the virtual probe's exact tip calibration
+(every face at the true tip, 0.002 mm per axis), for the commands' chain on rendered
+images with the true rig (``world new --true-rig``) and tip (docs/inspection.md).
+
     python benchmarks/bench_fixture_features.py [--plan quick|full] [--seeds N]
         [--sigma-px S] [--calibration-std-mm C] [--draws D] [--rendered N]
+        [--exact-probe probe.json]
 """
 
 from __future__ import annotations
@@ -30,8 +35,9 @@ from collections import Counter
 import numpy as np
 
 from probescan.flag.model import nominal_flag
+from probescan.io.probe import write_probe_calibration
 from probescan.sim.case_study import FEATURE_PROBING, FIXTURE_TRUTH
-from probescan.sim.feature_study import rendered_presses, run_fixture_study
+from probescan.sim.feature_study import rendered_presses, run_fixture_study, sharp_calibration
 from probescan.sim.rig import paper_rig
 
 
@@ -63,7 +69,12 @@ def main() -> None:
     parser.add_argument("--calibration-std-mm", type=float, default=0.0035)
     parser.add_argument("--draws", type=int, default=60)
     parser.add_argument("--rendered", type=int, default=0, metavar="N")
+    parser.add_argument("--exact-probe", metavar="probe.json")
     args = parser.parse_args()
+    if args.exact_probe:
+        write_probe_calibration(args.exact_probe, sharp_calibration(nominal_flag(), 0.002))
+        print(f"wrote {args.exact_probe}")
+        return
     if args.rendered:
         _rendered(args)
         return
