@@ -136,3 +136,20 @@ def test_an_uncertainty_wider_than_the_tolerance_is_warned(part):
     assert any(w.startswith("bore diameter: its uncertainty") for w in result.warnings)
     quiet = evaluate_plan(plan, p, ids=range(1, len(p) + 1), cov=cov / 1e4, n_draws=12, rng=2)
     assert not any("its uncertainty" in w for w in quiet.warnings)
+
+
+def test_a_slots_perpendicularity_is_its_faces_zone_not_its_width(part):
+    p, _, groups = _contacts(part, 0)
+    d = cs.fixture_inspection_plan(groups)
+    d["characteristics"].append({"name": "slot perpendicular to A", "type": "perpendicularity",
+                                 "feature": "slot", "datum": "A", "tolerance": 0.05})  # fmt: skip
+    ids = range(1, len(p) + 1)
+    exact = evaluate_plan(plan_from_dict(d, "fixture"), p, ids=ids, n_draws=0)
+    assert exact.characteristics[-1].measured == pytest.approx(0.0, abs=1e-9)
+    # face b's highest point moved 0.01 mm into the slot: a zone of up to 0.01 mm
+    q = p.copy()
+    b = groups["slot_b"]
+    k = b[int(np.argmax(q[np.array(b) - 1] @ -part.T_world_rig.R[:, 1]))] - 1
+    q[k] += 0.01 * part.T_world_rig.R[:, 0] * -1
+    moved = evaluate_plan(plan_from_dict(d, "fixture"), q, ids=ids, n_draws=0)
+    assert 0.004 < moved.characteristics[-1].measured < 0.011

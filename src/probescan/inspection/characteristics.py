@@ -139,6 +139,9 @@ def _orientation(kind: str, f: Feature, datum: Feature) -> float:
             m = d if d_is_plane else _unit(n - d * float(n @ d))
         else:
             m = _unit(n - d * float(n @ d)) if d_is_plane else d
+        if f.kind == "slot":  # both faces in one pair of zones about the middle plane
+            h = (f.contact_points - f.shape.point) @ m
+            return float(np.ptp(np.abs(h)))
         return _spread(f.contact_points, m)
     if f.kind not in _AXIAL:
         raise InputError(f.name, f"the {kind} of a {f.kind} is not defined")
