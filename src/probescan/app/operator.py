@@ -47,6 +47,7 @@ import numpy as np
 from probescan.app.inspect import read_plan
 from probescan.app.operator_scan import Scans
 from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
+from probescan.camera.grey import to_grey
 from probescan.devices.spec import CameraSpec, ProjectorSpec, TriggerSpec
 from probescan.errors import InputError, ProbescanError
 from probescan.flag.detect import detect_faces
@@ -853,8 +854,7 @@ def display_image(image: np.ndarray, width_px: int) -> tuple[np.ndarray, float]:
     scale : float
         ``w / W`` (a pixel (x, y) of the image is at ``(x + 0.5) scale - 0.5`` in ``small``).
     """
-    if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    image = to_grey(image)
     h, w = image.shape[:2]
     s = min(1.0, width_px / w)
     small = image
