@@ -4,10 +4,10 @@ Three figures, each measured in one process so that the machine's drifting speed
 every variant alike:
 
 - one quick board view (1 ray a pixel, 3x3 on edges, the board room of the demo, seed 0)
-  rendered with each number of rays a pass (``render._CHUNK_RAYS``), the variants taken in
+  rendered with each number of rays a pass (``sampling.CHUNK_RAYS``), the variants taken in
   turn ``--rounds`` times, best and median wall time, one thread;
-- the two masks of what a moving board changes over the room (``render._seen_mask``,
-  ``render._shadow_mask``, left camera) for the first view over the room, which makes the
+- the two masks of what a moving board changes over the room (``compositing._seen_mask``,
+  ``compositing._shadow_mask``, left camera) for the first view over the room, which makes the
   rays kept with it (the cost of every view before session 6), and for three later views,
   which reuse them;
 - the case study's probing plan (27 + 32 probe poses, seed 0).
@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from probescan.flag.model import nominal_flag
-from probescan.sim import render
+from probescan.sim import compositing, sampling
 from probescan.sim.boards import (
     PAPER_BOARD,
     board_object,
@@ -50,17 +50,17 @@ def pass_sizes(sim_rig, room, poses, rounds: int) -> dict[int, list[float]]:
     """Wall seconds of one quick board view per pass size, ``rounds`` times each."""
     spec = PAPER_BOARD
     render_board_view(sim_rig, spec, poses[0], seed=0, room=room)  # ray maps, kept rays
-    kept = render._CHUNK_RAYS
+    kept = sampling.CHUNK_RAYS
     times: dict[int, list[float]] = {n: [] for n in PASS_SIZES}
     try:
         for _ in range(rounds):
             for n in PASS_SIZES:
-                render._CHUNK_RAYS = n
+                sampling.CHUNK_RAYS = n
                 times[n].append(
                     _seconds(render_board_view, sim_rig, spec, poses[1], seed=1, room=room)
                 )
     finally:
-        render._CHUNK_RAYS = kept
+        sampling.CHUNK_RAYS = kept
     return times
 
 
@@ -75,9 +75,9 @@ def masks(sim_rig, room, poses) -> dict[str, float]:
         seen, shadow = [], []
         for pose in views:
             board = [board_object(PAPER_BOARD, pose)]
-            win = render._footprint_window(cam, board, 8)
-            seen.append(_seconds(render._seen_mask, cam, board, win, origin))
-            shadow.append(_seconds(render._shadow_mask, cam, board, plate, lights, origin))
+            win = compositing._footprint_window(cam, board, 8)
+            seen.append(_seconds(compositing._seen_mask, cam, board, win, origin))
+            shadow.append(_seconds(compositing._shadow_mask, cam, board, plate, lights, origin))
         out[f"seen_mask_{label}_s"] = float(np.mean(seen))
         out[f"shadow_mask_{label}_s"] = float(np.mean(shadow))
     return out
@@ -105,7 +105,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(figures, indent=2))
         return
-    best_default = figures["board_view_s"][str(render._CHUNK_RAYS)]["best"]
+    best_default = figures["board_view_s"][str(sampling.CHUNK_RAYS)]["best"]
     print("quick board view, one thread (best / median of", args.rounds, "rounds):")
     for n, v in figures["board_view_s"].items():
         ratio = v["best"] / best_default

@@ -23,7 +23,7 @@ from probescan.sim.boards import (
     pattern_extent_mm,
     render_board_view,
 )
-from probescan.sim.render import Lighting, Material, SceneObject
+from probescan.sim.materials import Lighting, Material, SceneObject
 from probescan.sim.rig import paper_rig
 
 CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-4)

@@ -11,15 +11,10 @@ import trimesh
 
 from probescan.camera.model import Camera
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.materials import Lighting, Material, SceneObject
 from probescan.sim.rays import sample_rays
 from probescan.sim.realism import edge_stats
-from probescan.sim.render import (
-    Lighting,
-    Material,
-    SceneObject,
-    render_stereo,
-    render_view,
-)
+from probescan.sim.render import render_stereo, render_view
 from probescan.sim.rig import PAPER_LEFT, PAPER_RIGHT, ProjectorConfig, SensorConfig, paper_rig
 from probescan.sim.sensor import sensor_readout
 

@@ -8,16 +8,10 @@ import pytest
 import trimesh
 
 from probescan.geometry.transform import RigidTransform
-from probescan.sim import render
-from probescan.sim.render import (
-    Lamp,
-    Lighting,
-    Material,
-    SceneObject,
-    render_over_backplate,
-    render_signal,
-    render_view,
-)
+from probescan.sim import sampling
+from probescan.sim.compositing import render_over_backplate
+from probescan.sim.materials import Lamp, Lighting, Material, SceneObject
+from probescan.sim.render import render_signal, render_view
 from probescan.sim.rig import paper_rig
 
 
@@ -230,6 +224,6 @@ def test_a_render_does_not_depend_on_how_many_rays_a_pass_traces(rig4, monkeypat
     card = _card(_pose(), _checker)
     lighting = Lighting(ambient=0.5)
     one = render_signal(rig4, "left", [card], lighting)
-    monkeypatch.setattr(render, "_CHUNK_RAYS", 1 << 11)
+    monkeypatch.setattr(sampling, "CHUNK_RAYS", 1 << 11)
     many = render_signal(rig4, "left", [card], lighting)
     assert np.array_equal(one.signal_e, many.signal_e)

@@ -9,9 +9,11 @@ import pytest
 from probescan.sim import objects as O
 from probescan.sim import render
 from probescan.sim import volume as V
-from probescan.sim.render import Lighting, render_view, visible_points
+from probescan.sim.materials import Lighting
+from probescan.sim.render import render_view, visible_points
 from probescan.sim.rig import paper_rig
-from probescan.sim.scan import SCAN_LIGHTING, _antithetic, render_scan
+from probescan.sim.sampling import antithetic
+from probescan.sim.scan import SCAN_LIGHTING, render_scan
 from probescan.structured_light.decode import decode
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode
@@ -89,7 +91,7 @@ def test_scan_equals_render_view_frame_by_frame(monkeypatch):
     phase = next(i for i, f in enumerate(SEQUENCE.frames) if type(f).__name__ == "PhaseFrame")
     plain = render_scan(rig8, [obj], SEQUENCE, seed=0, noise_scale=0.0, refine_samples_per_side=2)
     refined = render_scan(rig8, [obj], SEQUENCE, seed=0, noise_scale=0.0)
-    monkeypatch.setattr(render, "_stratified", _antithetic)
+    monkeypatch.setattr(render, "stratified", antithetic)
 
     def view(k, refine):
         lighting = Lighting(ambient=SCAN_LIGHTING.ambient, pattern=patterns[k])

@@ -9,7 +9,8 @@ import trimesh
 
 from probescan.geometry.transform import RigidTransform
 from probescan.sim.boards import PAPER_BOARD, board_object, board_poses_handheld
-from probescan.sim.render import Lamp, Lighting, Material, SceneObject, render_view, visible_points
+from probescan.sim.materials import Lamp, Lighting, Material, SceneObject
+from probescan.sim.render import render_view, visible_points
 from probescan.sim.rig import paper_rig, rig_axes
 from probescan.sim.scene import (
     _qr_like,

@@ -27,17 +27,10 @@ from scipy.spatial.transform import Rotation
 from probescan.camera.boards import BoardSpec, CharucoSpec, ChessboardSpec
 from probescan.errors import ProbescanError
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.compositing import render_over_backplate
+from probescan.sim.materials import Lighting, Material, SceneObject
 from probescan.sim.rays import camera_ray_maps
-from probescan.sim.render import (
-    Lighting,
-    Material,
-    SceneObject,
-    SignalWindow,
-    render_over_backplate,
-    render_signal,
-    render_stereo,
-    visible_points,
-)
+from probescan.sim.render import SignalWindow, render_signal, render_stereo, visible_points
 from probescan.sim.rig import SimRig
 from probescan.sim.scene import clutter_objects, room_lighting
 from probescan.sim.sensor import sensor_readout
@@ -547,7 +540,7 @@ class BoardRoom:
     so both cameras' noise-free signal of the room (clutter and lights) is rendered once
     (:func:`board_room`); each view then renders again only the pixels its board changes:
     where the board is seen and where it shadows the room from the lamp
-    (:func:`~probescan.sim.render.render_over_backplate`). The images are those of a
+    (:func:`~probescan.sim.compositing.render_over_backplate`). The images are those of a
     full render of board and room, up to the sub-pixel sample positions.
 
     Parameters

@@ -61,6 +61,7 @@ from probescan.sim.flag import (
     flag_truth,
     probe_objects,
 )
+from probescan.sim.materials import SceneObject
 from probescan.sim.objects import MATTE, SimObject, default_object, plane
 from probescan.sim.probe_geometry import (
     BEND_DEG,
@@ -76,7 +77,7 @@ from probescan.sim.probe_geometry import (
     hand_mesh,
     prism_mesh,
 )
-from probescan.sim.render import SceneObject, render_signal, visible_points
+from probescan.sim.render import render_signal, visible_points
 from probescan.sim.rig import SimRig, paper_rig, rig_axes
 from probescan.sim.scene import clutter_objects
 

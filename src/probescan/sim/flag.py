@@ -36,6 +36,7 @@ from probescan.flag.layout import FaceLayout
 from probescan.flag.model import FlagModel
 from probescan.flag.records import FaceDetection
 from probescan.geometry.transform import RigidTransform
+from probescan.sim.materials import Lamp, Lighting, Material, SceneObject
 from probescan.sim.probe_geometry import (
     P_TIP_FLAG,
     SKIN_ALBEDO,
@@ -45,15 +46,7 @@ from probescan.sim.probe_geometry import (
     probe_body_mesh,
 )
 from probescan.sim.rays import camera_ray_maps
-from probescan.sim.render import (
-    Lamp,
-    Lighting,
-    Material,
-    SceneObject,
-    SignalWindow,
-    render_signal,
-    visible_points,
-)
+from probescan.sim.render import SignalWindow, render_signal, visible_points
 from probescan.sim.rig import SimRig, inside_both, rig_axes
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO, _quad, clutter_objects
 from probescan.sim.sensor import sensor_readout

@@ -30,7 +30,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.render import Material, SceneObject
+from probescan.sim.materials import Material, SceneObject
 from probescan.sim.rig import SimRig
 from probescan.sim.truths import (
     BladeTruth,

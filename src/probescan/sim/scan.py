@@ -9,11 +9,13 @@ each camera pixel's box integral is a fixed linear map of the frame's 1-D profil
 the rays, hits, shadow rays and projector look-ups are traced once per camera into a
 sparse matrix; each frame then costs a sparse product, the camera blur and the sensor.
 
-The shading is :func:`~probescan.sim.render.render_view`'s, with two choices of its own
+The shading is :func:`~probescan.sim.shading.shade`, as in
+:func:`~probescan.sim.render.render_view`, with two choices of its own
 (tested: given the same samples, each frame equals render_view's image wherever both refine
 the same pixels, e.g. the whole white frame):
 
-- sub-pixel jitter mirrored between opposite cells (:func:`_antithetic`), so that each
+- sub-pixel jitter mirrored between opposite cells
+  (:func:`~probescan.sim.sampling.antithetic`), so that each
   pixel's samples are centred on it and fringe phase is not shifted per pixel;
 - the pixels that get ``refine_samples_per_side**2`` samples are chosen once for the
   scan: geometric and albedo edges and the sharp light of the white and black frames
@@ -32,29 +34,24 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 
+from probescan.sim.arrays import apply_rigid, rowdot
+from probescan.sim.materials import Lighting, SceneObject
 from probescan.sim.objects import SimObject
+from probescan.sim.optics import blur_varying, defocus_sigma, gaussian
+from probescan.sim.projection import PATTERN_UPSAMPLE, ProjectorField
+from probescan.sim.raycast import RayScene
 from probescan.sim.rays import camera_ray_maps, world_rays
-from probescan.sim.render import (
-    _CHUNK_RAYS,
-    _PATTERN_UPSAMPLE,
-    _SAMPLER_SEED,
-    _SHADOW_OFFSET_MM,
-    Lighting,
-    SceneObject,
-    _albedo,
-    _apply,
-    _blur_levels,
-    _blur_varying,
-    _gaussian,
-    _interp_levels,
-    _needs_refinement,
-    _refine_set,
-    _rowdot,
-    _Samples,
-    _Scene,
+from probescan.sim.rig import SimCamera, SimRig
+from probescan.sim.sampling import (
+    SAMPLER_SEED,
+    Samples,
+    antithetic,
+    needs_refinement,
+    passes,
+    refine_set,
 )
-from probescan.sim.rig import SimCamera, SimProjector, SimRig
 from probescan.sim.sensor import sensor_readout
+from probescan.sim.shading import SHADOW_OFFSET_MM, shade
 from probescan.structured_light.frames import GrayFrame, PhaseFrame
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.sequence import PatternSequence
@@ -171,8 +168,7 @@ def render_scan(
         raise ValueError("lighting.pattern must be None: the sequence sets the patterns")
     patterns = render_patterns(sequence)
     directions = [
-        f.direction if isinstance(f, GrayFrame | PhaseFrame) else "columns"
-        for f in sequence.frames
+        f.direction if isinstance(f, GrayFrame | PhaseFrame) else "columns" for f in sequence.frames
     ]
     left, right, truth_left, truth_right, names = _render_frames(
         sim_rig, objects, patterns, directions, seed, noise_scale, lighting,
@@ -252,7 +248,7 @@ def _render_frames(
     scene_objects = [
         s for o in objects for s in (o.scene_objects if isinstance(o, SimObject) else [o])
     ]
-    scene = _Scene(scene_objects, sim_rig.rig_centre_world)
+    scene = RayScene(scene_objects, sim_rig.rig_centre_world)
     light = _Light(sim_rig.projector, scene)
     frames = [light.frame(d, img) for d, img in zip(directions, patterns, strict=True)]
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
@@ -281,36 +277,24 @@ def _render_frames(
 
 
 # ----------------------------------------------------------------------------- light
-class _Light:
+class _Light(ProjectorField):
     """The projector as 1-D profiles: a frame's linear light is ``L(x) B(y)`` (or
     ``B(x) L(y)``), with ``B`` the projector field's box; both blurred at the defocus
-    levels of :class:`probescan.sim.render._ProjectorLight`, which this mirrors."""
+    levels of :class:`~probescan.sim.projection.ProjectorField`."""
 
-    def __init__(self, projector: SimProjector, scene: _Scene):
+    def __init__(self, projector, scene: RayScene):
+        super().__init__(projector, scene)
         c = projector.config
-        self.projector = projector
-        self.T_proj_world = projector.T_world_proj.inverse()
-        z = self.T_proj_world.apply(scene.vertices + scene.origin)[:, 2]
-        z = z[z > c.focal_mm * 1.5]
-        zr = (z.min(), z.max()) if len(z) else (c.focus_distance_mm, c.focus_distance_mm)
-        sig = self._sigma_dmd(np.array([*zr, c.focus_distance_mm]))
-        lo = float(sig[2]) if zr[0] <= c.focus_distance_mm <= zr[1] else float(sig[:2].min())
-        self.levels = _blur_levels(lo, float(sig[:2].max()))
-        self.pad = 8 * _PATTERN_UPSAMPLE
         self.box = {
             "columns": self._stack(np.ones(c.width_px)),
             "rows": self._stack(np.ones(c.height_px)),
         }
 
-    def _sigma_dmd(self, z_mm: np.ndarray) -> np.ndarray:
-        c = self.projector.config
-        return np.hypot(c.blur_sigma_px, self.projector.coc_px(z_mm) / 4.0)
-
     def _stack(self, linear: np.ndarray) -> np.ndarray:
         """(levels, n) blurred, upsampled, zero-padded profile of linear light."""
-        u = _PATTERN_UPSAMPLE
+        u = PATTERN_UPSAMPLE
         row = np.pad(np.repeat(linear, u), self.pad).astype(np.float32)[None, :]
-        return np.stack([_gaussian(row, s * u)[0].astype(np.float64) for s in self.levels])
+        return np.stack([gaussian(row, s * u)[0].astype(np.float64) for s in self.levels])
 
     def frame(self, direction: str, image: np.ndarray) -> tuple[str, np.ndarray]:
         """The direction a frame varies along and its blurred profile stack, flattened."""
@@ -319,17 +303,6 @@ class _Light:
         black = 1.0 / c.contrast_ratio
         linear = black + (1.0 - black) * (profile.astype(np.float64) / 255.0) ** c.gamma
         return direction, self._stack(linear).ravel().astype(np.float32)
-
-    def coords(self, p_world: np.ndarray):
-        """Upsampled DMD coordinates (x, y) of points and their defocus level and weight."""
-        p = _apply(self.T_proj_world, p_world)
-        q = self.projector.camera.project(p)
-        q = np.where((p[:, 2] > 0)[:, None], q, -1e6)
-        u = _PATTERN_UPSAMPLE
-        x = q[:, 0] * u + (u - 1) / 2 + self.pad
-        y = q[:, 1] * u + (u - 1) / 2 + self.pad
-        i0, f = _interp_levels(self.levels, self._sigma_dmd(np.maximum(p[:, 2], 1e-6)))
-        return x, y, i0, f
 
     def taps(self, x, y, i0, f):
         """Per point and level slot (2): the level, its weight, and the linear
@@ -349,30 +322,17 @@ class _Light:
         bx, by = self.box["columns"], self.box["rows"]
         return np.sum(weight * _lerp(bx, level, tx) * _lerp(by, level, ty), axis=1)
 
-
-def _antithetic(rng: np.random.Generator, n_pixels: int, n: int) -> np.ndarray:
-    """Offsets (P, n*n, 2): one jittered sample per 1/n x 1/n cell of the pixel, the
-    jitter of each cell mirrored in the opposite cell, so that every pixel's samples
-    have their centroid exactly at its centre.
-
-    :func:`probescan.sim.render._stratified` jitters every cell independently: each
-    pixel's sample centroid then lies 0.072 / (n / 2) px RMS off its centre (per axis),
-    which moves the phase every pixel sees by that much: 0.16 projector px RMS at
-    binning 4. Mirrored jitter leaves a linear signal's box integral exact and turns
-    the jitter's effect on a fringe into a change of amplitude, not of phase.
-    """
-    cells = (np.arange(n) + 0.5) / n - 0.5
-    gx, gy = np.meshgrid(cells, cells)
-    grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    half = (n * n) // 2
-    jitter = np.zeros((n_pixels, n * n, 2))
-    jitter[:, :half] = (rng.random((n_pixels, half, 2)) - 0.5) / n
-    jitter[:, n * n - half :] = -jitter[:, half - 1 :: -1] if half else jitter[:, :0]
-    return grid[None] + jitter
+    def field(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """For :func:`~probescan.sim.shading.shade`: the white frame's value where the light
+        reaches, a unit scale (each frame's value multiplies the gain later), and the taps
+        with the white value."""
+        level, weight, (x0, fx), (y0, fy) = self.taps(*self.coords(p_world))
+        white = self.white(level, weight, (x0, fx), (y0, fy))
+        return white, np.ones(len(white)), (level, weight, x0, fx, y0, fy, white)
 
 
 def _lerp_taps(x: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`probescan.sim.render._bilinear`'s clamped taps along one axis."""
+    """:func:`probescan.sim.arrays.bilinear`'s clamped taps along one axis."""
     xc = np.clip(x, 0.0, n - 1.0)
     x0 = np.minimum(xc.astype(np.int64), n - 2)
     return x0, xc - x0
@@ -389,7 +349,7 @@ def _lerp(stack: np.ndarray, level: np.ndarray, taps) -> np.ndarray:
 class _Factors:
     """Per-sample results of :func:`_trace_factors`, arrays of shape (P, S)."""
 
-    samples: _Samples  # for the refinement tests (radiance unused)
+    samples: Samples  # for the refinement tests (radiance unused)
     const: np.ndarray  # radiance that does not depend on the pattern
     gain: np.ndarray  # times the pattern's value, the projector's share
     lit: np.ndarray  # gain > 0
@@ -399,8 +359,8 @@ class _Factors:
 
 
 def _trace_factors(cam, scene, lighting, light: _Light, pixels, offsets) -> _Factors:
-    """Trace the samples ``offsets`` (P, S, 2) of ``pixels``: :func:`render._trace` and
-    :func:`render._shade` with the pattern's value left out."""
+    """Trace the samples ``offsets`` (P, S, 2) of ``pixels`` and shade them
+    (:func:`~probescan.sim.shading.shade`) with the pattern's value left out."""
     n_pix, n_s = offsets.shape[:2]
     d = world_rays(cam, pixels, offsets)
     valid = np.isfinite(d[:, 0])
@@ -419,70 +379,23 @@ def _trace_factors(cam, scene, lighting, light: _Light, pixels, offsets) -> _Fac
     idx = np.flatnonzero(hit)
     taps, lit_index = None, np.zeros(0, np.int64)
     if len(idx):
-        th, dh = tri[idx], d[idx]
-        p_rel = o_rel + t[idx, None] * dh
-        n = scene.normals[th]
-        facing = _rowdot(n, dh) > 0
-        n[facing] *= -1.0
-        p_world = p_rel + scene.origin
-        obj_idx = scene.object_of(th)
-        albedo = np.empty(len(idx))
-        spec = np.zeros(len(idx))
-        shin = np.ones(len(idx))
-        for k, obj in enumerate(scene.objects):
-            m = slice(None) if len(scene.objects) == 1 else obj_idx == k
-            local = th[m] - scene.face_offsets[k]
-            n_obj = obj.mesh.face_normals[local]
-            n_obj[facing[m]] *= -1.0
-            albedo[m] = _albedo(obj, _apply(obj.T_world_obj.inverse(), p_world[m]), n_obj, local)
-            spec[m] = obj.material.specular
-            shin[m] = obj.material.shininess
-        irr = np.full(len(idx), float(lighting.ambient))
-        for lamp in lighting.lamps:
-            e = lamp.irradiance_at(p_world, n)
-            if lamp.shadows:
-                on = np.flatnonzero(e > 0)
-                o = p_rel[on] + _SHADOW_OFFSET_MM * n[on]
-                e[on[scene.blocked(o, lamp.position_world - scene.origin - o)]] = 0.0
-            irr += e
-        const[idx] = albedo * irr
-        to_proj = light.projector.T_world_proj.t - scene.origin - p_rel
-        dist = np.linalg.norm(to_proj, axis=1)
-        l_dir = to_proj / dist[:, None]
-        cos_i = _rowdot(n, l_dir)
-        lit = np.flatnonzero(cos_i > 0)
-        tp = light.taps(*light.coords(p_world[lit]))
-        white = light.white(*tp)
-        keep = white > 0
-        lit, tp, white = lit[keep], _select(tp, keep), white[keep]
-        if lighting.shadows and len(lit):
-            o = p_rel[lit] + _SHADOW_OFFSET_MM * n[lit]
-            _, t_block = scene.first_hit(o, to_proj[lit])
-            free = t_block >= 1.0 - 1e-9
-            lit, tp, white = lit[free], _select(tp, free), white[free]
-        e0 = np.full(len(lit), light.projector.config.irradiance)
-        if lighting.falloff:
-            e0 = e0 * (light.projector.config.focus_distance_mm / dist[lit]) ** 2
-        g = albedo[lit] * e0 * cos_i[lit]
-        has_spec = spec[lit] > 0
-        if np.any(has_spec):
-            s = lit[has_spec]
-            v_dir = -dh[s] / np.linalg.norm(dh[s], axis=1, keepdims=True)
-            hv = l_dir[s] + v_dir
-            hv /= np.linalg.norm(hv, axis=1, keepdims=True)
-            nh = np.clip(_rowdot(n[s], hv), 0, 1)
-            g[has_spec] += spec[s] * e0[has_spec] * nh ** shin[s]
+        sh = shade(scene, tri[idx], o_rel + t[idx, None] * d[idx], d[idx], lighting, light)
+        const[idx] = sh.albedo * sh.room + sh.room_specular
+        lit, e0, cos_i = sh.lit, sh.projector, sh.cos_i
+        level, weight, x0, fx, y0, fy, white = sh.field
+        g = sh.albedo[lit] * e0 * cos_i + sh.projector_specular
+        irr = sh.room.copy()
         dark[idx] = irr
-        dark[idx[lit]] += e0 * white * cos_i[lit] / light.projector.config.contrast_ratio
-        irr[lit] += e0 * white * cos_i[lit]
+        dark[idx[lit]] += e0 * white * cos_i / light.projector.config.contrast_ratio
+        irr[lit] += e0 * white * cos_i
         lit_index = idx[lit]
         gain[lit_index] = g
-        taps = tp
-        albedo_all[idx], irradiance[idx], normal_all[idx] = albedo, irr, n
-        obj_all[idx] = obj_idx
+        taps = (level, weight, (x0, fx), (y0, fy))
+        albedo_all[idx], irradiance[idx], normal_all[idx] = sh.albedo, irr, sh.normal
+        obj_all[idx] = sh.obj
     depth = np.where(hit, t, np.nan)
     shape = (n_pix, n_s)
-    samples = _Samples(
+    samples = Samples(
         None,
         hit.reshape(shape),
         depth.reshape(shape),
@@ -500,11 +413,6 @@ def _trace_factors(cam, scene, lighting, light: _Light, pixels, offsets) -> _Fac
         lit_index,
         dark.reshape(shape),
     )
-
-
-def _select(taps, keep):
-    level, weight, (x0, fx), (y0, fy) = taps
-    return level[keep], weight[keep], (x0[keep], fx[keep]), (y0[keep], fy[keep])
 
 
 def _matrices(fac: _Factors, rows_of_pixel: np.ndarray, light: _Light, directions, n_rows):
@@ -535,7 +443,7 @@ def _matrices(fac: _Factors, rows_of_pixel: np.ndarray, light: _Light, direction
 
 def _scan_camera(
     cam: SimCamera,
-    scene: _Scene,
+    scene: RayScene,
     lighting: Lighting,
     light: _Light,
     frames: list[tuple[str, np.ndarray]],
@@ -557,7 +465,7 @@ def _scan_camera(
     mixed = np.empty(n_pix, bool)
     f_px = cam.camera.K[0, 0]
     # fixed sub-pixel samples, drawn chunk by chunk as render_view does
-    sampler = np.random.default_rng(_SAMPLER_SEED)
+    sampler = np.random.default_rng(SAMPLER_SEED)
 
     def store(pixels, fac: _Factors):
         smp = fac.samples
@@ -569,18 +477,16 @@ def _scan_camera(
             )
 
     parts = {d: [] for d in directions}
-    chunk = max(1, _CHUNK_RAYS // (n * n))
-    for p0 in range(0, n_pix, chunk):
-        pixels = np.arange(p0, min(n_pix, p0 + chunk))
+    for pixels in passes(np.arange(n_pix), n):
         fac = _trace_factors(
-            cam, scene, lighting, light, pixels, _antithetic(sampler, len(pixels), n)
+            cam, scene, lighting, light, pixels, antithetic(sampler, len(pixels), n)
         )
         store(pixels, fac)
         smp = fac.samples
         albedo[pixels] = smp.albedo.mean(axis=1)
         irradiance[pixels] = smp.irradiance.mean(axis=1)
         dark[pixels] = fac.dark.mean(axis=1)
-        geometric[pixels], albedo_spread[pixels] = _needs_refinement(smp)
+        geometric[pixels], albedo_spread[pixels] = needs_refinement(smp)
         mixed[pixels] = _mixed(fac, f_px)
         local = np.arange(len(pixels))
         for d, m in _matrices(fac, local, light, directions, len(pixels)).items():
@@ -590,26 +496,21 @@ def _scan_camera(
         # sharp light in the white frame (projector shadows, the field's edges) or in the
         # black one (lamp shadows, which the projector's white would drown)
         todo = np.union1d(
-            _refine_set(geometric, albedo_spread, albedo, irradiance, h, w),
-            _refine_set(geometric, albedo_spread, albedo, dark, h, w),
+            refine_set(geometric, albedo_spread, albedo, irradiance, h, w),
+            refine_set(geometric, albedo_spread, albedo, dark, h, w),
         )
         keep = np.ones(n_pix, bool)
         keep[todo] = False
         for d in directions:  # drop the first samples' share of the refined pixels
             A[d] = sp.diags(keep.astype(np.float32)) @ A[d]
-        chunk = max(1, _CHUNK_RAYS // (n_refine * n_refine))
-        for p0 in range(0, len(todo), chunk):
-            pixels = todo[p0 : p0 + chunk]
-            offsets = _antithetic(sampler, len(pixels), n_refine)
+        for pixels in passes(todo, n_refine):
+            offsets = antithetic(sampler, len(pixels), n_refine)
             fac = _trace_factors(cam, scene, lighting, light, pixels, offsets)
             store(pixels, fac)
             for d, m in _matrices(fac, pixels, light, directions, n_pix).items():
                 A[d] = A[d] + m
     truth = _pixel_truth(cam, scene, light, lighting, mixed.reshape(h, w))
-    focus = cam.config.optics.focus_distance_mm
-    depth = depth.reshape(h, w)
-    sigma = np.hypot(cam.psf_sigma_px, cam.coc_px(np.where(np.isnan(depth), focus, depth)) / 4)
-    sigma = sigma.astype(np.float32)
+    sigma = defocus_sigma(cam, depth.reshape(h, w))
     sensor = cam.config.sensor
     gain = np.full((h, w), sensor.exposure_e)
     if sensor.vignetting:
@@ -618,7 +519,7 @@ def _scan_camera(
     images = []
     for direction, stack in frames:
         radiance = (const32 + A[direction] @ stack).reshape(h, w)
-        signal = _blur_varying(radiance, sigma).astype(np.float64) * gain
+        signal = blur_varying(radiance, sigma).astype(np.float64) * gain
         images.append(sensor_readout(sensor, signal, rng=rng, noise_scale=noise_scale))
     return images, truth
 
@@ -645,8 +546,7 @@ def _pixel_truth(cam, scene, light: _Light, lighting, mixed) -> PixelTruth:
     obj = np.full(n_pix, -1, np.int16)
     pc = light.projector.config
     o_rel = cam.T_world_cam.t - scene.origin
-    for p0 in range(0, n_pix, _CHUNK_RAYS):
-        pixels = np.arange(p0, min(n_pix, p0 + _CHUNK_RAYS))
+    for pixels in passes(np.arange(n_pix), 1):
         d = world_rays(cam, pixels, np.zeros((len(pixels), 1, 2)))
         valid = np.isfinite(d[:, 0])
         d[~valid] = (0.0, 0.0, 1.0)
@@ -656,16 +556,16 @@ def _pixel_truth(cam, scene, light: _Light, lighting, mixed) -> PixelTruth:
         p_world[pixels[hit]] = p_rel + scene.origin
         obj[pixels[hit]] = scene.object_of(tri[hit])
         n = scene.normals[tri[hit]]
-        n[_rowdot(n, d[hit]) > 0] *= -1.0
+        n[rowdot(n, d[hit]) > 0] *= -1.0
         to_proj = light.projector.T_world_proj.t - scene.origin - p_rel
-        p_proj = _apply(light.T_proj_world, p_rel + scene.origin)
+        p_proj = apply_rigid(light.T_proj_world, p_rel + scene.origin)
         q = light.projector.camera.project(p_proj)
-        ok = (_rowdot(n, to_proj) > 0) & (p_proj[:, 2] > 0)
+        ok = (rowdot(n, to_proj) > 0) & (p_proj[:, 2] > 0)
         ok &= (q[:, 0] >= -0.5) & (q[:, 0] < pc.width_px - 0.5)
         ok &= (q[:, 1] >= -0.5) & (q[:, 1] < pc.height_px - 0.5)
         if lighting.shadows and np.any(ok):
             sel = np.flatnonzero(ok)
-            o = p_rel[sel] + _SHADOW_OFFSET_MM * n[sel]
+            o = p_rel[sel] + SHADOW_OFFSET_MM * n[sel]
             _, t_block = scene.first_hit(o, to_proj[sel])
             ok[sel[t_block < 1.0 - 1e-9]] = False
         uv[pixels[hit[ok]]] = q[ok]

@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.render import Lamp, Lighting, Material, SceneObject
+from probescan.sim.materials import Lamp, Lighting, Material, SceneObject
 from probescan.sim.rig import SimRig, rig_axes
 
 WALL_ALBEDO = 0.5
@@ -456,7 +456,7 @@ def room_lighting(
         rig, lighting the working volume), scaled like the room of
         :func:`clutter_objects` by the rig's working distance (``convergence_mm`` / 700).
     beam_exponent : float
-        See :class:`~probescan.sim.render.Lamp` (1: a diffusing lamp).
+        See :class:`~probescan.sim.materials.Lamp` (1: a diffusing lamp).
     shadows : bool
         Objects cast the lamp's shadows (a board's shadow on the wall).
     pattern : ndarray, optional
