@@ -78,7 +78,7 @@ from probescan.sim.probe_geometry import (
     prism_mesh,
 )
 from probescan.sim.render import render_signal, visible_points
-from probescan.sim.rig import SimRig, paper_rig, rig_axes
+from probescan.sim.rig import SimRig, inside_both, paper_rig, rig_axes
 from probescan.sim.scene import clutter_objects
 
 FIXTURE_BOXES_MM = {
@@ -627,23 +627,6 @@ def feature_targets(
     return out
 
 
-def _inside_both(sim_rig: SimRig, p_world: np.ndarray, margin_px: float) -> bool:
-    for cam in sim_rig.cameras:
-        p_cam = cam.T_world_cam.inverse().apply(p_world)
-        if np.any(p_cam[:, 2] <= 400.0):
-            return False
-        q = cam.camera.project(p_cam)
-        w, h = cam.camera.image_size
-        if not (
-            np.all(np.isfinite(q))
-            and q.min() >= margin_px
-            and q[:, 0].max() <= w - 1 - margin_px
-            and q[:, 1].max() <= h - 1 - margin_px
-        ):
-            return False
-    return True
-
-
 def _well_seen_faces(sim_rig: SimRig, flag: FlagModel, T_world_flag: RigidTransform) -> list[int]:
     """Faces (indices) facing both cameras within 55 deg."""
     out = []
@@ -698,7 +681,7 @@ def place_probe(
         if -(R @ D_TIP_FLAG) @ n < cos_contact:
             continue
         T = RigidTransform(R, p_world - R @ P_TIP_FLAG, "world", "flag")
-        if not _inside_both(sim_rig, T.apply(prism), 20.0):
+        if not inside_both(sim_rig, T.apply(prism), 20.0, min_depth_mm=400.0):
             continue
         faces = _well_seen_faces(sim_rig, flag, T)
         if face_index is not None:
@@ -928,7 +911,7 @@ def calibration_setups(
                     k = [g.face_id for g in flag.faces].index(f.face_id)
                     if k not in _well_seen_faces(sim_rig, flag, T):
                         continue
-                    if not _inside_both(sim_rig, T.apply(prism), 20.0):
+                    if not inside_both(sim_rig, T.apply(prism), 20.0, min_depth_mm=400.0):
                         continue
                     rel = T.apply(verts) - tip
                     rel = rel[np.linalg.norm(rel, axis=1) > 0.5]
