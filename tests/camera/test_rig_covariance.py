@@ -105,6 +105,11 @@ def test_rig_term_of_the_tip_covers_the_rig_error(fits):
             d2.append(e @ np.linalg.solve(m.cov_rig, e))
             std_rig.append(m.std_rig_mm)
             assert m.std_press_mm < 0.01 * m.std_rig_mm
+    # the operator's limit holds the press, not the rig's error shared by every press
+    assert m.std_mm > MeasureLimits().max_tip_std_mm
+    limited = measure_tip(obs, est, flag, cal, sigma_px=1e-6, rig_uncertainty=
+                          RigUncertainty.from_covariance(c.cov))  # fmt: skip
+    assert limited.accepted and limited.reason == ""
     print(f"tip: mean d2 / 3 = {np.mean(d2) / 3:.2f}, the rig's std at the tip "
           f"{min(std_rig):.3f}-{max(std_rig):.3f} mm")  # fmt: skip
     # 3 dof, 16 tips (two per rig: not independent): mean d2 / 3 is 1 for an exact prediction
