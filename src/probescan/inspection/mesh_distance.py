@@ -50,6 +50,11 @@ def _closest_on_triangles(p, a, b, c) -> np.ndarray:
     return out
 
 
+_CANDIDATES_PER_PASS = 1 << 16
+"""Point-triangle pairs tested at once by :meth:`MeshIndex.closest` (their temporaries:
+a few tens of MB)."""
+
+
 @dataclass(frozen=True, eq=False)
 class MeshIndex:
     """A mesh prepared for closest-point queries (built once, queried many times).
@@ -108,33 +113,45 @@ class MeshIndex:
 
     def _candidates(self, p: np.ndarray, bound: np.ndarray, faces, tree, reach):
         """Faces of one group that may be the closest to each point, given an upper
-        bound of the distance (from other groups): (N, k) face indices, distances (inf
-        where padded) and (N, k, 3) closest points."""
+        bound of the distance (from other groups), and of them those within 1e-9 mm of the
+        group's closest (the rest cannot be the closest nor share its edge or vertex):
+        (N, w) face indices, distances (inf where padded) and (N, w, 3) closest points, in
+        the order of their centroids' distance. Points are tested in runs of at most
+        :data:`_CANDIDATES_PER_PASS` candidates (a point far from a fine mesh has many)."""
         kmax = len(faces)
-        idx_out = np.zeros((len(p), 0), np.int64)
-        d_out = np.zeros((len(p), 0))
-        c_out = np.zeros((len(p), 0, 3))
+        pieces = []
         todo = np.arange(len(p))
         k = min(32, kmax)
         while len(todo):
-            dc, idx = tree.query(p[todo], k=k)
-            dc, idx = dc.reshape(len(todo), k), faces[idx.reshape(len(todo), k)]
-            pk = np.repeat(p[todo], k, axis=0)
-            tri = self._tri[idx.ravel()]
-            c = _closest_on_triangles(pk, tri[:, 0], tri[:, 1], tri[:, 2])
-            d = np.linalg.norm(pk - c, axis=1).reshape(len(todo), k)
-            done = (k == kmax) | (dc[:, -1] - reach >= np.minimum(d.min(axis=1), bound[todo]))
-            if k > idx_out.shape[1]:  # widen the padded outputs
-                pad = k - idx_out.shape[1]
-                idx_out = np.pad(idx_out, ((0, 0), (0, pad)))
-                d_out = np.pad(d_out, ((0, 0), (0, pad)), constant_values=np.inf)
-                c_out = np.pad(c_out, ((0, 0), (0, pad), (0, 0)))
-            rows = todo[done]
-            idx_out[rows, :k] = idx[done]
-            d_out[rows, :k] = d[done]
-            c_out[rows, :k] = c.reshape(len(todo), k, 3)[done]
-            todo = todo[~done]
+            left = []
+            for run in np.array_split(todo, -(-len(todo) * k // _CANDIDATES_PER_PASS)):
+                dc, idx = tree.query(p[run], k=k)
+                dc, idx = dc.reshape(len(run), k), faces[idx.reshape(len(run), k)]
+                pk = np.repeat(p[run], k, axis=0)
+                tri = self._tri[idx.ravel()]
+                c = _closest_on_triangles(pk, tri[:, 0], tri[:, 1], tri[:, 2])
+                d = np.linalg.norm(pk - c, axis=1).reshape(len(run), k)
+                done = (k == kmax) | (dc[:, -1] - reach >= np.minimum(d.min(axis=1), bound[run]))
+                d, idx, c = d[done], idx[done], c.reshape(len(run), k, 3)[done]
+                tied = d <= d.min(axis=1, initial=np.inf)[:, None] + 1e-9
+                w = int(tied.sum(axis=1).max(initial=0))
+                cols = np.argsort(~tied, axis=1, kind="stable")[:, :w]  # tied first, in order
+                d = np.where(np.take_along_axis(tied, cols, 1), np.take_along_axis(d, cols, 1),
+                             np.inf)  # fmt: skip
+                idx = np.take_along_axis(idx, cols, 1)
+                c = np.take_along_axis(c, cols[..., None], 1)
+                pieces.append((run[done], idx, d, c))
+                left.append(run[~done])
+            todo = np.concatenate(left)
             k = min(4 * k, kmax)
+        width = max(piece[1].shape[1] for piece in pieces)
+        idx_out = np.zeros((len(p), width), np.int64)
+        d_out = np.full((len(p), width), np.inf)
+        c_out = np.zeros((len(p), width, 3))
+        for rows, idx, d, c in pieces:
+            idx_out[rows, : idx.shape[1]] = idx
+            d_out[rows, : d.shape[1]] = d
+            c_out[rows, : c.shape[1]] = c
         return idx_out, d_out, c_out
 
     def _closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -192,6 +209,8 @@ class MeshIndex:
     def plane_distance(self, p_mesh: np.ndarray, face: np.ndarray) -> np.ndarray:
         """Signed distances (N,) of points to the planes of their triangles."""
         return np.einsum("ij,ij->i", p_mesh - self._tri[face, 0], self._normals[face])
+
+
 @dataclass(frozen=True, eq=False)
 class MeshDeviation:
     """Probed points against a mesh.
