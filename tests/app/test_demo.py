@@ -23,12 +23,14 @@ TUTORIAL = Path(__file__).resolve().parents[2] / "docs" / "tutorial.md"
 
 @pytest.fixture(scope="module")
 def quick_demo(tmp_path_factory):
-    """``probescan demo --quick --points 9,8 --json`` run once: its figures and its folder."""
+    """``probescan demo --quick --points 9,8 --no-features --json`` run once: its figures
+    and its folder (the fixture's features: their own tests, tests/inspection)."""
     out = tmp_path_factory.mktemp("demo")
     stdout = io.StringIO()
     points = f"{N_VISIBLE},{N_HIDDEN}"
     with contextlib.redirect_stdout(stdout):
-        status = main(["demo", "--quick", "--points", points, "--json", "-o", str(out)])
+        status = main(["demo", "--quick", "--points", points, "--no-features", "--json", "-o",
+                       str(out)])  # fmt: skip
     assert status == 0
     return json.loads(stdout.getvalue()), out
 

@@ -14,7 +14,10 @@ in a shell gets the same files and figures (the world holds every pose and seed)
 5. ``probe``: the plan's points, a refused press taken again at the point's next
    alternate pose;
 6. ``inspect --scan``, then ``world compare --session --scan --inspection``: the points
-   against the scan, and against the true surface and contact points.
+   against the scan, and against the true surface and contact points;
+7. ``world inspection-plan``, then ``inspect --plan --compare-truth``: the fixture's
+   datums, bore and slot (probed after the blade) fitted, the part aligned, each
+   characteristic against its tolerance and its true value.
 
 The figures are gathered from the commands' ``--json`` outputs (:func:`gather`) and
 checked against :data:`TARGETS`.
@@ -77,6 +80,9 @@ class DemoConfig:
         Points on the seen blade and on the undercut (default 27, 32; quick 27, 16).
     retakes : int
         Retake poses per point (the operator aims for two faces of the flag in view).
+    features : bool
+        Probe the fixture's datums, bore and slot too (the world's ``--features``: quick's
+        or full's presses) and inspect them by the fixture's plan against the truth.
     calibration_only : bool
         Stop after the camera calibration and its check.
     """
@@ -87,6 +93,7 @@ class DemoConfig:
     views: int | None = None
     points: tuple[int, int] | None = None
     retakes: int = 3
+    features: bool = True
     calibration_only: bool = False
 
     def __post_init__(self) -> None:
@@ -119,6 +126,8 @@ def demo_commands(config: DemoConfig = DemoConfig()) -> list[tuple[str, list[str
     world = ["world", "new", "--board-views", str(c.n_views + c.n_held_out)]
     if not c.calibration_only:
         world += ["--points", "{},{}".format(*c.n_points), "--retakes", str(c.retakes)]
+        if c.features:
+            world += ["--features", "quick" if c.quick else "full"]
     if c.quick:
         world += ["--scan-binning", "2"]
     else:
@@ -152,6 +161,13 @@ def demo_commands(config: DemoConfig = DemoConfig()) -> list[tuple[str, list[str
         ("points_truth", ["world", "compare", WORLD, "--session", "session", "--scan",
                           "scan/cloud.ply", "--inspection", "report/inspection.json"]),
     ]  # fmt: skip
+    if c.features:
+        commands += [
+            ("plan", ["world", "inspection-plan", WORLD, "--session", "session", "-o",
+                      "plan.yaml"]),
+            ("features", ["inspect", "--session", "session", "--plan", "plan.yaml",
+                          "--compare-truth", WORLD, "-o", "plan-report"]),
+        ]  # fmt: skip
     return commands
 
 
@@ -183,6 +199,14 @@ def gather(outputs: dict[str, Any], config: DemoConfig) -> dict[str, Any]:
     }
     if "points_truth" in outputs:
         m.update(_case_study(outputs, world))
+    if "features" in outputs:
+        f = outputs["features"]
+        m["characteristics"] = [
+            {k: c.get(k) for k in ("name", "type", "measured", "truth", "error",
+                                   "uncertainty", "status")}
+            for c in f["characteristics"]
+        ]  # fmt: skip
+        m["n_characteristics_pass"], m["n_characteristics_fail"] = f["n_pass"], f["n_fail"]
     passed = {
         "focal_error_pct": _le(max(m["focal_error_pct_left"], m["focal_error_pct_right"]),
                                TARGETS["focal_error_pct"]),

@@ -183,7 +183,8 @@ def _points(session, scan, inspection, truth: VirtualWorld) -> dict[str, Any]:
     hidden = [r for r in rows if r["hidden"] and r["feature"] is None]
     e_seen = np.array([r["error_true_mm"] for r in seen])
     e_hid = np.array([r["error_true_mm"] for r in hidden])
-    e_3d = np.array([r["error_3d_mm"] for r in rows])
+    e_3d = np.array([r["error_3d_mm"] for r in seen + hidden])
+    std = [r["std_mm"] for r in seen + hidden if r["std_mm"] is not None]
     case = [p for p in plan if getattr(p, "feature", None) is None and p.p_contact is not None]
     out = {
         "n_planned_visible": sum(not p.hidden for p in case),
@@ -195,8 +196,7 @@ def _points(session, scan, inspection, truth: VirtualWorld) -> dict[str, Any]:
         "hidden_error_mean_mm": float(e_hid.mean()) if len(e_hid) else math.nan,
         "hidden_error_max_abs_mm": float(np.abs(e_hid).max()) if len(e_hid) else math.nan,
         "tip_3d_error_rms_mm": _rms(e_3d),
-        "predicted_std_mean_mm": float(np.mean([r["std_mm"] for r in rows])) if rows
-        else math.nan,
+        "predicted_std_mean_mm": float(np.mean(std)) if std else math.nan,
         "alignment_rms_mm": fit.rms_mm,
         "points": rows,
     }

@@ -28,7 +28,7 @@ from probescan.errors import InputError
 DEFAULT_OUT = "probescan-demo"
 
 PRODUCTS = ("world.json", "true_rig.json", "rig.json", "rig-views", "scan", "probe.json",
-            "session", "report", "demo.json")  # fmt: skip
+            "session", "report", "plan.yaml", "plan-report", "demo.json")  # fmt: skip
 """What the demo writes into its folder (removed before a run again)."""
 
 
@@ -59,6 +59,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=_points, default=None, metavar="V,H",
                    help="points probed on the scanned blade and on the undercut (default "
                    "27,32; --quick 27,16)")  # fmt: skip
+    p.add_argument("--no-features", action="store_true",
+                   help="leave out the fixture's datums, bore and slot and their inspection "
+                   "plan")  # fmt: skip
     p.add_argument("--calibration-only", action="store_true",
                    help="stop after the camera calibration and its check")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
@@ -99,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from probescan.cli.main import main
 
     config = DemoConfig(quick=args.quick, seed=args.seed, noise_scale=args.noise_scale,
-                        views=args.views, points=args.points,
+                        views=args.views, points=args.points, features=not args.no_features,
                         calibration_only=args.calibration_only)  # fmt: skip
     out = Path(args.output)
     _prepare(out)
@@ -193,5 +196,14 @@ def print_figures(m: dict) -> None:
     for row in rows:
         table.add_row(*row)
     console.print(table)
+    if "characteristics" in m:
+        chars = Table(title="the fixture's characteristics (inspect --plan --compare-truth)",
+                      title_justify="left")  # fmt: skip
+        for column in ("characteristic", "measured", "truth", "error", "u (k=1)", "status"):
+            chars.add_column(column, justify="left" if column == "characteristic" else "right")
+        for c in m["characteristics"]:
+            chars.add_row(c["name"], _mm(c["measured"]), _mm(c["truth"]), _mm(c["error"]),
+                          _mm(c["uncertainty"]), c["status"])  # fmt: skip
+        console.print(chars)
     console.print("seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in m["seconds"].items()))
     console.print(f"wrote {m['out_dir']}/ (demo.json and every command's files)")

@@ -143,7 +143,7 @@ def _fields(world: World) -> dict:
     return {k: getattr(world, k) for k in World.__dataclass_fields__}
 
 
-TWO_FACE_TRIES = 800
+TWO_FACE_TRIES = 4000
 """Orientations tried for a retake pose showing two faces before one face is enough."""
 
 
