@@ -3,17 +3,19 @@ surfaces stay hidden."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from probescan.sim import objects as O
 from probescan.sim import render
 from probescan.sim import volume as V
-from probescan.sim.materials import Lighting
+from probescan.sim.materials import Lamp, Lighting, Material
 from probescan.sim.render import render_view, visible_points
 from probescan.sim.rig import paper_rig
 from probescan.sim.sampling import antithetic
-from probescan.sim.scan import SCAN_LIGHTING, render_scan
+from probescan.sim.scan import SCAN_LIGHTING, render_pattern_images, render_scan
 from probescan.structured_light.decode import decode
 from probescan.structured_light.patterns import render_patterns
 from probescan.structured_light.presets import phase_shift_graycode
@@ -166,3 +168,30 @@ def test_deterministic_noise_and_bad_input(rig4):
         render_scan(rig8, [obj], phase_shift_graycode(1280, 720), seed=0)
     with pytest.raises(ValueError, match="pattern must be None"):
         render_scan(rig8, [obj], seq, seed=0, lighting=Lighting(pattern=np.zeros((768, 1024))))
+
+
+def test_scan_has_the_lamps_highlights_as_render_view(monkeypatch):
+    """A glossy plate under a lamp with ``specular``: the scan's frame is render_view's
+    image (same samples, no refinement), highlight included."""
+    rig8 = paper_rig(binning=8.0)
+    vol = V.measuring_volume(rig8)
+    glossy = Material(albedo=0.4, specular=0.8, shininess=20.0)
+    plate = O.place(O.plane(material=glossy), vol.point_world([0.0, 0.0, 0.0])[0],
+                    vol.T_world_volume.R)  # fmt: skip
+    centre = vol.point_world([0.0, 0.0, 0.0])[0]
+    lamp = Lamp(rig8.rig_centre_world + [0.0, -60.0, 0.0], centre, irradiance=2.0,
+                shadows=False, specular=True)  # fmt: skip
+    dark = np.zeros((768, 1024), np.uint8)
+    images = {}
+    for specular in (True, False):
+        room = Lighting(ambient=0.05, lamps=(dataclasses.replace(lamp, specular=specular),))
+        _, right = render_pattern_images(rig8, [plate], [dark], seed=0, noise_scale=0.0,
+                                         lighting=room, refine_samples_per_side=2)  # fmt: skip
+        images[specular] = right[0].astype(int)
+    assert images[True].max() > images[False].max() + 20  # the highlight is there
+    monkeypatch.setattr(render, "stratified", antithetic)
+    view = render_view(rig8, "right", plate.scene_objects,
+                       Lighting(ambient=0.05, pattern=dark, lamps=(lamp,)), seed=0,
+                       noise_scale=0.0, refine_samples_per_side=2).image.astype(int)  # fmt: skip
+    diff = np.abs(view - images[True])
+    assert diff.max() <= 1 and np.mean(diff == 0) > 0.999  # float rounding only
