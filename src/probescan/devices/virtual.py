@@ -52,6 +52,7 @@ from probescan.hardware.projector import VirtualProjector
 from probescan.hardware.trigger import TriggerEvent
 from probescan.hardware.virtual_clock import VirtualClock
 from probescan.sim import flag as sim_flag
+from probescan.sim import flag_probe, flag_room
 from probescan.sim.boards import PAPER_BOARD, board_points_world, board_room, render_board_view
 from probescan.sim.case_study import (
     calibration_probe,
@@ -198,28 +199,28 @@ class VirtualWorld:
         return [s.face_id for s in self.tip_setups]
 
     @property
-    def static_realism(self) -> sim_flag.FlagRealism:
+    def static_realism(self) -> flag_probe.FlagRealism:
         """The clamped probe's renders: no hand, no tremor; quick's sampling when quick."""
-        r = sim_flag.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1, hand=False,
+        r = flag_probe.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1, hand=False,
                                  noise_scale=self.world.noise_scale)  # fmt: skip
         if self.world.realism == "quick":
-            q = sim_flag.QUICK
+            q = flag_probe.QUICK
             r = dataclasses.replace(r, samples_per_side=q.samples_per_side,
                                     refine_samples_per_side=q.refine_samples_per_side)  # fmt: skip
         return r
 
     @functools.cached_property
-    def _static_room(self) -> sim_flag.FlagRoom:
-        static = sim_flag.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1,
+    def _static_room(self) -> flag_room.FlagRoom:
+        static = flag_probe.FlagRealism(tremor_mm_s=0.0, tremor_deg_s=0.0, motion_poses=1,
                                       hand=False)  # fmt: skip
-        return sim_flag.flag_room(self.sim_rig, self.flag, self.world.seed + 17, clutter=False,
+        return flag_room.flag_room(self.sim_rig, self.flag, self.world.seed + 17, clutter=False,
                                   decoys=False, realism=static)  # fmt: skip
 
     def clamped_pair(self, face: int) -> tuple[np.ndarray, np.ndarray]:
         """The stereo pair of the probe clamped for ``face``'s tip calibration."""
         k = self.tip_faces.index(face)
         setup = self.tip_setups[k]
-        pose = sim_flag.ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
+        pose = flag_probe.ProbePose(setup.T_world_flag, Grip(), 0.45, np.zeros(3), np.zeros(3))
         return sim_flag.render_probe_images(
             self.sim_rig, self.flag, pose, self._static_room,
             seed=self.world.seed * 7919 + 100 + k, realism=self.static_realism, hand=False,
@@ -236,7 +237,7 @@ class VirtualWorld:
         (N, 3) mm in the world frame."""
         return board_points_world(PAPER_BOARD, self.world.board_poses[k])
 
-    def presses(self, scene: str) -> tuple[PlannedPress, ...] | tuple:
+    def presses(self, scene: str) -> tuple:
         """The poses of ``scene``'s presses (``board``: the board's; ``probe``: the plan's;
         ``pivot``: the pivot's; ``tip:F``: the one clamped pose).
 
@@ -309,18 +310,18 @@ class VirtualWorld:
                           refine_samples_per_side=3 if quick else 6)  # fmt: skip
 
     @property
-    def realism(self) -> sim_flag.FlagRealism:
-        base = sim_flag.QUICK if self.world.realism == "quick" else sim_flag.REALISTIC
+    def realism(self) -> flag_probe.FlagRealism:
+        base = flag_probe.QUICK if self.world.realism == "quick" else flag_probe.REALISTIC
         return dataclasses.replace(base, noise_scale=self.world.noise_scale)
 
-    def probe_pose(self, press: PlannedPress) -> sim_flag.ProbePose:
-        return sim_flag.ProbePose(
+    def probe_pose(self, press: PlannedPress) -> flag_probe.ProbePose:
+        return flag_probe.ProbePose(
             press.T_world_flag, Grip(*press.grip), press.skin_albedo,
             press.tremor_direction, press.tremor_axis,
         )  # fmt: skip
 
     @functools.cached_property
-    def probe_room(self) -> sim_flag.FlagRoom:
+    def probe_room(self) -> flag_room.FlagRoom:
         """The room the hand-held probe is rendered in: the case study's part in it, or
         an empty dark room."""
         w = self.world
@@ -329,7 +330,7 @@ class VirtualWorld:
                 self.sim_rig, self.flag, self.part_objects, w.seed + 29,
                 realism=self.realism, clutter=w.clutter,
             )  # fmt: skip
-        return sim_flag.flag_room(
+        return flag_room.flag_room(
             self.sim_rig, self.flag, w.seed, clutter=w.clutter, decoys=False,
             realism=self.realism,
         )  # fmt: skip
@@ -467,7 +468,8 @@ class WorldCamera(VirtualCamera):
             clock=runtime.clock.now, sleep=runtime.clock.sleep,
         )  # fmt: skip
         self.projector = projector
-        self._grabbed = -1
+        self._grabbed = self._frames = -1
+        self._open = False
 
     def open(self) -> None:
         if self.scan is None:
@@ -487,7 +489,7 @@ class WorldCamera(VirtualCamera):
     def grab(self, timeout_s: float) -> Frame:
         if self.scan is not None:
             return super().grab(timeout_s)
-        if not getattr(self, "_open", False):
+        if not self._open:
             raise HardwareError(f"camera {self.name!r}: grab before open")
         r = self.runtime
         self._frames += 1
