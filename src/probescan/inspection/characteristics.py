@@ -2,8 +2,10 @@
 
 Sizes (a diameter, a slot's width), distances and angles carry a nominal and two limits;
 form (flatness, straightness, roundness, cylindricity: minimum-zone, ISO 1101's default),
-orientation (parallelism, perpendicularity: the width of the zone oriented to the datum
-that holds the feature's surface, or its axis over its length) and position (the diameter
+orientation (parallelism, perpendicularity: the width of the narrowest zone oriented to
+the datum that holds the feature's surface, or its axis over its length; a plane
+perpendicular to a datum plane has its zone turned about the datum's normal to its
+minimum, ISO 1101's zone) and position (the diameter
 of the cylinder about the nominal location, across the feature's axis, that holds its
 location; a sphere or point's: in 3-D) carry an upper limit. :func:`measure` gives one
 characteristic's value; the plan (:mod:`probescan.inspection.plan`) adds its uncertainty
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from probescan.errors import InputError
 from probescan.geometry.features import fit_shape
@@ -130,6 +133,38 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n
 
 
+_ZONE_TURN_DEG = 45.0
+"""How far the minimum zone of a plane perpendicular to a datum plane may turn (about the
+datum's normal) from the least-squares plane's direction."""
+
+
+def _min_zone_about(p: np.ndarray, m: np.ndarray, d: np.ndarray) -> float:
+    """The narrowest zone of two parallel planes containing ``d`` that holds the points
+    ``p`` (n, 3), its normal turned about ``d`` by up to :data:`_ZONE_TURN_DEG` from ``m``
+    (a unit vector normal to the unit ``d``): ISO 1101's zone of a plane perpendicular to
+    a datum plane, which fixes its normal's tilt out of the datum's plane only.
+
+    The zone's width, as a function of the normal's angle in the plane normal to ``d``, is
+    the points' projected width: its minimum over an interval lies at an interval end or
+    at a normal to an edge of their projected convex hull (rotating calipers), all tried.
+    """
+    w = np.cross(d, m)
+    q = np.column_stack([p @ m, p @ w])
+    q = q - q.mean(axis=0)
+    turn = np.radians(_ZONE_TURN_DEG)
+    angles = [-turn, 0.0, turn]
+    if len(q) >= 3 and np.linalg.matrix_rank(q - q[0], tol=1e-12) == 2:
+        hull = q[ConvexHull(q).vertices]
+        e = np.roll(hull, -1, axis=0) - hull
+        a = np.arctan2(e[:, 0], -e[:, 1])  # the edges' normals
+        a = (a + np.pi / 2) % np.pi - np.pi / 2  # a zone's normal is defined up to its sign
+        angles += [float(x) for x in a if abs(x) <= turn]
+    c = np.cos(angles)
+    s = np.sin(angles)
+    h = q[:, :1] * c + q[:, 1:] * s
+    return float(np.min(h.max(axis=0) - h.min(axis=0)))
+
+
 def _orientation(kind: str, f: Feature, datum: Feature) -> float:
     d = feature_direction(datum)
     d_is_plane = datum.kind in ("plane", "slot")
@@ -142,6 +177,8 @@ def _orientation(kind: str, f: Feature, datum: Feature) -> float:
         if f.kind == "slot":  # both faces in one pair of zones about the middle plane
             h = (f.contact_points - f.shape.point) @ m
             return float(np.ptp(np.abs(h)))
+        if kind == "perpendicularity" and d_is_plane:
+            return _min_zone_about(f.contact_points, m, d)
         return _spread(f.contact_points, m)
     if f.kind not in _AXIAL:
         raise InputError(f.name, f"the {kind} of a {f.kind} is not defined")

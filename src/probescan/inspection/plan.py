@@ -79,6 +79,10 @@ class FeatureSpec:
     ends : str
         A slot's: ``faces`` (two parallel faces, the default) or ``arcs`` (round ends:
         ``points_a`` and ``points_b`` on the two end arcs).
+    groups, groups_b : tuple of tuple of int
+        With ``average_repeats: true``: the ids of each target point's repeated presses
+        (``points`` and ``points_b`` hold them all), averaged into one point before the
+        fit; empty otherwise.
     """
 
     name: str
@@ -93,6 +97,8 @@ class FeatureSpec:
     outward: tuple[float, float, float] | None = None
     nominal: tuple[tuple[float, ...], tuple[float, ...] | None] | None = None
     ends: str = "faces"
+    groups: tuple[tuple[int, ...], ...] = ()
+    groups_b: tuple[tuple[int, ...], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -125,6 +131,43 @@ def _ids(value: Any, where: str, source: str) -> tuple[int, ...]:
     return tuple(out)
 
 
+def _groups(value: Any, where: str, source: str) -> tuple[tuple[int, ...], ...]:
+    """Repeated presses' ids, one list (or one id) per target point."""
+    if not isinstance(value, list | tuple):
+        raise InputError(source, f"{where}: with average_repeats, points are a list of "
+                         "lists of ids (the presses of each target point)")  # fmt: skip
+    out = tuple(_ids(item if isinstance(item, list | tuple) else [item], where, source)
+                for item in value)  # fmt: skip
+    if any(not g for g in out):
+        raise InputError(source, f"{where}: an empty list of repeated presses")
+    return out
+
+
+def _point_sets(d: Mapping[str, Any], keys: tuple[str, ...], where: str, source: str):
+    """The ids of each point set named by ``keys`` and, with ``average_repeats``, their
+    groups."""
+    average = d.get("average_repeats", False)
+    if not isinstance(average, bool):
+        raise InputError(source, f"{where}: average_repeats is true or false")
+    ids, groups = [], []
+    for key in keys:
+        if key not in d:
+            ids.append(())
+            groups.append(())
+        elif average:
+            g = _groups(d[key], where, source)
+            groups.append(g)
+            ids.append(tuple(i for group in g for i in group))
+        else:
+            if isinstance(d[key], list | tuple) and any(isinstance(v, list | tuple)
+                                                         for v in d[key]):  # fmt: skip
+                raise InputError(source, f"{where}: lists of ids in {key} need "
+                                 "'average_repeats: true'")  # fmt: skip
+            ids.append(_ids(d[key], where, source))
+            groups.append(())
+    return ids, groups
+
+
 def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
     name = str(d.get("name", "")).strip()
     if not name:
@@ -153,9 +196,9 @@ def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
     if kind == "slot":
         if "points_a" not in d or "points_b" not in d:
             raise InputError(source, f"{where}: a slot needs points_a and points_b")
-        pa, pb = _ids(d["points_a"], where, source), _ids(d["points_b"], where, source)
+        (pa, pb), (ga, gb) = _point_sets(d, ("points_a", "points_b"), where, source)
     else:
-        pa, pb = (_ids(d["points"], where, source) if "points" in d else ()), ()
+        ((pa,), (ga,)), pb, gb = _point_sets(d, ("points",), where, source), (), ()
         if not pa and region is None:
             raise InputError(source, f"{where}: needs 'points' (probed ids) or a scan 'region'")
     tip = d.get("tip_radius_mm")
@@ -183,7 +226,7 @@ def _feature_spec(d: Mapping[str, Any], source: str) -> FeatureSpec:
         raise InputError(source, f"{where}: a slot's ends are faces or arcs, not {ends!r}")
     return FeatureSpec(name, kind, pa, pb, region, method, material,
                        None if tip is None else float(tip), d.get("normal_of"),
-                       outward, nominal, ends)  # fmt: skip
+                       outward, nominal, ends, ga, gb)  # fmt: skip
 
 
 def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
@@ -191,7 +234,9 @@ def plan_from_dict(d: Mapping[str, Any], source: str = "plan") -> Plan:
 
     Keys: ``format`` (``probescan.inspection_plan``, optional), ``version`` (1),
     ``features`` (a list: ``name``, ``kind``, ``points`` or ``region``, ``method``,
-    ``material``, ``tip_radius_mm``, ``normal_of``; a slot's ``points_a``, ``points_b``),
+    ``material``, ``tip_radius_mm``, ``normal_of``; a slot's ``points_a``, ``points_b``;
+    ``average_repeats: true``: each entry of the point lists is the list of ids of one
+    target point's repeated presses, averaged into one point before the fit),
     ``alignment`` (``primary``, ``secondary``, ``tertiary``: feature names; optional),
     ``characteristics`` (a list: ``name``, ``type``, ``feature`` or ``features``,
     ``datum``, ``nominal``, ``tolerance`` (t or [lower, upper] about the nominal),
@@ -329,15 +374,15 @@ def _resolve(
     out = {}
     for f in plan.features:
         sets = []
-        for group in (f.points, f.points_b) if f.kind == "slot" else (f.points,):
+        pairs = ((f.points, f.groups), (f.points_b, f.groups_b))
+        for group, groups in pairs if f.kind == "slot" else pairs[:1]:
             if not group:
                 continue
             missing = [i for i in group if i not in where]
             if missing:
                 listed = ", ".join(map(str, missing))
                 raise InputError(f"feature {f.name}", f"no probed point with id {listed}")
-            k = [where[i] for i in group]
-            sets.append((p[k], None if cov is None else cov[k]))
+            sets.append(_averaged(p, cov, where, groups or tuple((i,) for i in group)))
         if f.region is not None:
             if cloud is None:
                 raise InputError(f"feature {f.name}", "a scan region needs a scan (--scan)")
@@ -348,6 +393,17 @@ def _resolve(
             sets.append((cloud[inside], None))
         out[f.name] = sets
     return out
+
+
+def _averaged(p: np.ndarray, cov: np.ndarray | None, where: Mapping[int, int], groups):
+    """Each group's presses averaged into one point (n, 3) and its covariance (n, 3, 3):
+    the mean of theirs over their count, the presses taken as independent (a group of one:
+    the point as it is)."""
+    rows = [[where[i] for i in g] for g in groups]
+    pts = np.array([p[r].mean(axis=0) for r in rows])
+    if cov is None:
+        return pts, None
+    return pts, np.array([cov[r].mean(axis=0) / len(r) for r in rows])
 
 
 def _plane_material(p: np.ndarray, outward: Sequence[float]) -> str:
