@@ -1,9 +1,10 @@
 """The case study's fixture inspected on the virtual rig: each characteristic against its truth.
 
-Datum A (the base's top), datum B (the jaw's inner face), a 24 mm bore and a 16 mm slot,
-probed by the plan of ``probescan.sim.case_study.feature_targets`` with the sharp bent tip
-and evaluated by ``fixture_inspection_plan`` (3-2-1 on A, B and the slot; Monte-Carlo
-uncertainties from the tips' covariances).
+Datum A (the base's top), datum B (the stop's face), datum C (the jaw's inner face), a
+24 mm bore and a 16 mm slot, probed by the plan of
+``probescan.sim.case_study.feature_targets`` with the sharp bent tip and evaluated by
+``fixture_inspection_plan`` (3-2-1 on A, B and C; Monte-Carlo uncertainties from the tips'
+covariances).
 
 By default, over ``--seeds`` seeds: each press measured from the flag's projected corners
 with ``--sigma-px`` noise and a tip calibration whose error per face is drawn from its own
@@ -18,18 +19,22 @@ corner noise the pose fits estimate from their residuals and the tips' errors ag
 the true contact points beside their predicted std. The default ``--sigma-px`` 0.025 lies
 above the RMS corner noise that ``--rendered 29`` prints for the quick plan.
 
+``--no-repeats`` presses every point once (the plan's ``repeats`` left out: B's and C's
+points are otherwise pressed two and three times and averaged).
+
 With ``--exact-probe probe.json``: writes the virtual probe's exact tip calibration
 (every face at the true tip, 0.002 mm per axis), for the commands' chain on rendered
 images with the true rig (``world new --true-rig``) and tip (docs/inspection.md).
 
     python benchmarks/bench_fixture_features.py [--plan quick|full] [--seeds N]
         [--sigma-px S] [--calibration-std-mm C] [--draws D] [--rendered N]
-        [--exact-probe probe.json]
+        [--no-repeats] [--exact-probe probe.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from collections import Counter
 
 import numpy as np
@@ -41,9 +46,13 @@ from probescan.sim.feature_study import rendered_presses, run_fixture_study, sha
 from probescan.sim.rig import paper_rig
 
 
+def _probing(args):
+    probing = FEATURE_PROBING[args.plan]
+    return dataclasses.replace(probing, repeats=()) if args.no_repeats else probing
+
+
 def _rendered(args) -> None:
-    presses = rendered_presses(paper_rig(), nominal_flag(), FEATURE_PROBING[args.plan], 0,
-                               args.rendered)  # fmt: skip
+    presses = rendered_presses(paper_rig(), nominal_flag(), _probing(args), 0, args.rendered)
     sigma = np.concatenate([p.sigma_px for p in presses])
     print(f"{len(presses)} rendered presses of the {args.plan} plan (seed 0), true rig and tip")
     rms = np.sqrt(np.mean(sigma**2))
@@ -69,6 +78,7 @@ def main() -> None:
     parser.add_argument("--calibration-std-mm", type=float, default=0.0035)
     parser.add_argument("--draws", type=int, default=60)
     parser.add_argument("--rendered", type=int, default=0, metavar="N")
+    parser.add_argument("--no-repeats", action="store_true")
     parser.add_argument("--exact-probe", metavar="probe.json")
     args = parser.parse_args()
     if args.exact_probe:
@@ -79,12 +89,13 @@ def main() -> None:
         _rendered(args)
         return
     rows, takes = run_fixture_study(
-        paper_rig(), nominal_flag(), range(args.seeds), FEATURE_PROBING[args.plan],
+        paper_rig(), nominal_flag(), range(args.seeds), _probing(args),
         sigma_px=args.sigma_px, calibration_std_mm=args.calibration_std_mm, n_draws=args.draws,
     )  # fmt: skip
     std = np.mean([r.point_std_mm for r in rows])
     counts = Counter(takes)
-    print(f"{args.plan} plan, {args.seeds} seeds, corner noise {args.sigma_px} px, tip "
+    repeats = "no repeats" if args.no_repeats else f"repeats {dict(_probing(args).repeats)}"
+    print(f"{args.plan} plan ({repeats}), {args.seeds} seeds, corner noise {args.sigma_px} px, tip "
           f"calibration std {args.calibration_std_mm} mm per axis; tip std {std:.4f} mm (mean); "
           f"presses per point {dict(sorted(counts.items()))}")  # fmt: skip
     print(f"{'characteristic':22s} {'truth':>8s} {'rms err':>8s} {'max err':>8s} "

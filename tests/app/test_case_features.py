@@ -106,6 +106,27 @@ def test_compare_truth_puts_each_characteristic_beside_its_truth(tmp_path, conta
     assert "<th>truth</th>" in (tmp_path / "report" / "report.html").read_text()
 
 
+def test_repeated_presses_of_a_point_are_averaged(tmp_path, contacts):
+    """Each of C's points pressed three times (three plan presses at one contact point):
+    the plan lists each point's presses and averages them; the others stay flat."""
+    repeated = [c for c in contacts for _ in range(3 if c[2] == "C" else 1)]
+    world = _world(tmp_path, repeated)
+    first_c = 1 + next(k for k, (_, _, f) in enumerate(repeated) if f == "C")
+    _session(tmp_path / "s", repeated, refuse=(first_c,))  # one press of C's first refused
+    write_inspection_plan(world, tmp_path / "s", tmp_path / "plan.yaml")
+    by_name = {f["name"]: f for f in yaml.safe_load((tmp_path / "plan.yaml").read_text())
+               ["features"]}  # fmt: skip
+    c = by_name["C"]
+    assert c["average_repeats"] is True
+    assert [len(g) for g in c["points"]] == [2] + [3] * (sum(f == "C" for *_, f in contacts) - 1)
+    assert "average_repeats" not in by_name["A"]
+    assert all(isinstance(i, int) for i in by_name["A"]["points"])
+    doc = inspect_session(tmp_path / "s", tmp_path / "report", plan=tmp_path / "plan.yaml",
+                          n_draws=4, compare_truth=world)  # fmt: skip
+    perp = next(x for x in doc["characteristics"] if x["name"] == "C perpendicular to A")
+    assert abs(perp["error"]) < 0.01
+
+
 def test_bad_inputs_are_one_line(tmp_path, contacts, capsys):
     world = _world(tmp_path, contacts)
     # a session without the slot's points

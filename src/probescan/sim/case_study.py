@@ -53,14 +53,9 @@ from scipy.spatial.transform import Rotation
 from probescan.camera.model import StereoRig
 from probescan.flag.model import FlagModel
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.flag import (
-    FlagRealism,
-    FlagRoom,
-    ProbePose,
-    flag_lighting,
-    flag_truth,
-    probe_objects,
-)
+from probescan.sim.flag import flag_truth
+from probescan.sim.flag_probe import FlagRealism, ProbePose, probe_objects
+from probescan.sim.flag_room import FlagRoom, flag_lighting
 from probescan.sim.materials import SceneObject
 from probescan.sim.objects import MATTE, SimObject, default_object, plane
 from probescan.sim.probe_geometry import (
@@ -408,6 +403,13 @@ class FeatureProbing:
         Depths below datum A of the bore's rings of points (the base is 12 mm thick).
     slot_per_face : int
         Points spread along each of the slot's faces.
+    repeats : tuple of (str, int)
+        Presses of each point of a feature (label, count; 1 where not named), each with
+        the probe held another way: their mean is the point (the inspection plan's
+        ``average_repeats``). Datum C's normal runs along the cameras' line of sight, the
+        tip's worst-measured direction (three presses a point); B's lateral one is well
+        measured, but its squareness to A turns its points' noise into a tilt over its
+        22 mm of height (two).
     """
 
     datum_a: int = 12
@@ -416,6 +418,7 @@ class FeatureProbing:
     bore_per_depth: int = 6
     bore_depths_mm: tuple[float, ...] = (3.0, 9.0)
     slot_per_face: int = 5
+    repeats: tuple[tuple[str, int], ...] = (("B", 2), ("C", 3))
 
     @property
     def counts(self) -> dict[str, int]:
@@ -424,12 +427,17 @@ class FeatureProbing:
         return {"A": self.datum_a, "B": self.datum_b, "C": self.datum_c, "bore": n_bore,
                 "slot_a": self.slot_per_face, "slot_b": self.slot_per_face}  # fmt: skip
 
+    def presses(self, label: str) -> int:
+        """Presses of each point of feature ``label``."""
+        return dict(self.repeats).get(label, 1)
+
 
 FEATURE_PROBING = {
     "quick": FeatureProbing(datum_a=5, datum_b=4, datum_c=4, bore_per_depth=4, slot_per_face=4),
     "full": FeatureProbing(),
 }
-"""The plans by name: ``quick`` (29 presses) for the quick demo, ``full`` (48)."""
+"""The plans by name: ``quick`` (29 points, 41 presses) for the quick demo, ``full`` (48
+points, 68 presses)."""
 
 
 def _farthest(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -596,7 +604,8 @@ def feature_targets(
 ) -> list[ProbingTarget]:
     """The fixture's feature points (:func:`feature_candidates`) with a hand-held pose each:
     the probe upright, its bent tip turned into the surface (:func:`upright_rotations`),
-    numbered from ``start``.
+    numbered from ``start``; a point pressed several times (``probing.presses``) is one
+    target per press, at the same point, each with its own pose.
 
     Raises
     ------
@@ -608,22 +617,25 @@ def feature_targets(
     out = []
     for label, slots in feature_candidates(probing, rng).items():
         for slot in slots:
-            pose = None
+            poses: list[ProbePose] = []
             for p_rig, n_rig in slot:
                 p, nrm = T.apply(p_rig), T.rotate(n_rig)
                 toward = None if label == "A" else -nrm
-                R = upright_rotations(part, rng, tries, toward)
-                try:
-                    pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance,
-                                       rotations=R)  # fmt: skip
+                for _ in range(probing.presses(label)):
+                    R = upright_rotations(part, rng, tries, toward)
+                    try:
+                        poses.append(place_probe(sim_rig, flag, part, p, nrm, rng,
+                                                 clearance=clearance, rotations=R))  # fmt: skip
+                    except ValueError:
+                        break
+                if poses:
                     break
-                except ValueError:
-                    continue
-            if pose is None:
+            if not poses:
                 near = np.round(slot[0][0], 1)
                 raise ValueError(f"no probe pose reaches the point of feature {label} near "
                                  f"{near} (rig axes) with a flag in view")  # fmt: skip
-            out.append(ProbingTarget(start + len(out), p, nrm, label == "C", pose, label))
+            for pose in poses:
+                out.append(ProbingTarget(start + len(out), p, nrm, label == "C", pose, label))
     return out
 
 
@@ -950,7 +962,7 @@ def case_study_room(
     realism: FlagRealism,
     clutter: bool = True,
 ) -> FlagRoom:
-    """A :class:`~probescan.sim.flag.FlagRoom` holding ``objects`` (the part, or a plate)
+    """A :class:`~probescan.sim.flag_room.FlagRoom` holding ``objects`` (the part, or a plate)
     among the room's clutter, rendered once without noise."""
     rng = np.random.default_rng(seed)
     room = (clutter_objects(sim_rig, seed) if clutter else []) + list(objects)
@@ -994,10 +1006,11 @@ position 0.1 (diameter of the zone), flatness and perpendicularity 0.05."""
 
 
 def fixture_inspection_plan(
-    ids: dict[str, list[int]], T_world_rig: RigidTransform | None = None
+    ids: dict[str, list[int] | list[list[int]]], T_world_rig: RigidTransform | None = None
 ) -> dict:
     """The fixture's inspection plan (the dict of a YAML plan file) for probed points whose
-    ids are ``ids[label]`` (:data:`FEATURE_LABELS`).
+    ids are ``ids[label]`` (:data:`FEATURE_LABELS`): a list of ids, or a list of lists of
+    the ids of each point's repeated presses (the feature gets ``average_repeats``).
 
     Datums A (the base's top), B (the stop's face), C (the jaw's inner face), the bore (a
     cylinder) and the slot (two parallel faces) are fitted by least squares; the part is
@@ -1014,16 +1027,23 @@ def fixture_inspection_plan(
     def outward(v) -> list[float]:
         return [round(float(x), 9) for x in T_world_rig.rotate(np.asarray(v, float))]
 
+    def points(**keys: str) -> dict:
+        out = {key: [list(i) if isinstance(i, Sequence) else int(i) for i in ids[label]]
+               for key, label in keys.items()}  # fmt: skip
+        if any(isinstance(i, list) for v in out.values() for i in v):
+            out["average_repeats"] = True
+        return out
+
     return {
         "format": "probescan.inspection_plan",
         "version": 1,
         "features": [
-            *({"name": k, "kind": "plane", "points": list(ids[k]), "outward": outward(v)}
+            *({"name": k, "kind": "plane", **points(points=k), "outward": outward(v)}
               for k, v in (("A", [0, -1, 0]), ("B", [1, 0, 0]), ("C", [0, 0, 1]))),
-            {"name": "bore", "kind": "cylinder", "points": list(ids["bore"]),
+            {"name": "bore", "kind": "cylinder", **points(points="bore"),
              "material": "outside"},
-            {"name": "slot", "kind": "slot", "points_a": list(ids["slot_a"]),
-             "points_b": list(ids["slot_b"]), "material": "outside"},
+            {"name": "slot", "kind": "slot", **points(points_a="slot_a", points_b="slot_b"),
+             "material": "outside"},
         ],
         "alignment": {"primary": "A", "secondary": "B", "tertiary": "C"},
         "characteristics": [

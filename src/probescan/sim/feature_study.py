@@ -12,8 +12,9 @@ the slot's width and distance from C); :func:`run_block_study` evaluates it with
 measured points and gives each characteristic beside its truth.
 
 The case study's fixture (:mod:`probescan.sim.case_study`: datum A on the base, datum B on
-the jaw's inner face, a 24 mm bore and a 16 mm slot in the base) is probed by the plan of
-:func:`~probescan.sim.case_study.feature_targets` with the sharp bent tip;
+a stop, datum C on the jaw's inner face, a 24 mm bore and a 16 mm slot in the base) is
+probed by the plan of :func:`~probescan.sim.case_study.feature_targets` with the sharp bent
+tip (B's and C's points pressed several times, averaged by the plan);
 :func:`run_fixture_study` measures each press from the flag's projected corners with
 pixel noise and a tip calibration whose error per face is drawn from its own covariance
 (the rig is the true one), takes a press again with the probe held another way while it
@@ -45,6 +46,7 @@ from probescan.probe.tip_calibration import (
     calibrate_probe,
 )
 from probescan.sim import flag as sim_flag
+from probescan.sim import flag_probe
 from probescan.sim.case_study import (
     FIXTURE_TRUTH,
     FeatureProbing,
@@ -282,10 +284,18 @@ def sharp_calibration(
     return calibrate_probe(faces, flag, tip=TipSpec("sharp", 0.0))
 
 
-def _groups(targets: list[ProbingTarget]) -> dict[str, list[int]]:
-    out: dict[str, list[int]] = {}
+def _groups(targets: list[ProbingTarget], probing: FeatureProbing) -> dict[str, list]:
+    """The ids (from 1, in order) of each feature's points; of a feature pressed several
+    times a point, a list of each point's presses."""
+    out: dict[str, list] = {}
     for k, t in enumerate(targets):
-        out.setdefault(t.feature, []).append(k + 1)
+        ids = out.setdefault(t.feature, [])
+        if probing.presses(t.feature) == 1:
+            ids.append(k + 1)
+        elif ids and np.array_equal(targets[k - 1].p_world, t.p_world):
+            ids[-1].append(k + 1)
+        else:
+            ids.append([k + 1])
     return out
 
 
@@ -354,7 +364,7 @@ def run_fixture_study(
         p, cov, took = probe_fixture(sim_rig, flag, targets, cal, rng, sigma_px=sigma_px)
         takes += took
         ids = list(range(1, len(p) + 1))
-        plan = plan_from_dict(fixture_inspection_plan(_groups(targets)), "fixture plan")
+        plan = plan_from_dict(fixture_inspection_plan(_groups(targets, probing)), "fixture plan")
         result = evaluate_plan(plan, p, ids=ids, cov=cov, n_draws=n_draws, rng=seed)
         std = float(np.mean(np.sqrt(np.einsum("nii->n", cov))))
         for c in result.characteristics:
@@ -392,13 +402,13 @@ def rendered_presses(
     part = case_study_part(sim_rig)
     targets = feature_targets(sim_rig, flag, part, probing, np.random.default_rng(seed))[:n]
     cal = sharp_calibration(flag, 0.0)
-    room = case_study_room(sim_rig, flag, part.scene_objects, seed + 29, realism=sim_flag.QUICK,
+    room = case_study_room(sim_rig, flag, part.scene_objects, seed + 29, realism=flag_probe.QUICK,
                            clutter=False)  # fmt: skip
     out = []
     for t in targets:
         left, right = sim_flag.render_probe_images(
             sim_rig, flag, t.pose, room, seed=seed * 7919 + 5000 + t.index,
-            realism=sim_flag.QUICK, near=part.scene_objects, threads=False,
+            realism=flag_probe.QUICK, near=part.scene_objects, threads=False,
         )  # fmt: skip
         try:
             m = measure_tip_from_detections(detect_faces(left, flag), detect_faces(right, flag),
