@@ -62,16 +62,17 @@ def render_images(
 ) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(name, 8-bit image, true corners (7, M, 2) with NaN where hidden) per render."""
     from probescan.sim import flag as sim_flag
+    from probescan.sim import flag_probe, flag_room
     from probescan.sim.rig import paper_rig
 
     rig = paper_rig()
-    drawn = sim_flag.probe_poses(rig, flag, drawn_n, seed=seed)
+    drawn = flag_probe.probe_poses(rig, flag, drawn_n, seed=seed)
     rooms: dict[int, object] = {}
     out = []
     for i in poses:
         room_seed = 1000 * seed + i % 10
         if room_seed not in rooms:
-            rooms[room_seed] = sim_flag.flag_room(rig, flag, room_seed)
+            rooms[room_seed] = flag_room.flag_room(rig, flag, room_seed)
         view = sim_flag.render_flag_view(
             rig, flag, drawn[i], rooms[room_seed], seed=7919 * seed + i
         )

@@ -11,6 +11,7 @@ from probescan.app.bench_tracking import run_tracking_bench
 from probescan.app.campaign_renders import MANIFEST
 from probescan.errors import InputError
 from probescan.sim import flag as simflag
+from probescan.sim import flag_room
 
 _TIMED = {
     "ms_per_stereo_pair",
@@ -52,8 +53,12 @@ def test_a_second_run_renders_nothing_and_scores_the_same(first_run, monkeypatch
     def no_rendering(*args, **kwargs):
         raise AssertionError("rendered although the render was kept")
 
-    for name in ("render_flag_view", "render_room_view", "flag_room"):
-        monkeypatch.setattr(simflag, name, no_rendering)
+    for module, name in (
+        (simflag, "render_flag_view"),
+        (simflag, "render_room_view"),
+        (flag_room, "flag_room"),
+    ):
+        monkeypatch.setattr(module, name, no_rendering)
     again = run_tracking_bench(2, seed=3, binning=2.0, quick=True, renders=folder)
     assert _figures(again) == _figures(doc)
     assert again["faces_accepted"] > 0 and again["corner_rms_px"] > 0

@@ -11,6 +11,7 @@ from probescan.flag.model import nominal_flag
 from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
 from probescan.sim import case_study as cs
 from probescan.sim import flag as sf
+from probescan.sim import flag_probe, flag_room
 from probescan.sim.objects import plane
 from probescan.sim.probe_geometry import P_TIP_FLAG
 from probescan.sim.render import visible_points
@@ -108,7 +109,7 @@ def test_corners_hidden_by_a_fixed_part_are_found_as_with_one_scene(rig, flag, p
     # flag_truth with the part as fixed occluders equals one ray cast against everything
     p, n = cs.hidden_jaw_points(part, 1, seed=5)
     pose = cs.place_probe(rig, flag, part, p[0], n[0], np.random.default_rng(0))
-    probe = sf.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
+    probe = flag_probe.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
     _, q_one, vis_one = sf.flag_truth(rig, flag, pose.T_world_flag, [*probe, *part.scene_objects])
     _, q_two, vis_two = sf.flag_truth(rig, flag, pose.T_world_flag, probe, part.scene_objects)
     np.testing.assert_array_equal(q_one, q_two)
@@ -159,7 +160,7 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
     p, n = cs.hidden_jaw_points(part, 1, seed=0)
     pose = cs.place_probe(rig, flag, part, p[0], n[0], rng)
     target = cs.ProbingTarget(0, p[0], n[0], True, pose)
-    room = sf.flag_room(rig, flag, 0, clutter=False, decoys=False, realism=sf.QUICK)
+    room = flag_room.flag_room(rig, flag, 0, clutter=False, decoys=False, realism=flag_probe.QUICK)
     # a calibration of a face this pose turns away from both cameras
     T = pose.T_world_flag
 
@@ -174,8 +175,9 @@ def test_an_acquisition_that_fails_is_reported_not_raised(rig, flag, part):
     )  # fmt: skip
     cal = calibrate_probe([face], flag)
 
-    images = sf.render_probe_images(rig, flag, target.pose, room, seed=5000, realism=sf.QUICK,
-                                    near=part.scene_objects, threads=False)  # fmt: skip
+    images = sf.render_probe_images(rig, flag, target.pose, room, seed=5000,
+                                    realism=flag_probe.QUICK, near=part.scene_objects,
+                                    threads=False)  # fmt: skip
     outcome = TipMeasurer(rig.stereo, flag, cal).measure(*images)
     assert outcome.status == "failed" and outcome.measurement is None
     assert "calibrated" in outcome.reason or "both cameras" in outcome.reason

@@ -14,6 +14,7 @@ from probescan.flag.model import nominal_flag
 from probescan.io.flag import save_flag_model
 from probescan.io.rig import save_rig
 from probescan.sim import flag as sf
+from probescan.sim import flag_probe, flag_room
 from probescan.sim.rig import paper_rig
 
 
@@ -29,11 +30,11 @@ def scene(tmp_path_factory):
     folder = tmp_path_factory.mktemp("track")
     rig = paper_rig(binning=1.5)
     flag = nominal_flag()
-    room = sf.flag_room(rig, flag, 0, clutter=False, decoys=False)
-    poses = sf.probe_poses(rig, flag, 10, seed=4)
+    room = flag_room.flag_room(rig, flag, 0, clutter=False, decoys=False)
+    poses = flag_probe.probe_poses(rig, flag, 10, seed=4)
     # a pose whose thumb stays off the flag, with a face well seen by both cameras
     pose = next(p for p in poses if p.grip.thumb_top_mm < -50)
-    view = sf.render_flag_view(rig, flag, pose, room, seed=1, realism=sf.QUICK)
+    view = sf.render_flag_view(rig, flag, pose, room, seed=1, realism=flag_probe.QUICK)
     save_rig(folder / "rig.json", rig.stereo)
     save_flag_model(folder / "flag.json", flag)
     cv2.imwrite(str(folder / "left.png"), view.left)

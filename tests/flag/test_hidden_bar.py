@@ -13,6 +13,7 @@ from probescan.flag.model import nominal_flag
 from probescan.flag.records import FaceDetection
 from probescan.flag.tracking import name_hidden_faces, track_flag_details
 from probescan.sim import flag as sf
+from probescan.sim import flag_probe
 from probescan.sim.rig import paper_rig
 
 FLAG = nominal_flag()
@@ -27,8 +28,8 @@ def rig():
 @pytest.fixture(scope="module")
 def three_faces(rig):
     """A pose showing at least three faces in both images, with its true corners."""
-    for pose in sf.probe_poses(rig, FLAG, 40, seed=5):
-        objects = sf.probe_objects(FLAG, pose.T_world_flag, grip=pose.grip)
+    for pose in flag_probe.probe_poses(rig, FLAG, 40, seed=5):
+        objects = flag_probe.probe_objects(FLAG, pose.T_world_flag, grip=pose.grip)
         _, q, vis = sf.flag_truth(rig, FLAG, pose.T_world_flag, objects)
         common = [k for k in range(7) if vis[0, k].all() and vis[1, k].all()]
         if len(common) >= 3:

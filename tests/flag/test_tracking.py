@@ -14,6 +14,7 @@ from probescan.flag.records import FaceDetection
 from probescan.flag.tracking import pair_faces, track_flag, track_flag_details
 from probescan.geometry.transform import RigidTransform
 from probescan.sim import flag as sf
+from probescan.sim import flag_probe
 from probescan.sim.rig import paper_rig
 
 
@@ -31,8 +32,8 @@ def flag():
 def scenes(rig, flag):
     """Poses with their true corners (hand included), by ray casting only."""
     out = []
-    for pose in sf.probe_poses(rig, flag, 12, seed=21):
-        objects = sf.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
+    for pose in flag_probe.probe_poses(rig, flag, 12, seed=21):
+        objects = flag_probe.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
         _, q, vis = sf.flag_truth(rig, flag, pose.T_world_flag, objects)
         out.append((pose, q, vis))
     return out

@@ -12,6 +12,7 @@ import pytest
 from probescan.flag.codes import decode_face_code
 from probescan.flag.model import nominal_flag
 from probescan.sim import flag as sf
+from probescan.sim import flag_probe, flag_room
 from probescan.sim.probe_geometry import (
     P_TIP_FLAG,
     Grip,
@@ -23,7 +24,7 @@ from probescan.sim.rig import paper_rig, rig_axes
 from probescan.sim.scene import INK_ALBEDO, PAPER_ALBEDO
 from probescan.sim.volume import measuring_volume
 
-SHARP = dataclasses.replace(sf.REALISTIC, noise_scale=0.0, motion_poses=1)
+SHARP = dataclasses.replace(flag_probe.REALISTIC, noise_scale=0.0, motion_poses=1)
 
 
 @pytest.fixture(scope="module")
@@ -38,12 +39,12 @@ def flag():
 
 @pytest.fixture(scope="module")
 def dark_room(rig2, flag):
-    return sf.flag_room(rig2, flag, 0, clutter=False, decoys=False)
+    return flag_room.flag_room(rig2, flag, 0, clutter=False, decoys=False)
 
 
 @pytest.fixture(scope="module")
 def poses(rig2, flag):
-    return sf.probe_poses(rig2, flag, 40, seed=11)
+    return flag_probe.probe_poses(rig2, flag, 40, seed=11)
 
 
 @pytest.fixture(scope="module")
@@ -115,12 +116,12 @@ def test_true_corners_sit_on_dark_light_saddles_of_the_right_face(rig2, flag, sh
 
 
 def test_the_hand_hides_corners_and_they_are_marked_hidden(rig2, flag):
-    poses = sf.probe_poses(rig2, flag, 30, seed=3)
+    poses = flag_probe.probe_poses(rig2, flag, 30, seed=3)
     hidden_by_hand = 0
     for pose in poses:
         pose = dataclasses.replace(pose, grip=dataclasses.replace(pose.grip, thumb_top_mm=-26.0))
-        with_hand = sf.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
-        bare = sf.probe_objects(flag, pose.T_world_flag)
+        with_hand = flag_probe.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
+        bare = flag_probe.probe_objects(flag, pose.T_world_flag)
         _, _, vis_hand = sf.flag_truth(rig2, flag, pose.T_world_flag, with_hand)
         _, _, vis_bare = sf.flag_truth(rig2, flag, pose.T_world_flag, bare)
         assert not np.any(vis_hand & ~vis_bare)  # a hand never reveals a corner
@@ -129,10 +130,10 @@ def test_the_hand_hides_corners_and_they_are_marked_hidden(rig2, flag):
 
 
 def test_hidden_corners_are_where_the_image_shows_no_saddle(rig2, flag, dark_room):
-    for pose in sf.probe_poses(rig2, flag, 30, seed=3):
+    for pose in flag_probe.probe_poses(rig2, flag, 30, seed=3):
         pose = dataclasses.replace(pose, grip=dataclasses.replace(pose.grip, thumb_top_mm=-26.0))
-        hand = sf.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
-        bare = sf.probe_objects(flag, pose.T_world_flag)
+        hand = flag_probe.probe_objects(flag, pose.T_world_flag, grip=pose.grip)
+        bare = flag_probe.probe_objects(flag, pose.T_world_flag)
         _, _, vis_hand = sf.flag_truth(rig2, flag, pose.T_world_flag, hand)
         _, _, vis_bare = sf.flag_truth(rig2, flag, pose.T_world_flag, bare)
         by_hand = vis_bare & ~vis_hand
@@ -174,37 +175,37 @@ def test_poses_are_hand_held_across_the_volume(rig2, flag, poses):
 
 
 def test_the_tremor_moves_the_flag_by_speed_times_exposure(flag, poses):
-    realism = sf.REALISTIC
+    realism = flag_probe.REALISTIC
     motion = poses[0].motion(realism, flag)
     assert len(motion) == realism.motion_poses
     centre = np.array([0.0, 0.0, -0.5 * flag.height_mm])
     travel = np.linalg.norm(motion[-1].apply(centre) - motion[0].apply(centre))
     span = realism.exposure_ms * 1e-3 * (realism.motion_poses - 1) / realism.motion_poses
     assert travel == pytest.approx(realism.tremor_mm_s * span, rel=1e-6)
-    assert poses[0].motion(sf.QUICK, flag) == ()
+    assert poses[0].motion(flag_probe.QUICK, flag) == ()
 
 
 def test_decoys_carry_bars_that_name_no_face(flag):
     rng = np.random.default_rng(4)
     layout = flag.layout
-    for tex, origin in sf.decoy_textures(flag, rng)[:-1]:
+    for tex, origin in flag_room.decoy_textures(flag, rng)[:-1]:
         cells = []
         for bx0, by0, bx1, by1 in layout.bar_cells_mm():
-            c = int(((bx0 + bx1) / 2 - origin[0]) * sf.TEXTURE_PX_PER_MM)
-            r = int(((by0 + by1) / 2 - origin[1]) * sf.TEXTURE_PX_PER_MM)
+            c = int(((bx0 + bx1) / 2 - origin[0]) * flag_probe.TEXTURE_PX_PER_MM)
+            r = int(((by0 + by1) / 2 - origin[1]) * flag_probe.TEXTURE_PX_PER_MM)
             cells.append(tex[r, c] < 0.5 * (INK_ALBEDO + PAPER_ALBEDO))
         assert decode_face_code(np.array(cells)) is None
 
 
 def test_renders_are_deterministic_by_seed(rig2, flag, dark_room, poses):
-    quick = sf.QUICK
+    quick = flag_probe.QUICK
     a = sf.render_flag_view(rig2, flag, poses[1], dark_room, seed=5, realism=quick)
     b = sf.render_flag_view(rig2, flag, poses[1], dark_room, seed=5, realism=quick)
     c = sf.render_flag_view(rig2, flag, poses[1], dark_room, seed=6, realism=quick)
     assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
     assert not np.array_equal(a.left, c.left)
     assert np.array_equal(a.q_px, c.q_px)
-    again = sf.probe_poses(rig2, flag, 40, seed=11)
+    again = flag_probe.probe_poses(rig2, flag, 40, seed=11)
     assert all(
         np.allclose(p.T_world_flag.as_matrix(), q.T_world_flag.as_matrix())
         for p, q in zip(again, poses, strict=True)

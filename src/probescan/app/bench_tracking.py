@@ -1,7 +1,7 @@
 """The tracking campaign: the paper's 100 acquisitions, done on the virtual rig with truth.
 
-Random hand-held poses of the probe (:func:`probescan.sim.flag.probe_poses`) are rendered
-in cluttered rooms with decoys (:func:`probescan.sim.flag.flag_room`), the flag detector
+Random hand-held poses of the probe (:func:`probescan.sim.flag_probe.probe_poses`) are rendered
+in cluttered rooms with decoys (:func:`probescan.sim.flag_room.flag_room`), the flag detector
 runs on both images and the tracker on its faces; every answer is scored against the
 renders' truth. The same renders serve OpenCV's corner finders as peers:
 
@@ -60,6 +60,7 @@ from probescan.probe.measure import measure_tip_from_detections
 from probescan.probe.pose import RigUncertainty
 from probescan.probe.tip_calibration import FaceTipCalibration, ProbeCalibration, calibrate_probe
 from probescan.sim import flag as simflag
+from probescan.sim import flag_probe, flag_room
 from probescan.sim.probe_geometry import P_TIP_FLAG
 from probescan.sim.rig import SimRig, paper_rig
 
@@ -347,11 +348,11 @@ def _room_task(args) -> _RoomResult:
     room_s = 0.0
     room = None
 
-    def the_room() -> simflag.FlagRoom:
+    def the_room() -> flag_room.FlagRoom:
         nonlocal room, room_s
         if room is None:
             t_room = time.perf_counter()
-            room = simflag.flag_room(sim_rig, flag, room_seed, realism=realism)
+            room = flag_room.flag_room(sim_rig, flag, room_seed, realism=realism)
             room_s = time.perf_counter() - t_room
         return room
 
@@ -451,8 +452,8 @@ def run_tracking_bench(
     binning : float
         Render with the paper rig binned by this factor (1: 1600 x 1200).
     quick : bool
-        :data:`probescan.sim.flag.QUICK` realism instead of
-        :data:`~probescan.sim.flag.REALISTIC`.
+        :data:`probescan.sim.flag_probe.QUICK` realism instead of
+        :data:`~probescan.sim.flag_probe.REALISTIC`.
     workers : int
         Processes rendering rooms in parallel (one room, :data:`POSES_PER_ROOM` poses, per
         task).
@@ -480,9 +481,9 @@ def run_tracking_bench(
     if n_poses < 1:
         raise InputError("--poses", f"must be at least 1, got {n_poses}")
     flag = flag or nominal_flag()
-    realism = simflag.QUICK if quick else simflag.REALISTIC
+    realism = flag_probe.QUICK if quick else flag_probe.REALISTIC
     sim_rig = paper_rig(binning=binning)
-    poses = simflag.probe_poses(sim_rig, flag, n_poses, seed=seed)
+    poses = flag_probe.probe_poses(sim_rig, flag, n_poses, seed=seed)
     n_rooms = max(1, -(-n_poses // POSES_PER_ROOM))
     room_seeds = [1000 * seed + r for r in range(n_rooms)]
     if failure_dir is not None:

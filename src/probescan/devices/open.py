@@ -99,18 +99,19 @@ def sim_probe_views(
     hand, gloss and sensor noise kept; a dark room), each with its true tip in the rig's
     world (the left camera's frame), mm; rendered once per process, read only."""
     from probescan.sim import flag as sim_flag
+    from probescan.sim import flag_probe, flag_room
     from probescan.sim.rig import paper_rig
 
     sim_rig = paper_rig()
     flag = nominal_flag()
-    room = sim_flag.flag_room(
-        sim_rig, flag, seed, clutter=False, decoys=False, realism=sim_flag.QUICK
+    room = flag_room.flag_room(
+        sim_rig, flag, seed, clutter=False, decoys=False, realism=flag_probe.QUICK
     )
     T_left_world = sim_rig.left.T_world_cam.inverse()
     views = []
-    for k, pose in enumerate(sim_flag.probe_poses(sim_rig, flag, n, seed=seed)):
+    for k, pose in enumerate(flag_probe.probe_poses(sim_rig, flag, n, seed=seed)):
         left, right = sim_flag.render_probe_images(
-            sim_rig, flag, pose, room, seed=seed * 1000 + k, realism=sim_flag.QUICK
+            sim_rig, flag, pose, room, seed=seed * 1000 + k, realism=flag_probe.QUICK
         )
         tip = T_left_world.apply(pose.p_tip_world)
         for a in (left, right, tip):

@@ -10,7 +10,7 @@ import numpy as np
 from probescan.devices.world import PlannedPress, Timing, World
 from probescan.errors import InputError
 from probescan.flag.model import nominal_flag
-from probescan.sim import flag as sim_flag
+from probescan.sim import flag_probe
 from probescan.sim.boards import PAPER_BOARD, board_poses_handheld
 from probescan.sim.case_study import (
     FEATURE_PROBING,
@@ -63,7 +63,7 @@ def new_world(
         fixture's undercut (:func:`~probescan.sim.case_study.probing_plan`).
     poses : int
         Hand-held probe poses across the working volume, not touching anything
-        (:func:`~probescan.sim.flag.probe_poses`), after the plan's points.
+        (:func:`~probescan.sim.flag_probe.probe_poses`), after the plan's points.
     pivot : int
         Presses of the probe pivoting about its tip seated in a divot of the case study's
         fixture (:func:`~probescan.sim.case_study.pivot_poses`), one face in view.
@@ -124,7 +124,7 @@ def new_world(
                                t.feature))  # fmt: skip
             _tick(progress, "retake poses", i + 1, len(targets))
     if poses:
-        for pose in sim_flag.probe_poses(sim_rig, flag, poses, seed=seed):
+        for pose in flag_probe.probe_poses(sim_rig, flag, poses, seed=seed):
             plan.append(_press(pose))
     pivots = ()
     if pivot:

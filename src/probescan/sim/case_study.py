@@ -53,14 +53,9 @@ from scipy.spatial.transform import Rotation
 from probescan.camera.model import StereoRig
 from probescan.flag.model import FlagModel
 from probescan.geometry.transform import RigidTransform
-from probescan.sim.flag import (
-    FlagRealism,
-    FlagRoom,
-    ProbePose,
-    flag_lighting,
-    flag_truth,
-    probe_objects,
-)
+from probescan.sim.flag import flag_truth
+from probescan.sim.flag_probe import FlagRealism, ProbePose, probe_objects
+from probescan.sim.flag_room import FlagRoom, flag_lighting
 from probescan.sim.materials import SceneObject
 from probescan.sim.objects import MATTE, SimObject, default_object, plane
 from probescan.sim.probe_geometry import (
