@@ -434,10 +434,11 @@ class FeatureProbing:
 
 FEATURE_PROBING = {
     "quick": FeatureProbing(datum_a=5, datum_b=4, datum_c=4, bore_per_depth=4, slot_per_face=4),
-    "full": FeatureProbing(),
+    "full": FeatureProbing(repeats=(("B", 2), ("C", 4))),
 }
 """The plans by name: ``quick`` (29 points, 41 presses) for the quick demo, ``full`` (48
-points, 68 presses)."""
+points, 74 presses: C's six points read a wider zone of the same noise than quick's four,
+so each is pressed four times)."""
 
 
 def _farthest(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
