@@ -56,7 +56,7 @@ def register(subcommands: argparse._SubParsersAction) -> None:
                      "the undercut")  # fmt: skip
     new.add_argument("--features", choices=("none", "quick", "full"), default="none",
                      help="probe the fixture's datums A and B, bore and slot after the plan's "
-                     "points (quick: 29 presses, full: 48); `world inspection-plan` writes "
+                     "points (quick: 41 presses, full: 74); `world inspection-plan` writes "
                      "their inspection plan")  # fmt: skip
     new.add_argument("--poses", type=int_range(0, 1000), default=0, metavar="N",
                      help="probe poses in free space, after the plan's points")  # fmt: skip
