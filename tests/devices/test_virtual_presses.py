@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from probescan.app.probe_session import probe_session
+from probescan.devices import virtual
 from probescan.devices.open import open_cameras, open_trigger
 from probescan.devices.plan import new_world
 from probescan.devices.spec import parse_cameras, parse_trigger
@@ -16,16 +17,31 @@ from probescan.devices.virtual import world_runtime
 from probescan.devices.world import PlannedPress, Timing, next_press, write_world
 
 
-def test_each_press_keeps_the_pair_of_its_pose_on_the_virtual_clock(tmp_path):
+class _SleepRecorder:
+    """``time`` for devices.virtual: real, recording the longest wall sleep asked for."""
+
+    def __init__(self):
+        self.longest_s = 0.0
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+    def sleep(self, seconds):
+        self.longest_s = max(self.longest_s, seconds)
+        time.sleep(seconds)
+
+
+def test_each_press_keeps_the_pair_of_its_pose_on_the_virtual_clock(tmp_path, monkeypatch):
     world = tmp_path / "w.json"
     write_world(world, new_world("sphere", binning=4, seed=1, poses=2,
                                  timing=Timing(press_interval_s=30.0)))  # fmt: skip
     spec = f"sim:{world}"
+    wall = _SleepRecorder()
+    monkeypatch.setattr(virtual, "time", wall)
     stereo = open_cameras(parse_cameras(spec), scene="probe")
     trigger = open_trigger(parse_trigger(spec))
-    t0 = time.monotonic()
     result = probe_session(tmp_path / "s", stereo, trigger, idle_timeout_s=5.0)
-    assert time.monotonic() - t0 < 30.0  # a press a 30 s hold, and no wall time waited
+    assert wall.longest_s < 1.0  # a press a 30 s hold on the virtual clock, none on the wall's
     assert [a.event.seq for a in result.acquisitions] == [1, 2]
     assert [a.event.time_s for a in result.acquisitions] == [15.0, 45.0]
     runtime = world_runtime(str(world))
@@ -66,3 +82,40 @@ def test_the_trigger_waits_for_each_outcome_and_ends_with_the_plan(tmp_path):
     assert trigger.wait(0.1).seq == 3 and runtime.held == (1, 0)
     trigger.report_outcome(True)
     assert trigger.wait(0.1) is None and trigger.done
+
+
+class _FakeWallClock:
+    """``time`` for devices.virtual: sleeping advances it, nothing waits."""
+
+    def __init__(self):
+        self.now_s = 0.0
+
+    def monotonic(self):
+        return self.now_s
+
+    def sleep(self, seconds):
+        self.now_s += seconds
+
+    def perf_counter(self):
+        return self.now_s
+
+
+def test_pairs_without_a_press_come_at_the_camera_rate(tmp_path, monkeypatch):
+    world = tmp_path / "w.json"
+    write_world(world, new_world("sphere", binning=4, seed=1, poses=2))
+    runtime = world_runtime(str(world))
+    image = np.zeros((4, 4), np.uint8)
+    monkeypatch.setattr(runtime, "prefetch", lambda scene: None)
+    monkeypatch.setattr(runtime, "press_view", lambda scene, point, take=0: (image, image))
+    wall = _FakeWallClock()
+    monkeypatch.setattr(virtual, "time", wall)
+    left, right = (virtual.WorldCamera(runtime, side, "probe") for side in (0, 1))
+    left.open()
+    right.open()
+    for _ in range(10):
+        left.grab(1.0)
+        right.grab(1.0)
+    period = runtime.world.timing.camera_period_s
+    # frame n of each camera comes n periods after the open: ten pairs in ten periods, not
+    # the eighteen of a camera that waits a whole period per frame after the other's
+    assert abs(wall.now_s - 10 * period) < 1e-9

@@ -469,6 +469,7 @@ class WorldCamera(VirtualCamera):
         )  # fmt: skip
         self.projector = projector
         self._grabbed = self._frames = -1
+        self._opened_wall_s = 0.0
         self._open = False
 
     def open(self) -> None:
@@ -482,6 +483,7 @@ class WorldCamera(VirtualCamera):
             if self.side == 0:  # the left camera opens first
                 self.runtime.start_over()
             self._grabbed, self._frames = -1, 0
+            self._opened_wall_s = time.monotonic()
             self._open = True
             return
         super().open()
@@ -497,8 +499,12 @@ class WorldCamera(VirtualCamera):
             raise CameraTimeoutError(f"camera {self.name!r}: no frame within {timeout_s:g} s")
         with r._lock:
             seq, (point, take) = r.press_seq, r.held
-        if seq == self._grabbed:  # no press since the last frame: the next frame, same pose
-            time.sleep(min(timeout_s, self.period_s))
+        if seq == self._grabbed:  # no press since the last frame: the same pose, at its frame time
+            # Frame n is due n periods after the open, so a pair grabbed one camera after the
+            # other comes at the camera rate (each camera waits for its own frame's time).
+            wait_s = self._opened_wall_s + self._frames * self.period_s - time.monotonic()
+            if wait_s > 0.0:
+                time.sleep(min(timeout_s, wait_s))
         self._grabbed = seq
         image = r.press_view(self.scene, point, take)[self.side]
         return Frame(image, r.clock.now(), seq, self.name)
