@@ -14,8 +14,8 @@ __getattr__, __dir__, __all__ = attach(
     __name__,
     {
         "files": [
-            "check_output_file", "check_output_folder", "parsing", "read_bytes", "read_text",
-            "write_atomic", "write_text_atomic",
+            "check_output_file", "check_output_folder", "parse_json", "parsing", "read_bytes",
+            "read_text", "write_atomic", "write_text_atomic",
         ],
         "flag": ["check_flag_sizes", "load_flag_model", "save_flag_model"],
         "flag_pdf": ["ArtworkPage", "artwork_page", "artwork_pdf", "write_artwork_pdf"],

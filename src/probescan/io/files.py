@@ -7,6 +7,7 @@ interrupted write (a crash, a full disk) never leaves half a file where a good o
 from __future__ import annotations
 
 import csv
+import json
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -49,6 +50,22 @@ def read_text(path: str | os.PathLike, *, what: str = "a file") -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError:
         raise InputError(str(path), "not a text file (not UTF-8): binary data?") from None
+
+
+def parse_json(path: str | os.PathLike, text: str, *, hint: str = ""):
+    """The JSON document in ``text``, read from ``path``.
+
+    Raises
+    ------
+    InputError
+        ``text`` is not JSON: names the file, the line and column, then ``hint``.
+    """
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}{hint}"
+        ) from None
 
 
 def _file_above(path: Path) -> Path | None:

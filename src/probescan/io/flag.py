@@ -15,7 +15,7 @@ import numpy as np
 
 from probescan.errors import InputError
 from probescan.flag.model import FlagModel, flag_from_dict, flag_to_dict
-from probescan.io.files import parsing, read_text, write_text_atomic
+from probescan.io.files import parse_json, parsing, read_text, write_text_atomic
 
 
 def save_flag_model(path: str | os.PathLike, flag: FlagModel) -> None:
@@ -35,12 +35,7 @@ def load_flag_model(path: str | os.PathLike) -> FlagModel:
     """
     path = Path(path)
     text = read_text(path, what="a flag file")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
-        ) from None
+    doc = parse_json(path, text)
     if not isinstance(doc, dict):
         raise InputError(str(path), "not a probescan flag file (not a JSON object)")
     with parsing(path, "flag file"):

@@ -32,7 +32,7 @@ import numpy as np
 from probescan.camera.model import DISTORTION_LENGTHS, Camera, StereoRig
 from probescan.errors import InputError
 from probescan.geometry.transform import RigidTransform
-from probescan.io.files import parsing, read_text, write_text_atomic
+from probescan.io.files import parse_json, parsing, read_text, write_text_atomic
 
 RIG_FORMAT = "probescan.stereo_rig"
 RIG_VERSION = 1
@@ -311,13 +311,8 @@ def read_rig(path: str | os.PathLike) -> RigFile:
     """
     path = Path(path)
     text = read_text(path)
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        hint = " (an OpenCV file? use 'probescan rig import-opencv')" if "%YAML" in text else ""
-        raise InputError(
-            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}{hint}"
-        ) from None
+    hint = " (an OpenCV file? use 'probescan rig import-opencv')" if "%YAML" in text else ""
+    doc = parse_json(path, text, hint=hint)
     with parsing(path, "rig file"):
         rig = check_baseline(rig_from_dict(doc, source=str(path)), source=str(path))
         return RigFile(rig, rig_metadata(doc), path)

@@ -11,8 +11,7 @@ import json
 import os
 from pathlib import Path
 
-from probescan.errors import InputError
-from probescan.io.files import parsing, read_text, write_text_atomic
+from probescan.io.files import parse_json, parsing, read_text, write_text_atomic
 from probescan.structured_light.sequence import PatternSequence
 
 
@@ -28,12 +27,7 @@ def read_sequence(path: str | os.PathLike) -> PatternSequence:
     """
     path = Path(path)
     text = read_text(path, what="a sequence file")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(
-            str(path), f"not JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
-        ) from None
+    doc = parse_json(path, text)
     with parsing(path, "sequence file"):
         return PatternSequence.from_dict(doc, source=str(path))
 
