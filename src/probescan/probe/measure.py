@@ -14,6 +14,14 @@ RigUncertainty`) and, for a measured flag, the flag model's (:class:`~probescan.
 ModelUncertainty`) are propagated through the pose fit to the tip (``cov_rig``,
 ``cov_model``): biases too, shared by every point measured with that rig and that flag.
 
+Each shared part is also kept as the tip's linear sensitivity to its source
+(:attr:`TipMeasurement.shared_errors`, :class:`SharedError`): per face whose tip
+calibration entered, the world tip's error per unit error of that face's calibrated tip
+(flag frame, ``R`` weighted by the fusion's gains); the rig's per unit error of its
+parameters; the flag model's per one-sigma error of each face's place. One draw of a
+source's error, applied through every press's sensitivity, moves all the presses
+measured with it together (:mod:`probescan.inspection.plan`'s Monte-Carlo).
+
 An acquisition whose predicted tip uncertainty (all parts but the rig's, which is one
 error shared by every point measured with that rig: no retake lowers it), fit residual or
 corner count fails the limits is returned with ``accepted=False`` and the reason, naming the
@@ -77,6 +85,33 @@ class MeasureLimits:
 
 
 @dataclass(frozen=True, eq=False)
+class SharedError:
+    """A tip's first-order sensitivity to one error source shared between presses.
+
+    Parameters
+    ----------
+    sensitivity : ndarray of shape (3, P), float64
+        The world tip's error (mm) per unit error of the source's P parameters.
+    cov : ndarray of shape (P, P), float64
+        The source's covariance: the tip's part from it is ``S cov S^T``.
+    """
+
+    sensitivity: np.ndarray
+    cov: np.ndarray
+
+    @property
+    def tip_cov(self) -> np.ndarray:
+        """The tip's covariance (3, 3) from this source, mm^2."""
+        return self.sensitivity @ self.cov @ self.sensitivity.T
+
+
+SHARED_TIP = "tip:face{}"
+"""Name of the shared error of a face's tip calibration (:attr:`TipMeasurement.shared_errors`)."""
+SHARED_RIG = "rig"
+SHARED_MODEL = "model:face{}"
+
+
+@dataclass(frozen=True, eq=False)
 class TipMeasurement:
     """The tip (a ball tip's centre) in the world frame from one acquisition.
 
@@ -108,6 +143,12 @@ class TipMeasurement:
     view_angles_deg : dict of int to (float, float)
         Per face used, the angle between its outward normal and the line of sight of the
         left and of the right camera (0: seen square on).
+    shared_errors : dict of str to SharedError
+        The shared parts as sensitivities: ``tip:face{k}`` (3 x 3, per mm of face k's
+        calibrated tip in the flag frame; its ``cov_flag``), ``rig`` (3 x P, per unit of
+        the rig's parameters, with a rig uncertainty; its covariance), ``model:face{k}``
+        (3 x 6, per one-sigma error of face k's place in a measured flag's model; the
+        identity). Their ``tip_cov`` sum to ``cov_calibration + cov_rig + cov_model``.
     """
 
     p_world: np.ndarray
@@ -124,6 +165,7 @@ class TipMeasurement:
     cov_rig: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     cov_model: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     view_angles_deg: dict[int, tuple[float, float]] = field(default_factory=dict)
+    shared_errors: dict[str, SharedError] = field(default_factory=dict)
 
     @property
     def std_mm(self) -> float:
@@ -258,20 +300,35 @@ def measure_tip(
                 model_uncertainty=model_uncertainty,
             ),
         )  # fmt: skip
-        p_tip_flag, cov_tip_flag = calibration.tip_flag(usable)
+        p_tip_flag, _ = calibration.tip_flag(usable)
         p_world = poses[0].T.apply(p_tip_flag)
         cov_tracking = poses[0].point_cov(p_tip_flag)
         R = poses[0].T.R
-        cov_cal = R @ cov_tip_flag @ R.T
+        cal_gains = {k: R @ G for k, G in calibration.tip_gains(usable).items()}
         J = poses[0].point_jacobian(p_tip_flag)
         S_rig, S_model = J @ poses[0].rig_sensitivity, J @ poses[0].model_sensitivity
+        J_rig = J @ poses[0].rig_jacobian
     else:
         poses = tuple(
             estimate_flag_pose([o], rig, flag, sigma_px=sigma_px, rig_uncertainty=rig_uncertainty)
             for o in used
         )
-        p_world, cov_tracking, cov_cal, S_rig = _fuse_faces(poses, calibration)
+        p_world, cov_tracking, cal_gains, S_rig, J_rig = _fuse_faces(poses, calibration)
         S_model = np.zeros((3, 0))
+    shared = {
+        SHARED_TIP.format(k): SharedError(G, calibration.face(k).cov_flag)
+        for k, G in cal_gains.items()
+    }
+    cov_cal = sum((e.tip_cov for e in shared.values()), np.zeros((3, 3)))
+    cov_cal = 0.5 * (cov_cal + cov_cal.T)
+    if rig_uncertainty is not None and not rig_uncertainty.is_zero:
+        C = rig_uncertainty.cov
+        shared[SHARED_RIG] = SharedError(J_rig, np.diag(rig_uncertainty.stds() ** 2)
+                                         if C is None else C)  # fmt: skip
+    if S_model.shape[1]:
+        distinct = tuple(dict.fromkeys(poses[0].face_ids))
+        for j, k in enumerate(distinct):
+            shared[SHARED_MODEL.format(k)] = SharedError(S_model[:, 6 * j : 6 * j + 6], np.eye(6))
     cov_rig, cov_model = S_rig @ S_rig.T, S_model @ S_model.T
     angles = _view_angles(poses[0].T if mode == "joint" else None, poses, rig, flag)
     n_corners = sum(p.n_corners for p in poses)
@@ -294,6 +351,8 @@ def measure_tip(
     cov = cov_tracking + cov_cal + cov_rig + cov_model
     for a in (p_world, cov_tracking, cov_cal, cov_rig, cov_model, cov):
         a.setflags(write=False)
+    for e in shared.values():
+        e.sensitivity.setflags(write=False)
     return TipMeasurement(
         p_world=p_world,
         cov=cov,
@@ -309,6 +368,7 @@ def measure_tip(
         cov_rig=cov_rig,
         cov_model=cov_model,
         view_angles_deg=angles,
+        shared_errors=shared,
     )
 
 
@@ -333,46 +393,48 @@ def _view_angles(
 
 def _fuse_faces(
     poses: Sequence[PoseEstimate], calibration: ProbeCalibration
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Tip, tracking and calibration covariances fused over per-face poses, and the fused
-    tip's sensitivity (3, 14) to the rig's one-sigma errors.
+) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray], np.ndarray, np.ndarray]:
+    """Tip and tracking covariance fused over per-face poses, and the fused tip's
+    sensitivities: (3, 3) per face's calibrated tip (flag frame), (3, P) per one-sigma
+    error of the rig and (3, P) per unit error of its parameters.
 
     With a nominal flag each face's tip calibration is its own (independent) error: a
     pose's tip is weighted by the inverse of its tracking covariance plus its face's
     calibration covariance (weights from the tracking alone let two faces seen steeply
     from different sides amplify their calibrations' errors). With a measured flag the
-    calibration is one error shared by every face and the weights are the tracking's.
-    Every part is then propagated with the weights used: the corner noise independent
-    per pose, the calibration one error per face (shared by that face's frames), the rig
-    one error for all.
+    calibration is one tip shared by every face (the weighted mean of every calibrated
+    face's) and the weights are the tracking's. Every part is then propagated with the
+    weights used: the corner noise independent per pose, the calibration one error per
+    face (shared by that face's frames), the rig one error for all.
     """
     tips, weights, parts = [], [], []
     for pose in poses:
         (k,) = pose.face_ids
         if calibration.flag_measured:
             p_flag, cov_flag = calibration.tip_flag()
-            k = 0  # one calibration error shared by every face
+            gains = calibration.tip_gains()
         else:
             face = calibration.face(k)
             p_flag, cov_flag = face.p_tip_flag, face.cov_flag
+            gains = {k: np.eye(3)}
         track = pose.point_cov(p_flag)
         cal = pose.T.R @ cov_flag @ pose.T.R.T
         W = np.linalg.inv(track if calibration.flag_measured else track + cal)
+        J = pose.point_jacobian(p_flag)
         tips.append(pose.T.apply(p_flag))
         weights.append(W)
-        parts.append((k, track, cal, pose.point_jacobian(p_flag) @ pose.rig_sensitivity))
+        parts.append((gains, pose.T.R, track, J @ pose.rig_sensitivity, J @ pose.rig_jacobian))
     S = np.linalg.inv(sum(weights))
     p = S @ sum(W @ t for W, t in zip(weights, tips, strict=True))
-    gains = [S @ W for W in weights]
-    cov_tracking = sum(A @ track @ A.T for A, (_, track, _, _) in zip(gains, parts, strict=True))
-    gain_of: dict[int, np.ndarray] = {}
-    cal_of: dict[int, np.ndarray] = {}
-    for A, (k, _, cal, _) in zip(gains, parts, strict=True):
-        gain_of[k] = gain_of.get(k, 0) + A
-        cal_of[k] = cal
-    cov_cal = sum(gain_of[k] @ cal_of[k] @ gain_of[k].T for k in gain_of)
-    rig = sum(A @ sens for A, (_, _, _, sens) in zip(gains, parts, strict=True))
-    return p, cov_tracking, cov_cal, rig
+    fused = [S @ W for W in weights]
+    cov_tracking = sum(A @ part[2] @ A.T for A, part in zip(fused, parts, strict=True))
+    cal_gains: dict[int, np.ndarray] = {}
+    for A, (gains, R, *_) in zip(fused, parts, strict=True):
+        for k, G in gains.items():
+            cal_gains[k] = cal_gains.get(k, 0) + A @ R @ G
+    rig = sum(A @ part[3] for A, part in zip(fused, parts, strict=True))
+    rig_j = sum(A @ part[4] for A, part in zip(fused, parts, strict=True))
+    return p, cov_tracking, cal_gains, rig, rig_j
 
 
 def measure_tip_from_detections(

@@ -229,6 +229,12 @@ class PoseEstimate:
         rig (the columns of :meth:`RigUncertainty.factor`, P = 14 for independent
         stds): its covariance from the rig is ``S S^T``. Zeros without a rig
         uncertainty.
+    rig_jacobian : ndarray of shape (6, P), float64
+        The same per unit error of each of the rig's parameters (px, rad, mm, the
+        distortion coefficients'; the order of :meth:`RigUncertainty.stds`): with the
+        parameters' covariance ``C``, the pose's from the rig is ``J C J^T``
+        (``rig_sensitivity = rig_jacobian @ factor()``). Zero columns for parameters
+        of zero std.
     model_sensitivity : ndarray of shape (6, 6 F), float64
         The same per one-sigma error of each face's place in the flag model
         (:class:`ModelUncertainty`; rotation then translation of each of the F
@@ -246,6 +252,7 @@ class PoseEstimate:
     sigma_px: float
     sigma_px_estimated: float
     rig_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((6, 14)))
+    rig_jacobian: np.ndarray = field(default_factory=lambda: np.zeros((6, 14)))
     model_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((6, 0)))
 
     @property
@@ -399,9 +406,11 @@ def fit_pose(
     # A parameter's error dtheta moves the residuals by B dtheta and the solution by
     # G dtheta = -(J^T J)^-1 J^T B dtheta (first order).
     gain = -np.linalg.solve(JtJ, J.T)  # (6, 4 M)
-    rig_s = np.zeros((6, 14 if rig_uncertainty is None else rig_uncertainty.stds().size))
+    rig_j = np.zeros((6, 14 if rig_uncertainty is None else rig_uncertainty.stds().size))
+    rig_s = rig_j
     if rig_uncertainty is not None and not rig_uncertainty.is_zero:
-        rig_s = gain @ _rig_residual_sensitivity(rig, rig_uncertainty, R, t, p_local)
+        rig_j = gain @ _rig_residual_jacobian(rig, rig_uncertainty, R, t, p_local)
+        rig_s = rig_j @ rig_uncertainty.factor()
     model_s = np.zeros((6, 0))
     if model_uncertainty is not None and not model_uncertainty.is_zero:
         if point_face is None or face_centres is None:
@@ -410,7 +419,7 @@ def fit_pose(
             rig, model_uncertainty, R, t, p_local, np.asarray(point_face),
             np.asarray(face_centres, dtype=np.float64),
         )  # fmt: skip
-    for a in (r, cov, rig_s, model_s):
+    for a in (r, cov, rig_s, rig_j, model_s):
         a.setflags(write=False)
     return PoseEstimate(
         T=T,
@@ -423,16 +432,16 @@ def fit_pose(
         sigma_px=sigma,
         sigma_px_estimated=sigma_est,
         rig_sensitivity=rig_s,
+        rig_jacobian=rig_j,
         model_sensitivity=model_s,
     )
 
 
-def _rig_residual_sensitivity(
+def _rig_residual_jacobian(
     rig: StereoRig, unc: RigUncertainty, R: np.ndarray, t: np.ndarray, p_local: np.ndarray
 ) -> np.ndarray:
-    """d (residuals, 4 M) per one-sigma error of the rig (the columns of
-    :meth:`RigUncertainty.factor`), (4 M, P), by central differences (parameters of zero
-    std give zero columns)."""
+    """d (residuals, 4 M) per unit error of each of the rig's parameters, (4 M, P), by
+    central differences (parameters of zero std give zero columns)."""
     std = unc.stds()
     n = std.size
     steps = np.r_[np.full(8, _H_PX), np.full(3, _H_ROT), np.full(3, _H_TRANS),
@@ -444,7 +453,7 @@ def _rig_residual_sensitivity(
         plus = _project_both(unc.perturbed(rig, d), R, t, p_local)
         minus = _project_both(unc.perturbed(rig, -d), R, t, p_local)
         d_res[:, k] = (plus - minus).reshape(-1) / (2 * steps[k])
-    return d_res @ unc.factor()
+    return d_res
 
 
 def _model_residual_sensitivity(

@@ -199,14 +199,32 @@ class ProbeCalibration:
         EstimationError
             A face of a nominal flag that was never calibrated.
         """
-        if self.flag_measured or face_ids is None:
-            chosen = self.faces
-        else:
-            chosen = tuple(self.face(k) for k in dict.fromkeys(face_ids))
+        chosen = self._chosen(face_ids)
         info = sum(np.linalg.inv(f.cov_flag) for f in chosen)
         cov = np.linalg.inv(info)
         p = cov @ sum(np.linalg.solve(f.cov_flag, f.p_tip_flag) for f in chosen)
         return p, cov
+
+    def tip_gains(self, face_ids: Sequence[int] | None = None) -> dict[int, np.ndarray]:
+        """How :meth:`tip_flag`'s tip moves with each face's calibrated tip: per face
+        whose calibration enters, ``d p / d p_tip_flag`` (3, 3), the inverse-covariance
+        weight ``(sum_j cov_j^-1)^-1 cov_k^-1`` (the identity for one face). A face's
+        calibration error is one error shared by every point measured with it.
+
+        Raises
+        ------
+        EstimationError
+            A face of a nominal flag that was never calibrated.
+        """
+        chosen = self._chosen(face_ids)
+        info = [np.linalg.inv(f.cov_flag) for f in chosen]
+        cov = np.linalg.inv(sum(info))
+        return {f.face_id: cov @ W for f, W in zip(chosen, info, strict=True)}
+
+    def _chosen(self, face_ids: Sequence[int] | None) -> tuple[FaceTipCalibration, ...]:
+        if self.flag_measured or face_ids is None:
+            return self.faces
+        return tuple(self.face(k) for k in dict.fromkeys(face_ids))
 
 
 def _face_pose(
