@@ -6,7 +6,9 @@ best-fitted by ICP first onto the scan, or onto the probed points without one), 
 demo's inspection does: a ball tip's centres are compensated along the surface's normal
 (the distance of the contact is the centre's less the radius). With a plan, its features
 are fitted, the part aligned and each characteristic measured, with its Monte-Carlo
-uncertainty and decision (:mod:`probescan.inspection.plan`); a nominal mesh is then taken
+uncertainty and decision (:mod:`probescan.inspection.plan`: the errors the points share,
+a face's tip calibration and the rig's, drawn once per source as the journal's
+:mod:`~probescan.app.shared_errors` give them); a nominal mesh is then taken
 in the part's frame (best-fitted onto the features' contact points with ``align``) and
 each contact point's deviation from it reported.
 
@@ -31,6 +33,7 @@ import trimesh
 import yaml
 
 from probescan.app.features import PointSet, read_session_points
+from probescan.app.shared_errors import read_shared_errors
 from probescan.devices.features import characteristic_truths
 from probescan.devices.world import read_world
 from probescan.errors import InputError
@@ -177,13 +180,18 @@ def _characteristics_csv(result: PlanResult, truths: dict[str, float] | None = N
 
 def _with_plan(
     points: PointSet, cloud, mesh, plan: Plan, align: bool, out: Path, info: dict[str, str],
-    n_draws: int, seed: int, truths: dict[str, float] | None = None,
+    n_draws: int, seed: int, truths: dict[str, float] | None = None, session=None,
 ) -> dict[str, Any]:  # fmt: skip
+    shared, warning = None, None
+    if session is not None and points.cov is not None:
+        shared, warning = read_shared_errors(session, points.ids)
     result = evaluate_plan(
         plan, points.p, ids=points.ids, cov=points.cov, cloud=cloud,
-        tip_radius_mm=points.tip_radius_mm or 0.0, n_draws=n_draws, rng=seed,
+        tip_radius_mm=points.tip_radius_mm or 0.0, n_draws=n_draws, rng=seed, shared=shared,
     )  # fmt: skip
     extra, deviations, mesh_summary, mesh_rms = [], None, None, None
+    if warning is not None:
+        extra.append(warning)
     if result.T_part_world is not None:
         info["alignment"] = "3-2-1 from " + ", ".join(plan.alignment)
     if mesh is not None:
@@ -228,7 +236,7 @@ def _with_plan(
         "n_pass": sum(c.passed for c in result.characteristics),
         "n_fail": sum(not c.passed for c in result.characteristics),
         "n_draws": result.n_draws,
-        "warnings": list(result.warnings),
+        "warnings": list(result.warnings) + extra,
         "mesh": _summary_dict(mesh_summary),
         "mesh_alignment_rms_mm": mesh_rms,
         "files": ["report.html", "report.pdf", "characteristics.csv", "inspection.json"],
@@ -306,7 +314,8 @@ def inspect_session(
     else:
         if truths is not None:
             info["truth"] = f"the virtual part of {compare_truth}"
-        body = _with_plan(points, cloud, mesh, the_plan, align, out, info, n_draws, seed, truths)
+        body = _with_plan(points, cloud, mesh, the_plan, align, out, info, n_draws, seed, truths,
+                          session)  # fmt: skip
     doc = {"format": REPORT_FORMAT, "version": REPORT_VERSION, "units": "mm, deg",
            "inputs": info, **body}  # fmt: skip
     write_text_atomic(out / "inspection.json", json.dumps(_finite(doc), indent=2) + "\n")

@@ -33,6 +33,8 @@ from typing import Protocol
 
 import numpy as np
 
+from probescan.app.shared_errors import KEY as SHARED_ERRORS_KEY
+from probescan.app.shared_errors import journal_entry
 from probescan.camera.model import StereoRig
 from probescan.devices import open as devices
 from probescan.devices.open import (  # noqa: F401 (the probing loop's devices, for cli.probe)
@@ -517,11 +519,14 @@ def _store(
     record = commit()
     point_id = None
     if outcome is not None and outcome.measurement is not None:
-        point_id = _journal_tip(session, record.id, outcome, cal_ids.get("tip"))
+        point_id = _journal_tip(session, record.id, outcome, cal_ids)
     return ProbeAcquisition(record, event, pair, outcome, point_id, item.host_clock)
 
 
-def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int | None) -> int:
+def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_ids: dict[str, int]) -> int:
+    """The tip as a point of the session: its covariance, and in its meta the figures and
+    its sensitivities to the errors it shares with other presses
+    (:func:`probescan.app.shared_errors.journal_entry`)."""
     m = outcome.measurement
     meta = {
         "status": outcome.status,
@@ -534,10 +539,12 @@ def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_id: int 
         "mode": m.mode,
         "tip": m.tip.kind,
         "tip_radius_mm": m.tip.radius_mm,
+        SHARED_ERRORS_KEY: journal_entry(m, cal_ids),
     }
     return session.add_point(
-        acquisition_id, m.p_world, frame="world", cov_mm2=m.cov, calibration_id=cal_id, meta=meta
-    )
+        acquisition_id, m.p_world, frame="world", cov_mm2=m.cov, calibration_id=cal_ids.get("tip"),
+        meta=meta,
+    )  # fmt: skip
 
 
 def _raw(camera: str, frame) -> RawFrame:

@@ -7,6 +7,10 @@ characteristic in the part's frame and gives its uncertainty by Monte-Carlo: the
 evaluation is repeated with the points redrawn from their covariances (a scan's points,
 and probed points without one, from their feature's residual RMS, isotropic), and the
 standard deviation of each characteristic over the draws is its standard uncertainty.
+With the points' shared errors (:class:`~probescan.inspection.shared_errors.SharedErrors`:
+a face's tip calibration, the rig's), each draw takes one error per shared source,
+applied to all its points through their sensitivities, and the rest of each point's
+covariance independently; repeats averaged into one point keep their shared part whole.
 
 A characteristic passes when its value lies within its limits (simple acceptance);
 ``uncertain`` marks those whose value lies within twice its uncertainty of a limit, where
@@ -17,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,6 +44,7 @@ from probescan.inspection.features import (
     fit_slot,
     fit_slot_arcs,
 )
+from probescan.inspection.shared_errors import SharedErrors
 
 PLAN_FORMAT = "probescan.inspection_plan"
 PLAN_VERSION = 1
@@ -366,11 +371,26 @@ class PlanResult:
     n_draws: int
 
 
+class _Points(NamedTuple):
+    """One point set of a feature: the points (n, 3); their covariances (n, 3, 3) for the
+    fit, or None; the independent part of those, drawn per point; each point's gain
+    (n, 3, Q) per one-sigma component of the shared sources, or None."""
+
+    p: np.ndarray
+    cov: np.ndarray | None = None
+    independent: np.ndarray | None = None
+    gain: np.ndarray | None = None
+
+
 def _resolve(
-    plan: Plan, p: np.ndarray, cov: np.ndarray | None, ids: Sequence[int], cloud
-) -> dict[str, list[tuple[np.ndarray, np.ndarray | None]]]:
-    """Each feature's point sets [(points (n, 3), covariances or None)]."""
+    plan: Plan, p: np.ndarray, cov: np.ndarray | None, ids: Sequence[int], cloud,
+    shared: SharedErrors | None = None,
+) -> dict[str, list[_Points]]:  # fmt: skip
+    """Each feature's point sets."""
     where = {int(i): k for k, i in enumerate(ids)}
+    independent = gain = None
+    if shared is not None and cov is not None:
+        independent, gain = shared.independent(cov), shared.gain
     out = {}
     for f in plan.features:
         sets = []
@@ -382,7 +402,8 @@ def _resolve(
             if missing:
                 listed = ", ".join(map(str, missing))
                 raise InputError(f"feature {f.name}", f"no probed point with id {listed}")
-            sets.append(_averaged(p, cov, where, groups or tuple((i,) for i in group)))
+            sets.append(_averaged(p, cov, where, groups or tuple((i,) for i in group),
+                                  independent, gain))  # fmt: skip
         if f.region is not None:
             if cloud is None:
                 raise InputError(f"feature {f.name}", "a scan region needs a scan (--scan)")
@@ -390,20 +411,31 @@ def _resolve(
             inside = np.linalg.norm(cloud - c, axis=1) <= r
             if not np.any(inside):
                 raise InputError(f"feature {f.name}", f"no scan point within {r:g} mm of {list(c)}")
-            sets.append((cloud[inside], None))
+            sets.append(_Points(cloud[inside]))
         out[f.name] = sets
     return out
 
 
-def _averaged(p: np.ndarray, cov: np.ndarray | None, where: Mapping[int, int], groups):
-    """Each group's presses averaged into one point (n, 3) and its covariance (n, 3, 3):
-    the mean of theirs over their count, the presses taken as independent (a group of one:
-    the point as it is)."""
+def _averaged(
+    p: np.ndarray, cov: np.ndarray | None, where: Mapping[int, int], groups,
+    independent: np.ndarray | None = None, gain: np.ndarray | None = None,
+) -> _Points:  # fmt: skip
+    """Each group's presses averaged into one point (a group of one: the point as it is).
+
+    Without shared errors the covariance is the mean of theirs over their count (the
+    presses taken as independent). With them, only the independent part divides by the
+    count; the shared error of the mean is the mean of the presses' (their gains
+    averaged), whole: no repeat lowers a calibration's error."""
     rows = [[where[i] for i in g] for g in groups]
     pts = np.array([p[r].mean(axis=0) for r in rows])
     if cov is None:
-        return pts, None
-    return pts, np.array([cov[r].mean(axis=0) / len(r) for r in rows])
+        return _Points(pts)
+    if gain is None:
+        c = np.array([cov[r].mean(axis=0) / len(r) for r in rows])
+        return _Points(pts, c, c)
+    ind = np.array([independent[r].mean(axis=0) / len(r) for r in rows])
+    g = np.array([gain[r].mean(axis=0) for r in rows])
+    return _Points(pts, ind + np.einsum("nik,njk->nij", g, g), ind, g)
 
 
 def _plane_material(p: np.ndarray, outward: Sequence[float]) -> str:
@@ -415,21 +447,29 @@ def _plane_material(p: np.ndarray, outward: Sequence[float]) -> str:
     return "outside" if float(n @ np.asarray(outward, dtype=np.float64)) > 0 else "inside"
 
 
-def _draws(plan: Plan, sets, features, tip_radius_mm: float, gen, n: int) -> list[list[float]]:
-    """The characteristics of ``n`` evaluations with the points redrawn from their noise."""
+def _draws(
+    plan: Plan, sets, features, tip_radius_mm: float, gen, n: int, n_shared: int = 0
+) -> list[list[float]]:
+    """The characteristics of ``n`` evaluations with the points redrawn from their noise:
+    per draw one standard normal error of the ``n_shared`` shared components, through
+    each point's gain, and each point's independent part."""
     out = []
     for _ in range(n):
+        w = gen.normal(size=n_shared) if n_shared else None
         redrawn = {}
         for name, groups in sets.items():
             sigma = features[name].rms_mm if features[name].n_points > 1 else 0.0
             new = []
-            for pts, c in groups:
-                z = gen.normal(size=pts.shape)
-                if c is not None:
-                    z = np.einsum("nij,nj->ni", np.linalg.cholesky(c + 1e-15 * np.eye(3)), z)
+            for s in groups:
+                z = gen.normal(size=s.p.shape)
+                if s.independent is not None:
+                    L = np.linalg.cholesky(s.independent + 1e-15 * np.eye(3))
+                    z = np.einsum("nij,nj->ni", L, z)
                 else:
                     z = z * sigma
-                new.append((pts + z, c))
+                if s.gain is not None:
+                    z = z + s.gain @ w
+                new.append(s._replace(p=s.p + z))
             redrawn[name] = new
         try:
             _, v, _ = _measure_all(plan, _fit_all(plan, redrawn, tip_radius_mm))
@@ -445,7 +485,8 @@ def _idealised(sets, features: Mapping[str, Feature]):
     for name, groups in sets.items():
         f = features[name]
         new = []
-        for k, (pts, c) in enumerate(groups):
+        for k, s in enumerate(groups):
+            pts = s.p
             if f.kind == "line":
                 u, o = f.shape.axis, f.shape.point
                 pts = o + np.outer((pts - o) @ u, u)
@@ -454,7 +495,7 @@ def _idealised(sets, features: Mapping[str, Feature]):
                 pts = pts - f.residuals_mm[rows, None] * f.normals[rows]
             elif f.fit is not None and k == 0:
                 pts = pts - f.fit.residuals_mm[:, None] * f.fit.normals
-            new.append((pts, c))
+            new.append(s._replace(p=pts))
         out[name] = new
     return out
 
@@ -463,12 +504,12 @@ def _fit_all(plan: Plan, sets, tip_radius_mm: float) -> dict[str, Feature]:
     features: dict[str, Feature] = {}
     order = sorted(plan.features, key=lambda f: f.kind == "point")  # points after planes
     for f in order:
-        (pa, ca), *rest = sets[f.name]
+        (pa, ca, *_), *rest = sets[f.name]
         ball = f.tip_radius_mm if f.tip_radius_mm is not None else (
             tip_radius_mm if f.region is None else 0.0)  # fmt: skip
         try:
             if f.kind == "slot":
-                pb, cb = rest[0]
+                pb, cb, *_ = rest[0]
                 fit = fit_slot_arcs if f.ends == "arcs" else fit_slot
                 feat = fit(pa, pb, cov_a=ca, cov_b=cb, tip_radius_mm=ball,
                            material=f.material or "outside", name=f.name)  # fmt: skip
@@ -522,6 +563,7 @@ def evaluate_plan(
     tip_radius_mm: float = 0.0,
     n_draws: int = N_DRAWS,
     rng: int = 0,
+    shared: SharedErrors | None = None,
 ) -> PlanResult:
     """Fit the plan's features, align the part, measure and decide each characteristic.
 
@@ -542,6 +584,10 @@ def evaluate_plan(
         Monte-Carlo draws for the uncertainties (0: none, uncertainties NaN).
     rng : int
         Seed of the draws.
+    shared : SharedErrors, optional
+        The points' errors shared between them (rows as ``p``; with ``cov``): each draw
+        takes one error per source for all its points, and ``cov`` less the shared part
+        per point independently. None: every point's whole covariance independent.
 
     Returns
     -------
@@ -554,16 +600,19 @@ def evaluate_plan(
         cannot be made.
     """
     p = np.asarray(p, dtype=np.float64)
-    sets = _resolve(plan, p, cov, ids, cloud)
+    if shared is not None and shared.gain.shape[0] != p.shape[0]:
+        raise ValueError(f"shared errors of {shared.gain.shape[0]} points for {p.shape[0]}")
+    sets = _resolve(plan, p, cov, ids, cloud, shared)
     features = _fit_all(plan, sets, tip_radius_mm)
     T, values, errors = _measure_all(plan, features)
     gen = np.random.default_rng(rng)
-    draws = _draws(plan, sets, features, tip_radius_mm, gen, n_draws)
+    q = shared.n_components if shared is not None and cov is not None else 0
+    draws = _draws(plan, sets, features, tip_radius_mm, gen, n_draws, q)
     one_sided = [spec.type not in LIMITED for spec in plan.characteristics]
     floor = np.full(len(values), np.nan)
     if n_draws and any(one_sided):
         ideal = _draws(plan, _idealised(sets, features), features, tip_radius_mm, gen,
-                       min(n_draws, N_FLOOR_DRAWS))  # fmt: skip
+                       min(n_draws, N_FLOOR_DRAWS), q)  # fmt: skip
         if len(ideal):
             floor = np.where(one_sided, np.nanmean(np.array(ideal), axis=0), np.nan)
     warnings = [f"{n}: {w}" for n, f in features.items() for w in f.warnings]
