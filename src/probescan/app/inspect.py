@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import trimesh
 import yaml
 
 from probescan.app.features import PointSet, read_session_points
@@ -46,6 +45,7 @@ from probescan.inspection.plan_report import render_plan_pdf, render_plan_report
 from probescan.inspection.probed import Inspection, inspect_points, summarize
 from probescan.inspection.report import render_report
 from probescan.io.files import check_output_folder, read_text, write_atomic, write_text_atomic
+from probescan.io.mesh import read_mesh
 from probescan.io.ply import read_ply
 from probescan.io.points_csv import write_probe_points
 
@@ -68,20 +68,6 @@ def read_plan(path: str | os.PathLike) -> Plan:
         raise InputError(str(path), f"not valid {'JSON' if str(path).endswith('.json') else 'YAML'}"
                          f"{where}") from None  # fmt: skip
     return plan_from_dict(d, str(path))
-
-
-def read_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
-    """A nominal mesh (STL, PLY, OBJ...) in mm; InputError when it has no triangles."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(str(path), "no such file")
-    try:
-        mesh = trimesh.load(str(p), force="mesh")
-    except Exception as exc:  # trimesh raises many kinds for a bad file
-        raise InputError(str(path), f"not a mesh trimesh can read ({type(exc).__name__})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(str(path), "has no triangles (a point cloud is a --scan, not a --nominal)")
-    return mesh
 
 
 def _compensated(result: Inspection, radius_mm: float) -> Inspection:

@@ -1,7 +1,8 @@
 """probescan's files, one module per format: rigs (``rig``: probescan's JSON;
 ``opencv_yaml``: OpenCV FileStorage import), pattern sequences (``sequence``), point clouds
-(``ply``), flag models (``flag``) and their printable artwork (``flag_pdf``), tip
-calibrations (``probe``), probed points (``points_csv``) and report pages (``report``).
+(``ply``), nominal meshes (``mesh``: STL, PLY, OBJ; ``step``: STEP tessellated), flag
+models (``flag``) and their printable artwork (``flag_pdf``), tip calibrations (``probe``),
+probed points (``points_csv``) and report pages (``report``).
 
 ``files`` holds what every format shares: reads and atomic writes whose errors name the
 file (:class:`~probescan.errors.InputError`). The formats are described in
@@ -19,6 +20,7 @@ __getattr__, __dir__, __all__ = attach(
         ],
         "flag": ["check_flag_sizes", "load_flag_model", "save_flag_model"],
         "flag_pdf": ["ArtworkPage", "artwork_page", "artwork_pdf", "write_artwork_pdf"],
+        "mesh": ["read_mesh"],
         "opencv_yaml": [
             "KEY_SETS", "ImportedRig", "KeySet", "import_opencv", "match_key_set",
             "parse_opencv_yaml", "rig_from_opencv",
@@ -35,5 +37,6 @@ __getattr__, __dir__, __all__ = attach(
             "load_rig", "read_rig", "rig_from_dict", "rig_metadata", "rig_to_dict", "save_rig",
         ],
         "sequence": ["read_sequence", "write_sequence"],
+        "step": ["CHORD_TOL_MM", "read_step"],
     },
 )  # fmt: skip
