@@ -19,7 +19,9 @@ The press scenes' cameras are triggered by the virtual operator's button, as cam
 to it are: each grab gives the view of the pose held at the latest press
 (:class:`WorldTrigger`), on the world's virtual clock (press ``k`` half way through its
 hold, ``k + 0.5`` press intervals after the cameras open), so that a replay takes no
-wall time and gives the same images. Each pose's stereo pair is rendered once: the board's
+wall time and gives the same images; a press of another trigger (the operator page's
+button, a keyboard, a serial line) has the operator press at the next pose
+(:class:`PressCapture`). Each pose's stereo pair is rendered once: the board's
 all when the cameras open, the plan's in the background from then on, in a thread per
 core; a retake's when it is taken. With retakes (``probescan probe``) the operator is
 told each press's outcome and takes a refused point again at its next alternate pose
@@ -46,7 +48,7 @@ from probescan.devices.world import PlannedPress, World, next_press, read_world
 from probescan.errors import HardwareError, InputError
 from probescan.flag.model import FlagModel, nominal_flag
 from probescan.geometry.transform import RigidTransform
-from probescan.hardware.camera import CameraTimeoutError, Frame, StereoCapture
+from probescan.hardware.camera import CameraTimeoutError, Frame, StereoCapture, StereoFrame
 from probescan.hardware.camera_virtual import VirtualCamera, genlock
 from probescan.hardware.projector import VirtualProjector
 from probescan.hardware.trigger import TriggerEvent
@@ -637,8 +639,36 @@ def world_cameras(
     if isinstance(projector, WorldProjector):
         projector.cameras.extend(cams)
     if cams[0].scan is None:  # triggered by the operator's button: a pair per press
-        return StereoCapture(*cams, pair_by="sequence")
+        return PressCapture(runtime, *cams)
     return StereoCapture(*genlock(*cams), tolerance_s=0.002)
+
+
+class PressCapture(StereoCapture):
+    """The world's press-triggered cameras: a pair per press of the virtual operator.
+
+    A press the virtual operator did not make itself (the page's button, a keyboard or
+    serial trigger: no :class:`WorldTrigger` press since the previous press's pair) has
+    the operator press at the next pose first (the next point's first take, on the
+    world's virtual clock), so that every press, whatever its trigger, measures the
+    next pose of the plan; a press past the last pose is the last.
+    """
+
+    def __init__(self, runtime: VirtualWorld, left: WorldCamera, right: WorldCamera):
+        super().__init__(left, right, pair_by="sequence")
+        self.runtime = runtime
+        self._paired_seq = 0
+
+    def open(self) -> None:
+        super().open()  # the operator starts over
+        self._paired_seq = 0
+
+    def pair_of_press(self, time_s: float) -> StereoFrame:
+        r = self.runtime
+        with r._lock:
+            if r.press_seq == self._paired_seq:  # not the virtual operator's own press
+                r.press(r.held[0] + 1 if r.press_seq else 0, 0)
+            self._paired_seq = r.press_seq
+        return super().pair_of_press(time_s)
 
 
 def scan_reconstruct(
