@@ -9,9 +9,12 @@ covariances).
 By default, over ``--seeds`` seeds: each press measured from the flag's projected corners
 with ``--sigma-px`` noise and a tip calibration whose error per face is drawn from its own
 covariance (``--calibration-std-mm`` per axis; the rig is the true one), a refused press
-taken again as the demo's operator does. Prints per characteristic the RMS and largest
-error against the truth, the mean predicted uncertainty (k = 1), how often the error lies
-within twice it, and (form, orientation, position, whose truth is 0) the noise floor.
+taken again as the demo's operator does. The predicted uncertainty counts each face's
+calibration error as one error shared by its presses (as the truth draws it);
+``--independent-errors`` counts each press's whole covariance as independent instead.
+Prints per characteristic the RMS and largest error against the truth, the mean
+predicted uncertainty (k = 1), how often the error lies within twice it, and (form,
+orientation, position, whose truth is 0) the noise floor.
 
 With ``--rendered N``: the first N presses of seed 0's plan rendered as the case study
 renders them and measured from the detected faces with the true rig and tip; prints the
@@ -28,7 +31,7 @@ images with the true rig (``world new --true-rig``) and tip (docs/inspection.md)
 
     python benchmarks/bench_fixture_features.py [--plan quick|full] [--seeds N]
         [--sigma-px S] [--calibration-std-mm C] [--draws D] [--rendered N]
-        [--no-repeats] [--exact-probe probe.json]
+        [--no-repeats] [--independent-errors] [--exact-probe probe.json]
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=60)
     parser.add_argument("--rendered", type=int, default=0, metavar="N")
     parser.add_argument("--no-repeats", action="store_true")
+    parser.add_argument("--independent-errors", action="store_true")
     parser.add_argument("--exact-probe", metavar="probe.json")
     args = parser.parse_args()
     if args.exact_probe:
@@ -91,13 +95,15 @@ def main() -> None:
     rows, takes = run_fixture_study(
         paper_rig(), nominal_flag(), range(args.seeds), _probing(args),
         sigma_px=args.sigma_px, calibration_std_mm=args.calibration_std_mm, n_draws=args.draws,
+        shared_errors=not args.independent_errors,
     )  # fmt: skip
     std = np.mean([r.point_std_mm for r in rows])
     counts = Counter(takes)
     repeats = "no repeats" if args.no_repeats else f"repeats {dict(_probing(args).repeats)}"
     print(f"{args.plan} plan ({repeats}), {args.seeds} seeds, corner noise {args.sigma_px} px, tip "
           f"calibration std {args.calibration_std_mm} mm per axis; tip std {std:.4f} mm (mean); "
-          f"presses per point {dict(sorted(counts.items()))}")  # fmt: skip
+          f"presses per point {dict(sorted(counts.items()))}; calibration errors counted "
+          f"{'independent' if args.independent_errors else 'shared per face'}")  # fmt: skip
     print(f"{'characteristic':22s} {'truth':>8s} {'rms err':>8s} {'max err':>8s} "
           f"{'mean u':>8s} {'|e|<=2u':>8s} {'floor':>8s}")  # fmt: skip
     for name, truth in FIXTURE_TRUTH.items():

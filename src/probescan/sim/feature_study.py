@@ -19,7 +19,10 @@ tip (B's and C's points pressed several times, averaged by the plan);
 pixel noise and a tip calibration whose error per face is drawn from its own covariance
 (the rig is the true one), takes a press again with the probe held another way while it
 is refused (as the operator does on the live feedback), and evaluates
-:func:`~probescan.sim.case_study.fixture_inspection_plan`; :func:`rendered_presses`
+:func:`~probescan.sim.case_study.fixture_inspection_plan`: its Monte-Carlo counts each
+face's calibration error as the truth has it, one error shared by the presses through
+that face (their sensitivities, :class:`~probescan.inspection.shared_errors.SharedErrors`),
+or, with ``shared_errors=False``, as independent between presses. :func:`rendered_presses`
 renders presses of the plan instead, for the corner noise the renderer really gives.
 """
 
@@ -37,6 +40,7 @@ from probescan.flag.detect import detect_faces
 from probescan.flag.model import FlagModel
 from probescan.geometry.transform import RigidTransform
 from probescan.inspection.plan import evaluate_plan, plan_from_dict
+from probescan.inspection.shared_errors import SharedErrors
 from probescan.probe.measure import measure_tip, measure_tip_from_detections
 from probescan.probe.synthetic import observe_flag, pose_with_tip_at, visible_faces
 from probescan.probe.tip_calibration import (
@@ -307,11 +311,12 @@ def probe_fixture(
     rng: np.random.Generator,
     *,
     sigma_px: float,
-) -> tuple[np.ndarray, np.ndarray, list[int]]:
+) -> tuple[np.ndarray, np.ndarray, list[int], SharedErrors]:
     """Each target's tip measured from projected corners (``sigma_px`` noise, the noise
     estimated from the fit's residuals as on images), a refused press taken again with
     the probe held another way (at most :data:`MAX_TAKES` presses): the points (N, 3),
-    covariances (N, 3, 3) and the presses each took.
+    covariances (N, 3, 3), the presses each took, and the points' shared errors (each
+    face's tip calibration).
 
     Raises
     ------
@@ -319,7 +324,7 @@ def probe_fixture(
         A point refused at every press.
     """
     part = case_study_part(sim_rig)
-    p_out, cov_out, takes = [], [], []
+    p_out, cov_out, takes, sens, covs = [], [], [], [], {}
     for t in targets:
         pose = t.pose.T_world_flag
         for take in range(MAX_TAKES):
@@ -340,7 +345,10 @@ def probe_fixture(
         p_out.append(m.p_world)
         cov_out.append(m.cov)
         takes.append(take + 1)
-    return np.array(p_out), np.array(cov_out), takes
+        sens.append({name: e.sensitivity for name, e in m.shared_errors.items()})
+        covs.update({name: e.cov for name, e in m.shared_errors.items()})
+    shared = SharedErrors.from_sensitivities(sens, covs)
+    return np.array(p_out), np.array(cov_out), takes, shared
 
 
 def run_fixture_study(
@@ -352,20 +360,25 @@ def run_fixture_study(
     sigma_px: float,
     calibration_std_mm: float,
     n_draws: int = 60,
+    shared_errors: bool = True,
 ) -> tuple[list[StudyRow], list[int]]:
     """The fixture's plan probed and evaluated at each seed (module doc): its rows and the
-    presses each point took."""
+    presses each point took. ``shared_errors``: the Monte-Carlo draws one calibration
+    error per face for all its presses (as the truth has it); False: each press's whole
+    covariance independently."""
     rows, takes = [], []
     part = case_study_part(sim_rig)
     for seed in seeds:
         rng = np.random.default_rng(seed)
         targets = feature_targets(sim_rig, flag, part, probing, rng)
         cal = sharp_calibration(flag, calibration_std_mm, rng)
-        p, cov, took = probe_fixture(sim_rig, flag, targets, cal, rng, sigma_px=sigma_px)
+        p, cov, took, shared = probe_fixture(sim_rig, flag, targets, cal, rng,
+                                             sigma_px=sigma_px)  # fmt: skip
         takes += took
         ids = list(range(1, len(p) + 1))
         plan = plan_from_dict(fixture_inspection_plan(_groups(targets, probing)), "fixture plan")
-        result = evaluate_plan(plan, p, ids=ids, cov=cov, n_draws=n_draws, rng=seed)
+        result = evaluate_plan(plan, p, ids=ids, cov=cov, n_draws=n_draws, rng=seed,
+                               shared=shared if shared_errors else None)  # fmt: skip
         std = float(np.mean(np.sqrt(np.einsum("nii->n", cov))))
         for c in result.characteristics:
             rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
