@@ -122,9 +122,9 @@ def _session(folder: Path) -> tuple[np.ndarray, np.ndarray]:
     return p, np.full(len(p), d)
 
 
-def _inspect(capfd, session, nominal, out):
+def _inspect(capfd, session, nominal, out, *options):
     status = main(["inspect", "--session", str(session), "--nominal", str(nominal),
-                   "-o", str(out), "--json"])  # fmt: skip
+                   "-o", str(out), "--json", *options])  # fmt: skip
     captured = capfd.readouterr()
     return status, captured.out, captured.err
 
@@ -134,13 +134,20 @@ def test_step_nominal_through_the_cli(tmp_path, capfd):
     stl = tmp_path / "block.stl"
     read_step(DATA / "block_bore_in.step").export(stl)
     docs = {}
-    for name, nominal in (("step", DATA / "block_bore_in.step"), ("stl", stl)):
-        status, out, err = _inspect(capfd, tmp_path / "s", nominal, tmp_path / name)
+    for name, nominal, options in (("step", DATA / "block_bore_in.step", ()), ("stl", stl, ()),
+                                   ("coarse", DATA / "block_bore_in.step",
+                                    ("--nominal-tol-mm", "0.02"))):  # fmt: skip
+        status, out, err = _inspect(capfd, tmp_path / "s", nominal, tmp_path / name, *options)
         assert status == 0, err
-        docs[name] = np.array([q["distance_mesh_mm"] for q in json.loads(out)["points"]])
+        doc = json.loads(out)
+        docs[name] = np.array([q["distance_mesh_mm"] for q in doc["points"]])
+        assert ("tessellated within" in doc["inputs"]["nominal"]) == (name != "stl")
     # Faces exact (to rounding), the bore's points up to the polygon's sagitta nearer.
     assert docs["step"] == pytest.approx(truth, abs=CHORD_TOL_MM)
     assert docs["step"] == pytest.approx(docs["stl"], abs=1e-5)  # STL's float32 mm
+    bore = slice(7, None)
+    assert docs["coarse"][bore] == pytest.approx(truth[bore], abs=0.02)
+    assert np.abs(docs["coarse"][bore] - truth[bore]).max() > CHORD_TOL_MM  # the option took
     bad = _bad_files(tmp_path)
     for name in ("truncated", "corrupt", "no face"):  # those on which OpenCASCADE prints
         path, fragments = bad[name]

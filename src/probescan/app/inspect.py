@@ -48,6 +48,7 @@ from probescan.io.files import check_output_folder, read_text, write_atomic, wri
 from probescan.io.mesh import read_mesh
 from probescan.io.ply import read_ply
 from probescan.io.points_csv import write_probe_points
+from probescan.io.step import CHORD_TOL_MM
 
 REPORT_FORMAT = "probescan.inspection_report"
 REPORT_VERSION = 1
@@ -248,8 +249,12 @@ def inspect_session(
     n_draws: int = N_DRAWS,
     seed: int = 0,
     compare_truth: str | os.PathLike | None = None,
+    nominal_tol_mm: float = CHORD_TOL_MM,
 ) -> dict[str, Any]:
     """Inspect a session's probed points and write the report (module doc).
+
+    ``nominal_tol_mm``: a STEP nominal's chordal deviation bound
+    (:func:`~probescan.io.step.read_step`); a mesh nominal is taken as it is.
 
     ``compare_truth`` (a virtual world, with a plan): each characteristic of the case
     study fixture's plan gains its true value and its error (measured - truth) in the
@@ -283,7 +288,7 @@ def inspect_session(
         truths = characteristic_truths(read_world(compare_truth), str(compare_truth))
     points = read_session_points(session)
     cloud = read_ply(scan).p if scan is not None else None
-    mesh = read_mesh(nominal) if nominal is not None else None
+    mesh = read_mesh(nominal, chord_tol_mm=nominal_tol_mm) if nominal is not None else None
     info = {"session": str(session), "probed points": f"{len(points.p)} accepted"
             + (f", {points.n_skipped} left out" if points.n_skipped else "")}  # fmt: skip
     if points.tip_radius_mm:
@@ -291,6 +296,8 @@ def inspect_session(
     for key, value in (("plan", plan), ("scan", scan), ("nominal", nominal)):
         if value is not None:
             info[key] = str(value)
+    if mesh is not None and "chord_tol_mm" in mesh.metadata:
+        info["nominal"] += f" (STEP, tessellated within {mesh.metadata['chord_tol_mm']:g} mm)"
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

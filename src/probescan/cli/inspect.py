@@ -1,4 +1,5 @@
-"""``probescan inspect --session DIR [--scan] [--nominal] [--plan] [--align] -o DIR``."""
+"""``probescan inspect --session DIR [--scan] [--nominal [--nominal-tol-mm]] [--plan] [--align]
+-o DIR``."""
 
 from __future__ import annotations
 
@@ -12,10 +13,12 @@ from probescan.cli.common import (
     add_debug_option,
     int_range,
     output_folder,
+    positive_float,
     print_json,
     print_warnings,
     stdout_console,
 )
+from probescan.io.step import CHORD_TOL_MM
 
 
 def register(subcommands: argparse._SubParsersAction) -> None:
@@ -34,7 +37,16 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--session", required=True, metavar="DIR", help="the measurement session")
     p.add_argument("--scan", metavar="CLOUD.ply", help="a scanned cloud (mm, world frame)")
-    p.add_argument("--nominal", metavar="PART.stl", help="the nominal mesh (STL, PLY; mm)")
+    p.add_argument(
+        "--nominal", metavar="PART.stl",
+        help="the nominal: a mesh (STL, PLY, OBJ; mm) or a STEP file (.step, .stp: its own "
+        "length unit, tessellated within --nominal-tol-mm)",
+    )  # fmt: skip
+    p.add_argument(
+        "--nominal-tol-mm", type=positive_float(1.0), default=CHORD_TOL_MM, metavar="TOL",
+        help=f"a STEP nominal's chordal deviation bound, mm (default {CHORD_TOL_MM:g}; "
+        "coarser for large curved parts: a doubly curved face's triangles grow as 1/TOL)",
+    )  # fmt: skip
     p.add_argument("--plan", metavar="PLAN.yaml", help="the inspection plan (YAML or JSON)")
     p.add_argument(
         "--align", action="store_true", help="best-fit the nominal mesh onto the points (ICP)"
@@ -59,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     doc = inspect_session(
         args.session, args.out, scan=args.scan, nominal=args.nominal, plan=args.plan,
         align=args.align, n_draws=max(args.draws, 0), seed=args.seed,
-        compare_truth=args.compare_truth,
+        compare_truth=args.compare_truth, nominal_tol_mm=args.nominal_tol_mm,
     )  # fmt: skip
     print_warnings(doc.get("warnings", []))
     if args.json:
