@@ -4,7 +4,8 @@ inspection's distances with a STEP nominal as with the same part in STL.
 tests/data/block_bore_{mm,in,m}.step: a 40 x 30 x 20 mm block (corner at the origin) with a
 24 mm through bore on the axis x = 20, y = 15, written by OpenCASCADE 8.0.1 (exact B-rep:
 a box less a cylinder) in millimetres, inches and metres; edge_only.step: one 40 mm edge
-and no face. tests/data/box_hand_in.step is written by hand: a 2 x 1 x 0.5 inch box from
+and no face; sphere_r100.step: a sphere of radius 100 mm about the origin (OpenCASCADE
+too). tests/data/box_hand_in.step is written by hand: a 2 x 1 x 0.5 inch box from
 (1, 2, 3) to (3, 3, 3.5) inch, six planes bounded by poly loops.
 """
 
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from probescan.cli.main import main
 from probescan.errors import InputError
@@ -59,11 +61,21 @@ def test_bore_within_the_chordal_tolerance(tol):
                        + [v[tri].mean(axis=1)])  # fmt: skip
     sagitta = RADIUS - np.hypot(*(p[:, :2] - AXIS_XY).T)
     assert sagitta.max() <= tol + ROUND_MM
-    assert sagitta.max() > tol / 4  # the bound is what sets the polygon, not a finer default
+    assert sagitta.max() > tol / 10  # the bound is what sets the polygon, not a finer default
     # The inscribed polygon leaves material in the hole: at most the tolerance's band.
     volume = SIZE.prod() - math.pi * RADIUS**2 * SIZE[2]
     excess = mesh.volume - volume
     assert 0 < excess <= 2 * math.pi * RADIUS * SIZE[2] * tol
+
+
+def test_sphere_within_the_chordal_tolerance():
+    # A doubly curved face, where OpenCASCADE's own deflection check is exceeded twofold.
+    tol = 0.06
+    mesh = read_step(DATA / "sphere_r100.step", chord_tol_mm=tol)
+    tri = mesh.vertices[mesh.faces]
+    assert np.abs(np.linalg.norm(mesh.vertices, axis=1) - 100.0).max() < 2 * ROUND_MM
+    nearest = trimesh.triangles.closest_point(tri, np.zeros((len(tri), 3)))
+    assert (100.0 - np.linalg.norm(nearest, axis=1)).max() <= tol
 
 
 def test_hand_written_inch_box():
@@ -136,7 +148,7 @@ def test_step_nominal_through_the_cli(tmp_path, capfd):
     docs = {}
     for name, nominal, options in (("step", DATA / "block_bore_in.step", ()), ("stl", stl, ()),
                                    ("coarse", DATA / "block_bore_in.step",
-                                    ("--nominal-tol-mm", "0.02"))):  # fmt: skip
+                                    ("--nominal-tol-mm", "0.1"))):  # fmt: skip
         status, out, err = _inspect(capfd, tmp_path / "s", nominal, tmp_path / name, *options)
         assert status == 0, err
         doc = json.loads(out)
@@ -146,7 +158,7 @@ def test_step_nominal_through_the_cli(tmp_path, capfd):
     assert docs["step"] == pytest.approx(truth, abs=CHORD_TOL_MM)
     assert docs["step"] == pytest.approx(docs["stl"], abs=1e-5)  # STL's float32 mm
     bore = slice(7, None)
-    assert docs["coarse"][bore] == pytest.approx(truth[bore], abs=0.02)
+    assert docs["coarse"][bore] == pytest.approx(truth[bore], abs=0.1)
     assert np.abs(docs["coarse"][bore] - truth[bore]).max() > CHORD_TOL_MM  # the option took
     bad = _bad_files(tmp_path)
     for name in ("truncated", "corrupt", "no face"):  # those on which OpenCASCADE prints

@@ -33,7 +33,14 @@ from probescan.io.files import read_bytes
 
 CHORD_TOL_MM = 0.001
 """Default chordal deviation bound of the tessellation (1 um): the largest distance of a
-triangle from the true surface that OpenCASCADE's mesher allows."""
+triangle from the true surface."""
+
+DEFLECTION_PER_TOL = 1.0 / 3.0
+"""OpenCASCADE's linear deflection asked for, per unit of the bound. Its mesher checks the
+deflection at sample points of the triangles, not everywhere: on a 100 mm sphere the
+midpoints of its edges reach 2.1 times the deflection; a third of the bound keeps the
+triangles within 0.7 of it (measured: a sphere 0.69, a torus 0.33, a cylinder's chords
+0.17)."""
 
 ANGULAR_TOL_RAD = 0.5
 """OpenCASCADE's angular deflection (between neighbouring triangles' normals along a curved
@@ -65,11 +72,13 @@ def read_step(path: str | os.PathLike, *, chord_tol_mm: float = CHORD_TOL_MM) ->
         A STEP file (``.step``, ``.stp``) holding solids, shells or faces, in any length
         unit the file declares (converted to mm).
     chord_tol_mm : float
-        The chordal deviation bound: every triangle lies within this distance of the
-        surface it stands for (OpenCASCADE's linear deflection, checked by its mesher on
-        the triangles and along the edges; a 24 mm bore at the default 0.001 mm is a
-        polygon of 345 sides whose sagitta is 0.0005 mm). Triangle vertices lie on the
-        surface, to the float32 rounding of :data:`FLOAT32_ROUNDING`.
+        The chordal deviation bound: the triangles lie within this distance of the
+        surface they stand for (OpenCASCADE's linear deflection is set to
+        :data:`DEFLECTION_PER_TOL` of it: measured, a 24 mm bore at the default 0.001 mm
+        is a polygon of 597 sides whose sagitta is 0.00017 mm, a 100 mm sphere's
+        triangles reach 0.7 of the bound). The vertices lie on the surface, to the
+        float32 rounding of :data:`FLOAT32_ROUNDING`. The triangles grow as 1 / bound on a
+        doubly curved face, as its square root on a cylinder.
 
     Returns
     -------
@@ -124,8 +133,8 @@ def _tessellate(path: str | os.PathLike, data: bytes, chord_tol_mm: float) -> by
     with tempfile.TemporaryDirectory(prefix="probescan-step-") as folder:
         glb_path = Path(folder) / "part.glb"
         child = subprocess.run(
-            [sys.executable, "-c", _CHILD, repr(float(chord_tol_mm)), repr(ANGULAR_TOL_RAD),
-             str(glb_path)],
+            [sys.executable, "-c", _CHILD, repr(float(chord_tol_mm) * DEFLECTION_PER_TOL),
+             repr(ANGULAR_TOL_RAD), str(glb_path)],
             input=data, capture_output=True, check=False,
         )  # fmt: skip
         messages = _ANSI.sub("", (child.stdout + child.stderr).decode("utf-8", "replace"))
