@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from probescan.devices.world import PlannedPress, Timing, World
 from probescan.errors import InputError
@@ -14,20 +13,13 @@ from probescan.flag.model import nominal_flag
 from probescan.sim import flag_probe
 from probescan.sim.boards import PAPER_BOARD, board_poses_handheld
 from probescan.sim.case_study import (
-    _AXIS_PTS,
-    _AXIS_R,
-    _MAX_CONTACT_DEG,
-    _MIN_FACE_COS,
-    D_TIP_FLAG,
     FEATURE_PROBING,
     _Clearance,
     case_study_part,
     pivot_poses,
-    place_probe,
     probing_plan,
-    upright_rotations,
 )
-from probescan.sim.probe_geometry import P_TIP_FLAG, prism_mesh
+from probescan.sim.placement import place_among, random_orientations, upright_orientations
 from probescan.sim.rig import paper_rig
 
 Progress = Callable[[str, int, int], None]
@@ -154,148 +146,31 @@ TWO_FACE_TRIES = 4000
 """Orientations tried for a retake pose showing two faces before one face is enough."""
 
 ONE_FACE_TRIES = 4000
-"""Orientations tried for a retake pose showing one face (:func:`place_probe`'s default)."""
+"""Orientations tried for a retake pose showing one face (as many as
+:func:`~probescan.sim.case_study.place_probe` tries by default)."""
 
 UPRIGHT_TRIES = 1500
 """Orientations of the upright probe tried for a retake on a feature of the fixture."""
-
-UPRIGHT_TILT_DEG = 45.0
-"""Their largest tilt (:func:`upright_rotations`' default)."""
-
-_CHUNK = 16
-"""Orientations passing the vectorised tests handed to :func:`place_probe` at a time."""
-
-_WIDE_MM = 20.0
-"""The probe's axis points whose clearance is wider (the prism's) are searched apart."""
-
-_SLACK = 1e-6
-"""How far (cosines, pixels, mm) past its limit a vectorised test still lets an
-orientation through: :func:`place_probe` tests each one exactly again."""
 
 
 def _aim_for_two_faces(sim_rig, flag, part, target, rng, clearance):
     """Another hand-held pose on ``target``'s point, two faces seen whole if one is found
     among :data:`TWO_FACE_TRIES` orientations (on a feature of the fixture: the probe
-    upright, its tip turned into the surface), else one.
-
-    The pose, and the random numbers drawn, are those of :func:`place_probe` trying the
-    same orientations one at a time: they are drawn alike, the tests that draw nothing
-    (the tip's contact angle, the prism in both images, the faces towards both cameras,
-    the probe's axis clear of the part) are run on all of them at once with a little
-    slack, and :func:`place_probe` tries the orientations left, in their order.
-    """
+    upright, its tip turned into the surface), else one: the pose, and the random numbers
+    drawn, of :func:`~probescan.sim.case_study.place_probe` trying them one at a time
+    (:func:`~probescan.sim.placement.place_among`)."""
     p, n = target.p_world, target.normal_world
     if target.feature is None:
-        R = Rotation.random(TWO_FACE_TRIES, random_state=rng).as_matrix()
-        two = (R, lambda idx: R[idx])
+        R = random_orientations(rng, TWO_FACE_TRIES)
     else:
         toward = None if target.feature == "A" else -target.normal_world
-        two = _upright(part, rng, UPRIGHT_TRIES, toward)
+        R = upright_orientations(part, rng, UPRIGHT_TRIES, toward)
     try:
-        return _place(sim_rig, flag, part, p, n, rng, clearance, *two, min_faces=2)
+        return place_among(sim_rig, flag, part, p, n, rng, R, clearance=clearance, min_faces=2)
     except ValueError:
         if target.feature is None:
-            R = Rotation.random(ONE_FACE_TRIES, random_state=rng).as_matrix()
-            two = (R, lambda idx: R[idx])
-        return _place(sim_rig, flag, part, p, n, rng, clearance, *two, min_faces=1)
-
-
-def _place(sim_rig, flag, part, p_world, normal_world, rng, clearance, R_near, exact, *,
-           min_faces):  # fmt: skip
-    """:func:`place_probe` over the orientations ``exact(indices)`` (K, 3, 3), in order,
-    skipping those that ``R_near`` (K, 3, 3: the same to rounding) fails by the tests
-    that draw no random number."""
-    keep = np.flatnonzero(_may_pass(sim_rig, flag, p_world, normal_world, R_near, min_faces))
-    for start in range(0, len(keep), _CHUNK):
-        idx = keep[start:start + _CHUNK]
-        idx = idx[_axis_clear(clearance, R_near[idx], p_world)]
-        if len(idx):
-            try:
-                return place_probe(sim_rig, flag, part, p_world, normal_world, rng,
-                                   clearance=clearance, rotations=exact(idx),
-                                   min_faces=min_faces)  # fmt: skip
-            except ValueError:
-                continue
-    # none left: place_probe's own failure
-    return place_probe(sim_rig, flag, part, p_world, normal_world, rng, clearance=clearance,
-                       rotations=np.empty((0, 3, 3)), min_faces=min_faces)  # fmt: skip
-
-
-def _may_pass(sim_rig, flag, p_world, normal_world, R, min_faces) -> np.ndarray:
-    """(K,) bool: the flag orientations ``R`` (K, 3, 3) with the tip at ``p_world`` that
-    may pass :func:`place_probe`'s contact angle, prism-in-view and faces tests."""
-    cos_contact = np.cos(np.radians(_MAX_CONTACT_DEG))
-    ok = -(R @ D_TIP_FLAG) @ np.asarray(normal_world, float) >= cos_contact - _SLACK
-    t = p_world - R @ P_TIP_FLAG  # (K, 3)
-    prism = prism_mesh(flag.side_mm, flag.height_mm).vertices
-    p = np.einsum("kij,mj->kmi", R, prism) + t[:, None]  # (K, M, 3)
-    margin = 20.0 - _SLACK
-    for cam in sim_rig.cameras:
-        p_cam = cam.T_world_cam.inverse().apply(p.reshape(-1, 3)).reshape(p.shape)
-        with np.errstate(invalid="ignore"):
-            q = cam.camera.project(p_cam.reshape(-1, 3)).reshape(*p.shape[:2], 2)
-            w, h = cam.camera.image_size
-            inside = ((q[..., 0] >= margin) & (q[..., 1] >= margin)
-                      & (q[..., 0] <= w - 1 - margin) & (q[..., 1] <= h - 1 - margin))  # fmt: skip
-        ok &= np.all((p_cam[..., 2] > 400.0 - _SLACK) & inside, axis=1)
-    faces = np.zeros(len(R), int)
-    for f in flag.faces:
-        n = R @ f.normal_flag
-        c = R @ f.p_flag.mean(axis=0) + t
-        seen = np.ones(len(R), bool)
-        for cam in sim_rig.cameras:
-            v = cam.T_world_cam.t - c
-            seen &= np.einsum("ki,ki->k", n, v) / np.linalg.norm(v, axis=1) > _MIN_FACE_COS - _SLACK
-        faces += seen
-    return ok & (faces >= min_faces)
-
-
-def _axis_clear(clearance, R, p_world) -> np.ndarray:
-    """(K,) bool: the orientations ``R`` (K, 3, 3) whose probe axis may be clear of the
-    part (:func:`place_probe`'s test: each point farther than its radius and 1 mm)."""
-    t = p_world - R @ P_TIP_FLAG
-    p = np.einsum("kij,mj->kmi", R, _AXIS_PTS) + t[:, None]  # (K, M, 3)
-    margin = _AXIS_R + 1.0
-    d = clearance.part.fixture_distance_mm(p.reshape(-1, 3)).reshape(len(R), -1)
-    for group in (margin > _WIDE_MM, margin <= _WIDE_MM):  # a bounded query each: far quicker
-        q = p[:, group].reshape(-1, 3)
-        d_part, _ = clearance.tree.query(q, distance_upper_bound=float(margin[group].max()))
-        d[:, group] = np.minimum(d[:, group], d_part.reshape(len(R), -1))
-    return np.all(d >= margin - _SLACK, axis=1)
-
-
-def _upright(part, rng, n, toward):
-    """:func:`upright_rotations` ``(part, rng, n, toward)`` drawn alike: ``(R_near,
-    exact)``, the orientations (n, 3, 3) to rounding, computed at once, and
-    ``exact(indices)``, those of the indices as :func:`upright_rotations` computes them
-    (from the generator's state at each one's draws)."""
-    states, heading, axis, tilt = [], np.empty(n), np.empty((n, 3)), np.empty(n)
-    for i in range(n):  # upright_rotations' draws, in its order
-        states.append(rng.bit_generator.state)
-        heading[i] = rng.uniform(0, 2 * np.pi) if toward is None else rng.uniform(-25, 25)
-        axis[i] = rng.normal(size=3)
-        tilt[i] = rng.uniform()
-    up = -part.T_world_rig.R[:, 1]
-    if toward is None:
-        h = part.T_world_rig.rotate(np.stack([np.cos(heading), 0 * heading, np.sin(heading)], 1))
-    else:
-        h = Rotation.from_rotvec(up * np.radians(heading)[:, None]).apply(toward)
-    h = h - (h @ up)[:, None] * up
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
-    R0 = np.stack([h, np.cross(up, h), np.broadcast_to(up, h.shape)], axis=2)
-    angle = np.radians(UPRIGHT_TILT_DEG) * np.sqrt(tilt)
-    rotvec = axis / np.linalg.norm(axis, axis=1, keepdims=True) * angle[:, None]
-    R_near = Rotation.from_rotvec(rotvec).as_matrix() @ R0
-
-    def exact(idx):
-        out = np.empty((len(idx), 3, 3))
-        for j, i in enumerate(idx):
-            g = np.random.Generator(type(rng.bit_generator)())
-            g.bit_generator.state = states[i]
-            out[j] = upright_rotations(part, g, 1, toward, UPRIGHT_TILT_DEG)[0]
-        return out
-
-    return R_near, exact
+            R = random_orientations(rng, ONE_FACE_TRIES)
+        return place_among(sim_rig, flag, part, p, n, rng, R, clearance=clearance)
 
 
 def _press(pose, p_contact=None, normal=None, hidden=False, alternates=(),

@@ -613,6 +613,8 @@ def feature_targets(
     ValueError
         A point none of whose candidates the probe reaches with the flag in view.
     """
+    from probescan.sim import placement  # built on this module
+
     clearance = clearance or _Clearance(part)
     T = part.T_world_rig
     out = []
@@ -623,10 +625,10 @@ def feature_targets(
                 p, nrm = T.apply(p_rig), T.rotate(n_rig)
                 toward = None if label == "A" else -nrm
                 for _ in range(probing.presses(label)):
-                    R = upright_rotations(part, rng, tries, toward)
+                    R = placement.upright_orientations(part, rng, tries, toward)
                     try:
-                        poses.append(place_probe(sim_rig, flag, part, p, nrm, rng,
-                                                 clearance=clearance, rotations=R))  # fmt: skip
+                        poses.append(placement.place_among(sim_rig, flag, part, p, nrm, rng, R,
+                                                           clearance=clearance))  # fmt: skip
                     except ValueError:
                         break
                 if poses:
@@ -737,7 +739,11 @@ def probing_plan(
 ) -> list[ProbingTarget]:
     """The case study's points: ``n_visible`` on the blade's seen face, then ``n_hidden`` on
     the undercut, each with a hand-held probe pose (:func:`place_probe`), then with
-    ``features`` the fixture's feature points (:func:`feature_targets`, labelled)."""
+    ``features`` the fixture's feature points (:func:`feature_targets`, labelled); each
+    pose found as place_probe finds it, in a fraction of its time
+    (:func:`~probescan.sim.placement.place_among`)."""
+    from probescan.sim import placement  # built on this module
+
     rng = np.random.default_rng(seed)
     clearance = _Clearance(part)
     out = []
@@ -746,7 +752,9 @@ def probing_plan(
         p_h, n_h = hidden_jaw_points(part, n_hidden, seed=seed)
         for hidden, (ps, ns) in ((False, (p_v, n_v)), (True, (p_h, n_h))):
             for p, nrm in zip(ps, ns, strict=True):
-                pose = place_probe(sim_rig, flag, part, p, nrm, rng, clearance=clearance)
+                R = placement.random_orientations(rng)
+                pose = placement.place_among(sim_rig, flag, part, p, nrm, rng, R,
+                                             clearance=clearance)  # fmt: skip
                 out.append(ProbingTarget(len(out), p.copy(), nrm.copy(), hidden, pose))
     if features is not None:
         frng = np.random.default_rng(seed + 431)
