@@ -1,12 +1,10 @@
-"""STEP nominals: the tessellation against the exact part, units, bad files, and the
+"""STEP nominals: the tessellation against the exact parts, units, bad files, and the
 inspection's distances with a STEP nominal as with the same part in STL.
 
-tests/data/block_bore_{mm,in,m}.step: a 40 x 30 x 20 mm block (corner at the origin) with a
-24 mm through bore on the axis x = 20, y = 15, written by OpenCASCADE 8.0.1 (exact B-rep:
-a box less a cylinder) in millimetres, inches and metres; edge_only.step: one 40 mm edge
-and no face; sphere_r100.step: a sphere of radius 100 mm about the origin (OpenCASCADE
-too). tests/data/box_hand_in.step is written by hand: a 2 x 1 x 0.5 inch box from
-(1, 2, 3) to (3, 3, 3.5) inch, six planes bounded by poly loops.
+The parts (tests/data/step_files.md): a 40 x 30 x 20 mm block, corner at the origin, with
+a 24 mm through bore on the axis x = 20, y = 15, in mm, inches and metres; a sphere of
+radius 100 mm about the origin; one edge and no face (OpenCASCADE wrote those); a
+hand-written 2 x 1 x 0.5 inch box from (1, 2, 3) to (3, 3, 3.5) inch.
 """
 
 from __future__ import annotations
