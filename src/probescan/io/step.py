@@ -3,9 +3,10 @@
 OpenCASCADE reads the file, converts its length unit (inch, metre...) to millimetres and
 tessellates every face (BRepMesh) to a chordal deviation bound; cascadio (OpenCASCADE in a
 wheel, no system library; ``pip install 'probescan[step]'``) hands the triangles over as
-glTF, which trimesh reads. cascadio runs in a child process for each read: probescan never
-imports it, OpenCASCADE's own messages stay off the terminal (the reader's error says what
-matters) and a file that crashes the library ends the child only.
+glTF, which trimesh reads. cascadio runs in a child process for each read: probescan does
+not import it (trimesh does, when it is installed, to register its own STEP loader),
+OpenCASCADE's own messages stay off the terminal (the reader's error says what matters)
+and a file that crashes the library ends the child only.
 
 The glTF that OpenCASCADE writes stores positions as float32 metres: each coordinate of the
 mesh carries a rounding of at most ``2**-24`` of its magnitude (:data:`FLOAT32_ROUNDING`;
