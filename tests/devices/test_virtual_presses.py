@@ -4,6 +4,7 @@ pose."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -119,3 +120,28 @@ def test_pairs_without_a_press_come_at_the_camera_rate(tmp_path, monkeypatch):
     # frame n of each camera comes n periods after the open: ten pairs in ten periods, not
     # the eighteen of a camera that waits a whole period per frame after the other's
     assert abs(wall.now_s - 10 * period) < 1e-9
+
+
+def test_a_view_asked_for_now_waits_for_one_render_ahead_at_most(tmp_path, monkeypatch):
+    world = tmp_path / "w.json"
+    write_world(world, new_world("sphere", binning=4, seed=1, poses=6))
+    runtime = world_runtime(str(world))
+    runtime._workers = 1
+    started, release, last = [], threading.Event(), threading.Event()
+
+    def render(scene, point, take):
+        started.append((point, take))
+        if (point, take) == (0, 0):
+            release.wait(10.0)
+        if point == 5:
+            last.set()
+        return (np.zeros((2, 2), np.uint8),) * 2
+
+    monkeypatch.setattr(runtime, "_render_press", render)
+    runtime.prefetch("probe")
+    retake = runtime._view_future("probe", 0, 1)  # point 0 refused: its next take, now
+    release.set()
+    retake.result(10.0)
+    assert last.wait(10.0)
+    # the retake right after the render in hand, then the plan in order, each once
+    assert started == [(0, 0), (0, 1), (1, 0), (2, 0), (3, 0), (4, 0), (5, 0)]

@@ -93,6 +93,9 @@ class VirtualWorld:
         self._scan_scenes: dict[tuple, ScanScene] = {}
         self._press_views: dict[tuple, Future] = {}
         self._pool: ThreadPoolExecutor | None = None
+        self._ahead: list[tuple] = []  # presses still to render ahead, the next last
+        self._n_ahead = 0  # renders ahead submitted and not finished
+        self._workers = os.cpu_count() or 1
         self.held: tuple[int, int] = (0, 0)
         self.press_seq = 0
         self.t0_s: float | None = None
@@ -269,9 +272,13 @@ class VirtualWorld:
         return presses
 
     def prefetch(self, scene: str) -> None:
-        """Start rendering every first take of ``scene``'s presses (a thread per core)."""
-        for k in range(len(self.presses(scene))):
-            self._view_future(scene, k, 0)
+        """Render every first take of ``scene``'s presses ahead, in press order, at most
+        one a core at a time: a view asked for now (a retake, a press out of order) waits
+        for one render at most, never for the whole plan's."""
+        keys = [(scene, k, 0) for k in range(len(self.presses(scene)))]
+        with self._lock:
+            self._ahead = keys[::-1]
+        self._render_ahead()
 
     def press_view(self, scene: str, point: int, take: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The stereo pair of take ``take`` of press ``point`` of ``scene`` (rendered once,
@@ -279,15 +286,40 @@ class VirtualWorld:
         point = min(point, len(self.presses(scene)) - 1)
         return self._view_future(scene, point, take).result()
 
+    def _executor(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=self._workers,
+                                            thread_name_prefix="world-render")  # fmt: skip
+        return self._pool
+
     def _view_future(self, scene: str, point: int, take: int) -> Future:
         key = (scene, point, take)
         with self._lock:
             if key not in self._press_views:
-                if self._pool is None:
-                    self._pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
-                                                    thread_name_prefix="world-render")  # fmt: skip
-                self._press_views[key] = self._pool.submit(self._render_press, *key)
+                self._press_views[key] = self._executor().submit(self._render_press, *key)
             return self._press_views[key]
+
+    def _render_ahead(self, _finished: Future | None = None) -> None:
+        """Submit renders ahead until one a core is in hand (a finished one's callback)."""
+        submitted = []
+        with self._lock:
+            if _finished is not None:
+                self._n_ahead -= 1
+            pool = self._executor()
+            while self._ahead and self._n_ahead < self._workers:
+                key = self._ahead.pop()
+                if key in self._press_views:
+                    continue
+                try:
+                    future = pool.submit(self._render_press, *key)
+                except RuntimeError:  # the interpreter is shutting down
+                    self._ahead.clear()
+                    break
+                self._press_views[key] = future
+                self._n_ahead += 1
+                submitted.append(future)
+        for future in submitted:  # outside the lock: a finished one calls back at once
+            future.add_done_callback(self._render_ahead)
 
     def _render_press(self, scene: str, point: int, take: int):
         w = self.world
