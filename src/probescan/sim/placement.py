@@ -44,6 +44,9 @@ still lets one through: :func:`~probescan.sim.case_study.place_probe` tests it e
 _CHUNK = 16
 """Orientations handed to :func:`~probescan.sim.case_study.place_probe` at a time."""
 
+_CHECKPOINT = 32
+"""Upright orientations between two kept generator states (the others' replayed)."""
+
 _WIDE_MM = 20.0
 """The probe's axis points with a clearance wider than this (the prism's) are searched for
 apart: a tree query bounded by the smaller clearances of the others is far quicker."""
@@ -84,15 +87,14 @@ def upright_orientations(
     same arguments, drawn alike: computed at once to rounding, and exactly by
     :func:`~probescan.sim.case_study.upright_rotations` from the generator's state at
     each one's draws."""
-    states, heading, axis, tilt = [], np.empty(n), np.empty((n, 3)), np.empty(n)
-    for i in range(n):  # upright_rotations' draws, in its order
-        states.append(rng.bit_generator.state)
-        if toward_world is None:
-            heading[i] = rng.uniform(0, 2 * np.pi)
-        else:
-            heading[i] = rng.uniform(-25, 25)
-        axis[i] = rng.normal(size=3)
-        tilt[i] = rng.uniform()
+    draw = _upright_draws(rng)
+    states, u = [], np.empty((n, 5))
+    for i in range(n):
+        if i % _CHECKPOINT == 0:
+            states.append(rng.bit_generator.state)
+        u[i] = draw()
+    heading = 2 * np.pi * u[:, 0] if toward_world is None else -25 + 50 * u[:, 0]
+    axis, tilt = u[:, 1:4], u[:, 4]
     up = -part.T_world_rig.R[:, 1]
     if toward_world is None:
         h = part.T_world_rig.rotate(np.stack([np.cos(heading), 0 * heading, np.sin(heading)], 1))
@@ -109,11 +111,27 @@ def upright_orientations(
         out = np.empty((len(idx), 3, 3))
         for j, i in enumerate(idx):
             g = np.random.Generator(type(rng.bit_generator)())
-            g.bit_generator.state = states[i]
+            g.bit_generator.state = states[i // _CHECKPOINT]
+            skip = _upright_draws(g)
+            for _ in range(i % _CHECKPOINT):
+                skip()
             out[j] = upright_rotations(part, g, 1, toward_world, max_tilt_deg)[0]
         return out
 
     return Orientations(near, exact)
+
+
+def _upright_draws(rng: np.random.Generator) -> Callable[[], np.ndarray]:
+    """One orientation's draws of :func:`~probescan.sim.case_study.upright_rotations`, as
+    it draws them (the same bits: its uniforms are one double each, its normals standard
+    ones), unscaled: (5,) the heading's uniform, the tilt axis' three normals, the tilt's
+    uniform."""
+    random, normal = rng.random, rng.standard_normal
+
+    def draw() -> np.ndarray:
+        return np.array([random(), *normal(3), random()])
+
+    return draw
 
 
 def place_among(
