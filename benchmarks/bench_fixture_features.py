@@ -92,7 +92,7 @@ def main() -> None:
     if args.rendered:
         _rendered(args)
         return
-    rows, takes = run_fixture_study(
+    rows, takes, left_out = run_fixture_study(
         paper_rig(), nominal_flag(), range(args.seeds), _probing(args),
         sigma_px=args.sigma_px, calibration_std_mm=args.calibration_std_mm, n_draws=args.draws,
         shared_errors=not args.independent_errors,
@@ -100,10 +100,13 @@ def main() -> None:
     std = np.mean([r.point_std_mm for r in rows])
     counts = Counter(takes)
     repeats = "no repeats" if args.no_repeats else f"repeats {dict(_probing(args).repeats)}"
-    print(f"{args.plan} plan ({repeats}), {args.seeds} seeds, corner noise {args.sigma_px} px, tip "
+    print(f"{args.plan} plan ({repeats}), {args.seeds - len(left_out)} of {args.seeds} seeds, "
+          f"corner noise {args.sigma_px} px, tip "
           f"calibration std {args.calibration_std_mm} mm per axis; tip std {std:.4f} mm (mean); "
           f"presses per point {dict(sorted(counts.items()))}; calibration errors counted "
           f"{'independent' if args.independent_errors else 'shared per face'}")  # fmt: skip
+    for seed, why in left_out:
+        print(f"seed {seed} left out: {why}")
     print(f"{'characteristic':22s} {'truth':>8s} {'rms err':>8s} {'max err':>8s} "
           f"{'mean u':>8s} {'|e|<=2u':>8s} {'floor':>8s}")  # fmt: skip
     for name, truth in FIXTURE_TRUTH.items():
@@ -111,8 +114,9 @@ def main() -> None:
         u = np.array([r.uncertainty for r in rows if r.name == name])
         floor = np.array([r.noise_floor for r in rows if r.name == name])
         floor_text = "       -" if np.all(np.isnan(floor)) else f"{np.nanmean(floor):8.4f}"
+        covered = f"{np.sum(np.abs(e) <= 2 * u)}/{len(e)}"
         print(f"{name:22s} {truth:8.3f} {np.sqrt(np.mean(e**2)):8.4f} {np.abs(e).max():8.4f} "
-              f"{u.mean():8.4f} {np.mean(np.abs(e) <= 2 * u):8.2f} {floor_text}")  # fmt: skip
+              f"{u.mean():8.4f} {covered:>8s} {floor_text}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -361,19 +361,24 @@ def run_fixture_study(
     calibration_std_mm: float,
     n_draws: int = 60,
     shared_errors: bool = True,
-) -> tuple[list[StudyRow], list[int]]:
-    """The fixture's plan probed and evaluated at each seed (module doc): its rows and the
-    presses each point took. ``shared_errors``: the Monte-Carlo draws one calibration
-    error per face for all its presses (as the truth has it); False: each press's whole
-    covariance independently."""
-    rows, takes = [], []
+) -> tuple[list[StudyRow], list[int], list[tuple[int, str]]]:
+    """The fixture's plan probed and evaluated at each seed (module doc): its rows, the
+    presses each point took, and the seeds left out with the reason (a point refused at
+    every press: its tip std over the operator's limit however the probe was held).
+    ``shared_errors``: the Monte-Carlo draws one calibration error per face for all its
+    presses (as the truth has it); False: each press's whole covariance independently."""
+    rows, takes, left_out = [], [], []
     part = case_study_part(sim_rig)
     for seed in seeds:
         rng = np.random.default_rng(seed)
         targets = feature_targets(sim_rig, flag, part, probing, rng)
         cal = sharp_calibration(flag, calibration_std_mm, rng)
-        p, cov, took, shared = probe_fixture(sim_rig, flag, targets, cal, rng,
-                                             sigma_px=sigma_px)  # fmt: skip
+        try:
+            p, cov, took, shared = probe_fixture(sim_rig, flag, targets, cal, rng,
+                                                 sigma_px=sigma_px)  # fmt: skip
+        except RuntimeError as exc:
+            left_out.append((seed, str(exc)))
+            continue
         takes += took
         ids = list(range(1, len(p) + 1))
         plan = plan_from_dict(fixture_inspection_plan(_groups(targets, probing)), "fixture plan")
@@ -383,7 +388,7 @@ def run_fixture_study(
         for c in result.characteristics:
             rows.append(StudyRow(seed, c.spec.name, c.measured, c.uncertainty,
                                  FIXTURE_TRUTH[c.spec.name], std, c.noise_floor))  # fmt: skip
-    return rows, takes
+    return rows, takes, left_out
 
 
 @dataclass(frozen=True)
