@@ -6,7 +6,7 @@ one passes all its tests. :func:`place_among` gives the same pose and draws the 
 numbers: the orientations are drawn alike (:func:`random_orientations`,
 :func:`upright_orientations`), the tests that draw no random number (the tip's contact
 angle, the prism inside both images, faces towards both cameras, the probe's axis clear of
-the part) are run on all of them at once, each with a little slack (:data:`SLACK`), and
+the part) are run on a few hundred at once, each with a little slack (:data:`SLACK`), and
 :func:`~probescan.sim.case_study.place_probe` is handed the orientations left, in their
 order, a few at a time: it tests each one exactly again and draws the hand's grip and the
 tremor as it would have.
@@ -38,11 +38,15 @@ from probescan.sim.probe_geometry import P_TIP_FLAG, prism_mesh
 from probescan.sim.rig import SimRig
 
 SLACK = 1e-6
-"""How far (cosines, pixels, mm) past its limit a test run on all orientations at once
+"""How far (cosines, pixels, mm) past its limit a test run on many orientations at once
 still lets one through: :func:`~probescan.sim.case_study.place_probe` tests it exactly."""
 
+_BLOCK = 256
+"""Orientations tested at once (the first pose is often among the first few hundred)."""
+
 _CHUNK = 16
-"""Orientations handed to :func:`~probescan.sim.case_study.place_probe` at a time."""
+"""Orientations handed to :func:`~probescan.sim.case_study.place_probe` at a time, at
+most (1, 2, 4, ... up to this)."""
 
 _CHECKPOINT = 32
 """Upright orientations between two kept generator states (the others' replayed)."""
@@ -156,17 +160,22 @@ def place_among(
     """
     clearance = clearance or _Clearance(part)
     near = orientations.near
-    keep = np.flatnonzero(_may_pass(sim_rig, flag, p_world, normal_world, near, min_faces))
-    for start in range(0, len(keep), _CHUNK):
-        idx = keep[start : start + _CHUNK]
-        idx = idx[_axis_clear(clearance, near[idx], p_world)]
-        if len(idx):
-            try:
-                return place_probe(sim_rig, flag, part, p_world, normal_world, rng,
-                                   clearance=clearance, rotations=orientations.exact(idx),
-                                   min_faces=min_faces)  # fmt: skip
-            except ValueError:
-                continue
+    for block in range(0, len(near), _BLOCK):
+        R = near[block : block + _BLOCK]
+        keep = block + np.flatnonzero(_may_pass(sim_rig, flag, p_world, normal_world, R,
+                                                min_faces))  # fmt: skip
+        start, size = 0, 1
+        while start < len(keep):  # the first pose is often among the first few left
+            idx = keep[start : start + size]
+            start, size = start + size, min(2 * size, _CHUNK)
+            idx = idx[_axis_clear(clearance, near[idx], p_world)]
+            if len(idx):
+                try:
+                    return place_probe(sim_rig, flag, part, p_world, normal_world, rng,
+                                       clearance=clearance, rotations=orientations.exact(idx),
+                                       min_faces=min_faces)  # fmt: skip
+                except ValueError:
+                    continue
     return place_probe(sim_rig, flag, part, p_world, normal_world, rng, clearance=clearance,
                        rotations=np.empty((0, 3, 3)), min_faces=min_faces)  # fmt: skip
 
