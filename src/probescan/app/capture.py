@@ -1,11 +1,10 @@
 """Board capture for a camera calibration: a stereo pair per press, kept and checked.
 
 :func:`capture_board_pairs` waits for ``n_views`` presses of the trigger, keeps the pair
-taken at each (the ring buffer's pair nearest the press for free-running cameras, the
-next triggered pair otherwise), writes it as ``left_NN.png`` / ``right_NN.png``, finds the
-board in both images and reports after each press how much of each image the boards
-found so far cover (the operator's guide to where the board must go next). The folder
-is then calibrated as any folder of image pairs
+taken at each (:func:`pairs_at_presses`), writes it as ``left_NN.png`` /
+``right_NN.png``, finds the board in both images and reports after each press how much
+of each image the boards found so far cover (the operator's guide to where the board
+must go next). The folder is then calibrated as any folder of image pairs
 (:func:`~probescan.app.calibrate.calibrate_cameras`).
 """
 
@@ -170,9 +169,12 @@ def pairs_at_presses(
     idle_timeout_s: float | None = None,
 ) -> Iterator[StereoFrame]:
     """The stereo pair of each press, ``n`` presses (or until ``idle_timeout_s`` without
-    one): the ring buffer's pair nearest the press for free-running cameras, the next
-    triggered pair otherwise. Opens the cameras, and closes them and the trigger at the
-    end (also when the caller stops early).
+    one), as the probing loop takes it (:meth:`StereoCapture.pair_of_press`): the ring
+    buffer's pair nearest the press for free-running cameras, a pair fired at the press
+    for software-triggered ones, the next triggered pair otherwise (the virtual world's
+    cameras: the operator's next pose on a press of another trigger than its own). Opens
+    the cameras, and closes them and the trigger at the end (also when the caller stops
+    early).
 
     Raises
     ------
@@ -182,8 +184,7 @@ def pairs_at_presses(
     count = 0
     try:
         stereo.open()
-        free_running = stereo.pair_by == "timestamp"
-        if free_running:
+        if stereo.pair_by == "timestamp":
             stereo.start()
         last = time.monotonic()
         while count < n:
@@ -193,8 +194,7 @@ def pairs_at_presses(
                     break
                 continue
             last = time.monotonic()
-            pressed_s = event.time_s - event.latency_s
-            pair = stereo.pair_at(pressed_s) if free_running else stereo.grab()
+            pair = stereo.pair_of_press(event.time_s - event.latency_s)
             count += 1
             yield pair
     finally:

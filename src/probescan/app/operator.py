@@ -495,11 +495,13 @@ class Operator:
             pair = self.stereo.pair_of_press(
                 time.monotonic() if pressed_s is None else pressed_s
             )
+            # cameras that know where the press was taken (a world's plan point)
+            where = getattr(self.stereo, "pair_target", dict)()
         with self._lock:
             self._presses += 1
             _, outcome = self._analyse(pair)
             meta = {"skew_s": pair.skew_s, "trigger": source, "measurement_status":
-                    outcome.status, "measurement_reason": outcome.reason}  # fmt: skip
+                    outcome.status, "measurement_reason": outcome.reason, **where}  # fmt: skip
             frames = [_raw("left", pair.left), _raw("right", pair.right)]
             record = self.session.add_acquisition(
                 "probe", frames, time_s=pair.time_s, trigger_seq=self._presses,

@@ -427,8 +427,10 @@ def _pin_presses(
     """The pinning thread: each press's pair into ``pins`` as soon as the press arrives."""
     n = 0
     last = clock()
-    # a trigger that knows where each press was taken (the virtual operator's plan point)
+    # a trigger, or else cameras, that know where each press was taken (the virtual
+    # operator's plan point: its own presses, or those of another trigger over a world)
     press_target = getattr(trigger, "press_target", None)
+    pair_target = getattr(stereo, "pair_target", None)
     try:
         while not stop.is_set() and (count is None or n < count):
             event = trigger.wait(_POLL_S)
@@ -442,7 +444,10 @@ def _pin_presses(
             # The button closed ``latency_s`` before the line arrived (radio frames, repeats).
             pressed_s = event.time_s - event.latency_s
             pair = stereo.pair_of_press(pressed_s)
-            where = {} if press_target is None else press_target(event.seq)
+            if press_target is not None:
+                where = press_target(event.seq)
+            else:
+                where = {} if pair_target is None else pair_target()
             pins.put(_Pinned(event, pair, pressed_s, stereo.pair_by == "timestamp", where))
             n += 1
     except BaseException as exc:  # handed to the measuring thread, after the pinned presses

@@ -681,14 +681,16 @@ class PressCapture(StereoCapture):
     A press the virtual operator did not make itself (the page's button, a keyboard or
     serial trigger: no :class:`WorldTrigger` press since the previous press's pair) has
     the operator press at the next pose first (the next point's first take, on the
-    world's virtual clock), so that every press, whatever its trigger, measures the
-    next pose of the plan; a press past the last pose is the last.
+    world's virtual clock), so that every press, whatever its trigger, sees the next
+    pose of the scene (the plan's, the board's, the pivot's); a press past the last pose
+    is the last. :meth:`pair_target` says which plan point the latest pair shows.
     """
 
     def __init__(self, runtime: VirtualWorld, left: WorldCamera, right: WorldCamera):
         super().__init__(left, right, pair_by="sequence")
         self.runtime = runtime
         self._paired_seq = 0
+        self._held = (0, 0)
 
     def open(self) -> None:
         super().open()  # the operator starts over
@@ -700,7 +702,17 @@ class PressCapture(StereoCapture):
             if r.press_seq == self._paired_seq:  # not the virtual operator's own press
                 r.press(r.held[0] + 1 if r.press_seq else 0, 0)
             self._paired_seq = r.press_seq
+            point, take = r.held
+        self._held = (min(point, len(r.presses(self.left.scene)) - 1), take)
         return super().pair_of_press(time_s)
+
+    def pair_target(self) -> dict[str, int]:
+        """Where the pair of the latest :meth:`pair_of_press` was taken, as
+        :meth:`WorldTrigger.press_target` says it: ``plan_point`` (from 0) and ``take``
+        for the probing plan's presses (scene ``probe``), nothing for other scenes."""
+        if self.left.scene != "probe":
+            return {}
+        return {"plan_point": self._held[0], "take": self._held[1]}
 
 
 def scan_reconstruct(
