@@ -538,6 +538,7 @@ def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_ids: dic
         "reason": outcome.reason,
         "std_mm": m.std_mm,
         "std_tracking_mm": m.std_tracking_mm,
+        "std_press_mm": m.std_press_mm,
         "std_rig_mm": m.std_rig_mm,
         "faces": list(m.face_ids),
         "faces_ignored": list(m.faces_ignored),
