@@ -5,12 +5,31 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+RIG_PARAMETER_STD = {"fx": 0.06, "fy": 0.06, "cx": 0.06, "cy": 0.06, "rx": 6e-6, "ry": 6e-6,
+                     "rz": 6e-6, "tx": 0.004, "ty": 0.004, "tz": 0.004}  # fmt: skip
+"""The test rig's calibration std per parameter (px, rad, mm; distortion 2e-5): its part
+of a tip's std is a few hundredths of a mm, larger than the press's own, as on the
+virtual world's calibrated rig."""
+
+
+def rig_covariance_block(stereo) -> dict:
+    """A diagonal calibration covariance of ``stereo``'s parameters (RIG_PARAMETER_STD),
+    as rig.json's ``calibration_covariance`` holds it."""
+    from probescan.camera.rig_covariance import RigCovariance, rig_parameter_names
+    from probescan.io.rig_covariance import covariance_to_dict
+
+    names = rig_parameter_names(stereo)
+    std = [RIG_PARAMETER_STD.get(n.split(".")[-1], 2e-5) for n in names]
+    return covariance_to_dict(RigCovariance(names, np.diag(np.square(std)), 0.05, 1000, 100))
+
 
 def write_virtual_probe_files(folder):
-    """rig.json of the true paper rig and probe.json of the virtual probe's true tip."""
+    """rig.json of the true paper rig, with a calibration covariance
+    (:func:`rig_covariance_block`), and probe.json of the virtual probe's true tip."""
     from probescan.flag.model import nominal_flag
     from probescan.io.probe import write_probe_calibration
     from probescan.io.rig import save_rig
+    from probescan.io.rig_covariance import KEY
     from probescan.probe.tip_calibration import FaceTipCalibration, calibrate_probe
     from probescan.sim.probe_geometry import P_TIP_FLAG
     from probescan.sim.rig import paper_rig
@@ -23,7 +42,8 @@ def write_virtual_probe_files(folder):
         faces.append(FaceTipCalibration(face.face_id, "three_planes", p_face, cov,
                                         np.array(P_TIP_FLAG), cov, 0.0, (), 60.0, 0))  # fmt: skip
     rig_json, probe_json = folder / "rig.json", folder / "probe.json"
-    save_rig(rig_json, paper_rig().stereo)
+    stereo = paper_rig().stereo
+    save_rig(rig_json, stereo, metadata={KEY: rig_covariance_block(stereo)})
     write_probe_calibration(probe_json, calibrate_probe(faces, flag))
     return rig_json, probe_json
 

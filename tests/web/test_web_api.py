@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probescan.app.operator import Operator, OperatorConfig
+from probescan.app.operator import MAX_TIP_STD_MM, Operator, OperatorConfig
 from probescan.app.probe_session import CameraSpec, TriggerSpec, sim_probe_views
 from probescan.web.app import create_app
 
@@ -66,18 +66,31 @@ def test_a_press_is_accepted_with_its_predicted_uncertainty(client, tmp_path):
     # the true tip of the pose the cameras showed is within the predicted uncertainty
     assert _nearest_truth(out["p_mm"]) < 4 * out["std_mm"] + 0.01
     assert 0 < out["std_mm"] < 0.1 and np.allclose(np.trace(out["cov_mm2"]), out["std_mm"] ** 2)
+    # its two parts: the press's own, under the limit, and the rig calibration's (the test
+    # rig's covariance: larger, as on a calibrated rig), adding in squares to the total
+    limit = MAX_TIP_STD_MM
+    assert 0 < out["std_press_mm"] < limit < out["std_mm"] and out["std_rig_mm"] > limit
+    assert out["std_press_mm"] ** 2 + out["std_rig_mm"] ** 2 == pytest.approx(out["std_mm"] ** 2)
     (p,) = client.get("/api/points").json()
     assert p["id"] == 1 and p["status"] == "ok" and not p["deleted"]
     assert p["p_mm"] == pytest.approx(out["p_mm"], abs=1e-9)
+    for k in ("std_mm", "std_press_mm", "std_rig_mm"):
+        assert p[k] == pytest.approx(out[k], abs=1e-12), k
     state = client.get("/api/state").json()
     assert state["n_points"] == 1 and state["last_press"]["point_id"] == 1
+    # the session's one figure for the rig's part, and the limit the press's part is held to
+    assert state["rig_std_mm"] == pytest.approx(out["std_rig_mm"], abs=1e-12)
+    assert state["max_tip_std_mm"] == limit
+    assert client.get("/api/calibration").json()["rig"]["has_covariance"]
     # journalled as probescan probe does: the frames, the outcome, the calibrations
     conn = sqlite3.connect(f"file:{tmp_path / 'session' / 'journal.sqlite'}?mode=ro", uri=True)
     meta = conn.execute("SELECT meta FROM acquisition WHERE id = 1").fetchone()[0]
     n_frames = conn.execute("SELECT COUNT(*) FROM frame WHERE acquisition_id = 1").fetchone()[0]
     n_cals = conn.execute("SELECT COUNT(*) FROM acquisition_calibration").fetchone()[0]
+    point_meta = conn.execute("SELECT meta FROM point WHERE id = 1").fetchone()[0]
     conn.close()
     assert '"measurement_status": "ok"' in meta and n_frames == 2 and n_cals == 2
+    assert json.loads(point_meta)["std_press_mm"] == pytest.approx(out["std_press_mm"], abs=1e-12)
 
 
 def test_a_press_beyond_the_limits_is_rejected_with_its_reason(tmp_path, probe_files):
@@ -121,18 +134,26 @@ def test_delete_restore_and_undo_are_journalled_and_nothing_is_lost(client, tmp_
 def test_exports_hold_the_points_not_deleted(client):
     presses = [client.post("/api/press").json() for _ in range(3)]
     client.post("/api/points/2/delete")
-    rows = list(csv.DictReader(io.StringIO(client.get("/api/export.csv").text)))
+    text = client.get("/api/export.csv").text
+    # the columns users' scripts read stay where they were; the stds' parts come after
+    assert text.splitlines()[0].split(",") == [
+        "point_id", "acquisition_id", "time_utc", "x_mm", "y_mm", "z_mm", "std_mm", "status",
+        "reason", "faces", "std_press_mm", "std_rig_mm"]  # fmt: skip
+    rows = list(csv.DictReader(io.StringIO(text)))
     kept = [p for p in presses if p["point_id"] != 2]
     assert [int(r["point_id"]) for r in rows] == [p["point_id"] for p in kept]
     for r, p in zip(rows, kept, strict=True):
         assert [float(r[k]) for k in ("x_mm", "y_mm", "z_mm")] == pytest.approx(p["p_mm"], abs=1e-5)
-        assert float(r["std_mm"]) == pytest.approx(p["std_mm"], abs=1e-5)
+        for k in ("std_mm", "std_press_mm", "std_rig_mm"):
+            assert float(r[k]) == pytest.approx(p[k], abs=1e-5), k
+        assert float(r["std_press_mm"]) < MAX_TIP_STD_MM < float(r["std_mm"])
     ply = client.get("/api/export.ply")
     assert ply.status_code == 200
     head, _, body = ply.text.partition("end_header\n")
-    assert "element vertex 2" in head
+    assert "element vertex 2" in head and head.endswith("std_mm\nproperty double std_press_mm\n")
     values = np.array([[float(v) for v in line.split()] for line in body.splitlines()])
     assert values[:, :3] == pytest.approx(np.array([p["p_mm"] for p in kept]), abs=1e-5)
+    assert values[:, 4] == pytest.approx([p["std_press_mm"] for p in kept], abs=1e-5)
 
 
 @pytest.mark.parametrize(

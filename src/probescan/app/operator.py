@@ -46,6 +46,7 @@ import numpy as np
 
 from probescan.app.inspect import read_plan
 from probescan.app.operator_scan import Scans
+from probescan.app.point_stds import largest_rig_std_mm, point_stds
 from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
 from probescan.camera.grey import to_grey
 from probescan.devices.spec import CameraSpec, ProjectorSpec, TriggerSpec
@@ -61,6 +62,7 @@ from probescan.inspection.features import fit_feature
 from probescan.inspection.plan import Plan
 from probescan.io.probe import read_probe_calibration
 from probescan.io.rig import read_rig
+from probescan.io.rig_covariance import KEY as RIG_COVARIANCE_KEY
 from probescan.probe.measure import MeasureLimits
 from probescan.session.edits import deleted_point_ids, edit_point, point_edits, undo_last_edit
 from probescan.session.journal import (
@@ -106,7 +108,8 @@ class OperatorConfig:
     flag_json : Path, optional
         A measured flag model (default the nominal one).
     max_tip_std_mm : float
-        A press whose tip's predicted 3-D std is larger is rejected (the other limits:
+        A press whose own predicted 3-D std (``std_press_mm``: the rig calibration's part
+        left out) is larger is rejected (the other limits:
         :class:`~probescan.probe.measure.MeasureLimits`' defaults).
     display_width_px : int
     plan_yaml : Path, optional
@@ -150,8 +153,8 @@ class LiveFrame:
         chessboard corners (N, 2), and ``finder_px``, its finder markers O, X, Y (3, 2).
     pose : dict
         What a press would give on the newest pair detected: ``status`` (ok, rejected,
-        failed; ``waiting`` before the first detection), ``reason``, ``std_mm`` (the
-        tip's predicted 3-D std, when there is a tip), ``faces`` (used), ``detect_s``
+        failed; ``waiting`` before the first detection), ``reason``, when there is a
+        tip its predicted 3-D stds (:func:`_tip_stds`), ``faces`` (used), ``detect_s``
         (the detection's and fit's seconds), ``age_s`` (this pair's time minus the
         detected pair's: the faces drawn are that old), ``pair_seq``.
     compute_s : float
@@ -227,13 +230,21 @@ def _analysed(measurer: TipMeasurer, recording: _Recording, left, right):
 
 
 def _pose(outcome) -> dict:
-    """What a press would give: ``status``, ``reason``, with a tip ``std_mm`` and
-    ``faces`` (those used)."""
+    """What a press would give: ``status``, ``reason``, with a tip its stds
+    (:func:`_tip_stds`) and ``faces`` (those used)."""
     pose = {"status": outcome.status, "reason": outcome.reason}
     m = outcome.measurement
     if m is not None:
-        pose.update(std_mm=float(m.std_mm), faces=[int(f) for f in m.face_ids])
+        pose.update(_tip_stds(m), faces=[int(f) for f in m.face_ids])
     return pose
+
+
+def _tip_stds(m) -> dict:
+    """A tip's predicted 3-D stds, mm: ``std_mm`` (total), ``std_press_mm`` (the press's
+    own, what ``max_tip_std_mm`` holds) and ``std_rig_mm`` (the rig calibration's part,
+    shared by every press and the scan; 0 with a rig file without its covariance)."""
+    return {"std_mm": float(m.std_mm), "std_press_mm": float(m.std_press_mm),
+            "std_rig_mm": float(m.std_rig_mm)}  # fmt: skip
 
 
 class Operator:
@@ -487,7 +498,8 @@ class Operator:
         -------
         dict
             ``acquisition_id``, ``status`` (ok, rejected, failed), ``reason``, and with a
-            tip ``point_id``, ``p_mm`` (3,), ``std_mm``, ``cov_mm2`` (3, 3), ``faces``.
+            tip ``point_id``, ``p_mm`` (3,), its stds (:func:`_tip_stds`), ``cov_mm2``
+            (3, 3), ``faces``.
         """
         with self._cameras_lock:
             if self._cameras_lent:
@@ -512,7 +524,7 @@ class Operator:
             m = outcome.measurement
             if m is not None:
                 point_meta = {
-                    "status": outcome.status, "reason": outcome.reason, "std_mm": m.std_mm,
+                    "status": outcome.status, "reason": outcome.reason, **_tip_stds(m),
                     "std_tracking_mm": m.std_tracking_mm, "faces": list(m.face_ids),
                     "faces_ignored": list(m.faces_ignored), "mode": m.mode,
                     "tip": m.tip.kind, "tip_radius_mm": m.tip.radius_mm,
@@ -521,7 +533,7 @@ class Operator:
                     record.id, m.p_world, frame="world", cov_mm2=m.cov,
                     calibration_id=self._cal_ids.get("tip"), meta=point_meta,
                 )  # fmt: skip
-                out.update(p_mm=[float(v) for v in m.p_world], std_mm=float(m.std_mm),
+                out.update(p_mm=[float(v) for v in m.p_world], **_tip_stds(m),
                            cov_mm2=m.cov.tolist(), faces=[int(f) for f in m.face_ids])  # fmt: skip
             self.version += 1
             self.last_press = out
@@ -638,28 +650,31 @@ class Operator:
 
     def export_csv(self) -> str:
         """The points not deleted as CSV: ``point_id, acquisition_id, time_utc, x_mm,
-        y_mm, z_mm, std_mm, status, reason, faces``."""
+        y_mm, z_mm, std_mm, status, reason, faces, std_press_mm, std_rig_mm`` (the stds
+        of :func:`~probescan.app.point_stds.point_stds`; empty where unknown)."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["point_id", "acquisition_id", "time_utc", "x_mm", "y_mm", "z_mm",
-                    "std_mm", "status", "reason", "faces"])  # fmt: skip
+        w.writerow(["point_id", "acquisition_id", "time_utc", "x_mm", "y_mm", "z_mm", "std_mm",
+                    "status", "reason", "faces", "std_press_mm", "std_rig_mm"])  # fmt: skip
         for p in self.points():
             if not p["deleted"]:
                 w.writerow([p["id"], p["acquisition_id"], p["time_utc"],
-                            *(f"{v:.6f}" for v in p["p_mm"]),
-                            "" if p["std_mm"] is None else f"{p['std_mm']:.6f}",
-                            p["status"], p["reason"], ";".join(map(str, p["faces"]))])  # fmt: skip
+                            *(f"{v:.6f}" for v in p["p_mm"]), _csv_mm(p["std_mm"]),
+                            p["status"], p["reason"], ";".join(map(str, p["faces"])),
+                            _csv_mm(p["std_press_mm"]), _csv_mm(p["std_rig_mm"])])  # fmt: skip
         return buf.getvalue()
 
     def export_ply(self) -> bytes:
-        """The points not deleted as an ASCII PLY: ``x y z`` in mm (float64) and
-        ``std_mm`` (the predicted 3-D std; -1 where unknown)."""
+        """The points not deleted as an ASCII PLY: ``x y z`` in mm (float64), ``std_mm``
+        (the predicted 3-D std) and ``std_press_mm`` (the press's own; -1 where unknown)."""
         pts = [p for p in self.points() if not p["deleted"]]
         head = ["ply", "format ascii 1.0", "comment probescan probed points, mm",
                 f"element vertex {len(pts)}", "property double x", "property double y",
-                "property double z", "property double std_mm", "end_header"]  # fmt: skip
-        body = [" ".join(f"{v:.6f}" for v in (*p["p_mm"], p["std_mm"] if p["std_mm"] is not
-                                               None else -1.0)) for p in pts]  # fmt: skip
+                "property double z", "property double std_mm", "property double std_press_mm",
+                "end_header"]  # fmt: skip
+        body = [" ".join(f"{v:.6f}" for v in (*p["p_mm"], *(-1.0 if p[k] is None else p[k]
+                                                           for k in ("std_mm", "std_press_mm"))))
+                for p in pts]  # fmt: skip
         return ("\n".join(head + body) + "\n").encode("ascii")
 
     # ------------------------------------------------------------------ plan
@@ -762,7 +777,10 @@ class Operator:
         return self._calibration
 
     def state(self) -> dict:
-        """The session, the counts, the live view's health."""
+        """The session, the counts, the live view's health; ``max_tip_std_mm`` (the
+        limit a press's own std is held to) and ``rig_std_mm`` (the rig calibration's part
+        of the points not deleted, their largest: one error shared by every point and the
+        scan; None before any point or where the journal does not hold it)."""
         with self._lock:
             pts = self.points()
         live = self._live
@@ -772,6 +790,8 @@ class Operator:
             "trigger": self.config.trigger.kind,
             "n_points": sum(not p["deleted"] for p in pts),
             "n_deleted": sum(p["deleted"] for p in pts),
+            "max_tip_std_mm": self.config.max_tip_std_mm,
+            "rig_std_mm": largest_rig_std_mm(p for p in pts if not p["deleted"]),
             "version": self.version,
             "live_seq": live.seq if live is not None else 0,
             "live_error": self.live_error,
@@ -788,9 +808,11 @@ class Operator:
 
 
 def calibration_info(rig_json: Path, probe_json: Path) -> dict:
-    """The rig and probe files in use: path, SHA-256, modification time (UTC), figures;
-    ``warnings``: the probe's calibration predates the rig's (a tip calibration is made
-    with the rig it is measured with: recalibrate the probe after the rig)."""
+    """The rig and probe files in use: path, SHA-256, modification time (UTC), figures
+    (the rig's ``has_covariance``: whether its calibration's covariance is there, without
+    which the tips' stds leave the rig's part out); ``warnings``: the probe's calibration
+    predates the rig's (a tip calibration is made with the rig it is measured with:
+    recalibrate the probe after the rig)."""
     rig_file = read_rig(rig_json)
     probe = read_probe_calibration(probe_json)
     rig = rig_file.rig
@@ -798,6 +820,7 @@ def calibration_info(rig_json: Path, probe_json: Path) -> dict:
     rig_info = {
         **_file_info(Path(rig_json)),
         "baseline_mm": float(rig.baseline_mm),
+        "has_covariance": RIG_COVARIANCE_KEY in rig_file.metadata,
         "image_size_px": [[int(v) for v in c.image_size] for c in (rig.left, rig.right)],
         "report": {k: v for k, v in report.items() if isinstance(v, int | float | str)},
     }
@@ -816,6 +839,10 @@ def calibration_info(rig_json: Path, probe_json: Path) -> dict:
             f"({rig_info['modified_utc']}): calibrate the probe again with this rig"
         )
     return {"rig": rig_info, "probe": probe_info, "warnings": warnings}
+
+
+def _csv_mm(v: float | None) -> str:
+    return "" if v is None else f"{v:.6f}"
 
 
 def _finite(v) -> float | None:
@@ -881,7 +908,7 @@ def _point_row(p: PointRecord, time_utc: str, deleted: bool) -> dict:
         "acquisition_id": p.acquisition_id,
         "p_mm": [float(v) for v in p.p_mm],
         "cov_mm2": None if p.cov_mm2 is None else [list(row) for row in p.cov_mm2],
-        "std_mm": p.meta.get("std_mm"),
+        **point_stds(p.meta),
         "status": p.meta.get("status", ""),
         "reason": p.meta.get("reason", ""),
         "faces": p.meta.get("faces", []),

@@ -153,7 +153,8 @@ def create_app(
 
     @app.get("/api/state")
     def state() -> dict:
-        """The session, the counts of points, the last press, the live view's health."""
+        """The session, the counts of points, the last press, the live view's health, the
+        press's std limit and the rig calibration's std (shared by every point)."""
         return operator.state()
 
     @app.get("/api/calibration")
@@ -164,13 +165,16 @@ def create_app(
     @app.post("/api/press")
     def press() -> dict:
         """A press: the pair of this moment measured, stored and journalled; ``status``
-        ok (the point with its predicted std), rejected (the tip, and the limit that
+        ok (the point with its predicted stds: total, the press's own, the rig's part),
+        rejected (the tip, and the limit that
         failed) or failed (no tip, and why): take it again."""
         return operator.press(source="page")
 
     @app.get("/api/points")
     def points() -> list[dict]:
-        """Every probed point of the session, in order, ``deleted`` flagged."""
+        """Every probed point of the session, in order, ``deleted`` flagged, each with its
+        predicted stds: ``std_mm`` (total), ``std_press_mm`` (the press's own, what the
+        limit holds), ``std_rig_mm`` (the rig calibration's part, shared by every point)."""
         return operator.points()
 
     @app.post("/api/points/{point_id}/delete")
@@ -211,13 +215,13 @@ def create_app(
 
     @app.get("/api/export.csv", response_class=Response)
     def export_csv() -> Response:
-        """The points not deleted as CSV."""
+        """The points not deleted as CSV (with ``std_mm``, ``std_press_mm``, ``std_rig_mm``)."""
         data = operator.export_csv()
         return Response(data, media_type="text/csv", headers=_attachment("points.csv"))
 
     @app.get("/api/export.ply", response_class=Response)
     def export_ply() -> Response:
-        """The points not deleted as PLY (ASCII: x y z std_mm)."""
+        """The points not deleted as PLY (ASCII: x y z std_mm std_press_mm)."""
         data = operator.export_ply()
         return Response(data, media_type="application/octet-stream",
                         headers=_attachment("points.ply"))  # fmt: skip
