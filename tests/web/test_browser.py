@@ -2,12 +2,14 @@
 against ``probescan serve`` on the virtual devices (started and stopped here, 127.0.0.1).
 
 The tests run in order on one server and one page: load, live overlay, a press adds a row
-with its uncertainty, delete and undo, the 3-D view draws, then the server restarts (with a
+with its own std (the rig calibration's part shown apart), delete and undo, the 3-D view
+draws (the point coloured by its own std), then the server restarts (with a
 limit no press meets) and the page reconnects by itself and shows a rejected press's
 reason."""
 
 from __future__ import annotations
 
+import colorsys
 import os
 from pathlib import Path
 
@@ -15,6 +17,8 @@ import cv2
 import numpy as np
 import pytest
 from operator_server import Server
+
+from probescan.app.operator import MAX_TIP_STD_MM
 
 CHROMIUM = Path("/usr/bin/chromium")
 
@@ -91,9 +95,14 @@ def test_a_press_adds_a_row_with_its_uncertainty(page):
     result = page.text_content("#press-result")
     assert result.startswith("accepted: point 1"), result
     cells = page.locator("#points tbody tr[data-point-id='1'] td").all_text_contents()
-    std = float(cells[4])
-    assert 0 < std < 0.1 and cells[5] == "ok"
-    assert f"+- {cells[4]} mm" in result
+    # the press's own std (what the limit held), the rig calibration's part shown once apart
+    (p,) = _points(page)
+    assert cells[4] == f"{p['std_press_mm']:.3f}" and p["std_press_mm"] < MAX_TIP_STD_MM
+    assert cells[5] == "ok" and p["std_rig_mm"] > 0
+    assert f"+- {cells[4]} mm, rig calibration +- {p['std_rig_mm']:.3f} mm" in result
+    page.wait_for_function("document.getElementById('rig-std').dataset.rigStd !== ''",
+                           timeout=WAIT_MS)  # fmt: skip
+    assert f"rig calibration: +- {p['std_rig_mm']:.3f} mm" in page.text_content("#rig-std")
 
 
 def test_delete_and_undo(page):
@@ -113,9 +122,15 @@ def test_the_3d_view_draws(page):
     background = np.array([0x22, 0x11, 0x11])  # BGR of the scene's background 0x111122
     not_background = np.any(np.abs(img.astype(int) - background) > 8, axis=2).mean()
     assert len(colours) > 20 and 0.001 < not_background < 0.9, (len(colours), not_background)
-    # the accepted point is drawn green-ish (a small predicted std)
-    b, g, r = (img[..., k].astype(int) for k in range(3))
-    assert np.count_nonzero((g > 120) & (g > r + 40) & (g > b + 40)) > 10
+    # coloured by the press's own std on the limit's scale (its total, over the limit,
+    # would be red)
+    assert page.get_attribute("#legend", "data-mode") == "std"
+    assert float(page.get_attribute("#legend", "data-range")) == MAX_TIP_STD_MM
+    (p,) = _points(page)
+    own, total = (_std_colour_bgr(p[k], MAX_TIP_STD_MM) for k in ("std_press_mm", "std_mm"))
+    assert np.abs(own - total).max() > 60, (own, total)
+    near = np.abs(img.astype(int) - own).max(axis=2) <= 10
+    assert np.count_nonzero(near) > 10, own
 
 
 def test_the_page_reconnects_after_a_restart_and_shows_a_rejected_press(page, served):
@@ -134,6 +149,19 @@ def test_the_page_reconnects_after_a_restart_and_shows_a_rejected_press(page, se
     assert text.startswith("REJECTED:") and "std" in text and "take it again" in text
     page.wait_for_selector("#points tbody tr[data-point-id='2'].rejected", timeout=WAIT_MS)
     assert not page.errors
+
+
+def _points(page) -> list[dict]:
+    return page.evaluate("fetch('/api/points').then((r) => r.json())")
+
+
+def _std_colour_bgr(std_mm: float, limit_mm: float) -> np.ndarray:
+    """The page's colour of a point's std (HSL in three.js' linear working space, written to
+    the canvas as sRGB), BGR 0-255."""
+    t = min(1.0, std_mm / limit_mm)
+    linear = colorsys.hls_to_rgb((1 - t) * 0.33, 0.5, 0.9)
+    srgb = [12.92 * c if c <= 0.0031308 else 1.055 * c ** (1 / 2.4) - 0.055 for c in linear]
+    return 255.0 * np.array(srgb[::-1])
 
 
 def _calibration_files(server: Server) -> tuple[str, str]:

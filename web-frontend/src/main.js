@@ -19,6 +19,12 @@ function api(path, options = {}) {
 const $ = (id) => document.getElementById(id);
 const fmt = (v, n = 3) => (v === null || v === undefined ? "" : Number(v).toFixed(n));
 
+// A point's predicted std has two parts: the press's own (corner noise, tip calibration,
+// flag model: what the operator's limit holds, what a retake changes) and the rig
+// calibration's (one error shared by every point and the scan: shown once, apart).
+let limitMm = null; // the limit a press's own std is held to (GET /api/state)
+let rigKnown = true; // the rig file holds its calibration's covariance
+
 // ------------------------------------------------------------------ live view
 let version = -1;
 const ACCEPTED = "rgb(0,200,0)";
@@ -85,7 +91,7 @@ function showLive(msg) {
   pose.className = `pose pose-${p.status}`;
   pose.textContent =
     p.status === "ok"
-      ? `pose ok: tip std ${fmt(p.std_mm)} mm, faces ${p.faces.join(",")}`
+      ? `pose ok: tip std ${fmt(p.std_press_mm)} mm${limitMm === null ? "" : ` (limit ${fmt(limitMm)})`}, faces ${p.faces.join(",")}`
       : `${p.status}: ${p.reason}`;
   statusUpdate(msg);
 }
@@ -203,9 +209,31 @@ function loadCalibration() {
       `rig ${escapeHtml(c.rig.path)} (${c.rig.modified_utc}, baseline ${fmt(c.rig.baseline_mm, 1)} mm)` +
       ` &middot; probe ${escapeHtml(c.probe.path)} (${c.probe.modified_utc}, faces ${c.probe.faces.join(",")},` +
       ` ${c.probe.method}, ${c.probe.tip} tip)${warn}`;
+    rigKnown = c.rig.has_covariance;
+    refreshRig();
   });
+}
+
+// The session's one figure for the rig calibration's part of every point's std.
+function refreshRig() {
   api("/api/state").then((s) => {
     $("session").textContent = `session ${s.session}`;
+    const redraw = limitMm !== s.max_tip_std_mm; // the std colours' scale
+    limitMm = s.max_tip_std_mm;
+    if (redraw) drawPoints(points);
+    const el = $("rig-std");
+    el.dataset.rigStd = s.rig_std_mm ?? "";
+    if (!rigKnown) {
+      el.textContent =
+        "rig calibration: its uncertainty is unknown (the rig file holds no calibration covariance)" +
+        " and left out of the stds";
+    } else if (s.rig_std_mm === null) {
+      el.textContent = "rig calibration: its part of the std shows with the first point";
+    } else {
+      el.textContent =
+        `rig calibration: +- ${fmt(s.rig_std_mm)} mm, one error shared by every point and the scan` +
+        ` (no retake lowers it); the points' std is the press's own (limit ${fmt(limitMm)} mm)`;
+    }
   });
 }
 
@@ -248,7 +276,8 @@ function showPress(r) {
   el.className = `press-result ${r.status}`;
   if (r.status === "ok") {
     const [x, y, z] = r.p_mm;
-    el.textContent = `accepted: point ${r.point_id} (${fmt(x)}, ${fmt(y)}, ${fmt(z)}) mm +- ${fmt(r.std_mm)} mm`;
+    const rig = r.std_rig_mm > 0 ? `, rig calibration +- ${fmt(r.std_rig_mm)} mm` : "";
+    el.textContent = `accepted: point ${r.point_id} (${fmt(x)}, ${fmt(y)}, ${fmt(z)}) mm +- ${fmt(r.std_press_mm)} mm${rig}`;
     beep();
   } else {
     el.textContent = `${r.status.toUpperCase()}: ${r.reason}; take it again`;
@@ -291,7 +320,8 @@ function refreshPoints() {
       return (
         `<tr data-point-id="${p.id}" class="${cls}"><td>${p.id}</td>` +
         `<td>${fmt(p.p_mm[0])}</td><td>${fmt(p.p_mm[1])}</td><td>${fmt(p.p_mm[2])}</td>` +
-        `<td>${fmt(p.std_mm)}</td><td>${escapeHtml(p.status)}</td><td>${p.faces.join(",")}</td>` +
+        `<td class="std" title="${escapeHtml(stdNote(p))}">${fmt(p.std_press_mm)}</td>` +
+        `<td>${escapeHtml(p.status)}</td><td>${p.faces.join(",")}</td>` +
         `<td class="dev" title="${escapeHtml(deviationNote(p))}">${fmt(deviationOf(p))}</td>` +
         `<td><button type="button" data-action="${action}" data-id="${p.id}">${action}</button></td></tr>`
       );
@@ -299,7 +329,17 @@ function refreshPoints() {
     $("points").tBodies[0].innerHTML = rows.join("");
     drawPoints(list);
     refreshPlan();
+    refreshRig();
   });
+}
+
+function stdNote(p) {
+  if (p.std_press_mm === null || p.std_press_mm === undefined) {
+    return p.std_mm === null || p.std_mm === undefined
+      ? "no std journalled"
+      : `total ${fmt(p.std_mm)} mm: the journal does not part the rig's share`;
+  }
+  return `the press's own; with the rig calibration's ${fmt(p.std_rig_mm)} mm: ${fmt(p.std_mm)} mm`;
 }
 
 // ------------------------------------------------------------------ deviations
@@ -420,15 +460,16 @@ function resize() {
 window.addEventListener("resize", resize);
 resize();
 
-// The colour scales: the predicted std from green (0) to red (0.1 mm and beyond); a
-// deviation from blue (-range) through green (0) to red (+range), the range symmetric
-// about 0, the largest deviation shown (at least MIN_RANGE_MM).
-const STD_RANGE_MM = 0.1;
+// The colour scales: the press's own std from green (0) to red (the operator's limit and
+// beyond; the rig's part, the same for every point, left out); a deviation from blue
+// (-range) through green (0) to red (+range), the range symmetric about 0, the largest
+// deviation shown (at least MIN_RANGE_MM).
 const MIN_RANGE_MM = 0.01;
 const NO_VALUE = new THREE.Color(0x888888);
 
-function stdColour(std) {
-  const t = Math.min(1, (std ?? STD_RANGE_MM) / STD_RANGE_MM);
+function stdColour(std, limit) {
+  if (std === null || std === undefined) return NO_VALUE;
+  const t = Math.min(1, std / limit);
   return new THREE.Color().setHSL((1 - t) * 0.33, 0.9, 0.5);
 }
 
@@ -442,9 +483,10 @@ function showLegend(mode, range) {
   const legend = $("legend");
   legend.dataset.mode = mode;
   if (mode === "std") {
+    legend.dataset.range = range;
     legend.innerHTML =
-      `predicted std, mm<div class="bar" style="background: linear-gradient(to right, hsl(119,90%,50%), hsl(0,90%,50%))"></div>` +
-      `<div class="ends"><span>0</span><span>${STD_RANGE_MM}+</span></div>`;
+      `the press's own std, mm<div class="bar" style="background: linear-gradient(to right, hsl(119,90%,50%), hsl(0,90%,50%))"></div>` +
+      `<div class="ends"><span>0</span><span>${fmt(range)} (the limit)</span></div>`;
     return;
   }
   const what = mode === "scan" ? "deviation from the scan, mm" : "deviation from the feature's fit, mm";
@@ -459,16 +501,24 @@ function drawPoints(list) {
   const kept = list.filter((p) => !p.deleted && p.status === "ok");
   const mode = colourMode();
   const devs = kept.map((p) => deviationOf(p, mode)).filter((d) => d !== null);
-  const range = Math.max(MIN_RANGE_MM, ...devs.map(Math.abs));
+  const range = mode === "std" ? stdRange() : Math.max(MIN_RANGE_MM, ...devs.map(Math.abs));
   showLegend(mode, range);
   const ball = new THREE.SphereGeometry(ballRadius(kept), 16, 12);
   for (const p of kept) {
-    const colour = mode === "std" ? stdColour(p.std_mm) : deviationColour(deviationOf(p, mode), range);
+    const colour = mode === "std" ? stdColour(p.std_press_mm, range) : deviationColour(deviationOf(p, mode), range);
     const m = new THREE.Mesh(ball, new THREE.MeshBasicMaterial({ color: colour }));
     m.position.set(...p.p_mm);
     pointGroup.add(m);
   }
   frame();
+}
+
+// The std scale's red end: the operator's limit, or before the page knows it the largest
+// press std drawn.
+function stdRange() {
+  if (limitMm) return limitMm;
+  const stds = points.map((p) => p.std_press_mm).filter((s) => s !== null && s !== undefined);
+  return Math.max(MIN_RANGE_MM, ...stds);
 }
 
 // A probed point's ball: 2 mm, or a hundredth of what is drawn (seen in a whole part's view).
