@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from probescan.app.operator import MAX_TIP_STD_MM, Operator, OperatorConfig
+from probescan.app.operator import MAX_TIP_STD_MM, Operator, OperatorConfig, calibration_info
 from probescan.app.probe_session import CameraSpec, TriggerSpec, sim_probe_views
 from probescan.web.app import create_app
 
@@ -279,6 +279,19 @@ def test_the_calibration_in_use_and_its_warning(tmp_path, probe_files):
     c = _calibration(tmp_path / "b", (rig_json, old))
     (w,) = c["warnings"]
     assert "predates the rig's" in w
+
+
+def test_a_rig_without_its_calibration_covariance_is_said_to_leave_the_rigs_part_out(
+    tmp_path, probe_files
+):
+    from probescan.io.rig import save_rig
+    from probescan.sim.rig import paper_rig
+
+    rig_json, probe_json = probe_files
+    assert calibration_info(rig_json, probe_json)["rig"]["has_covariance"]
+    bare = tmp_path / "rig.json"
+    save_rig(bare, paper_rig().stereo)
+    assert not calibration_info(bare, probe_json)["rig"]["has_covariance"]
 
 
 def _calibration(tmp_path, files) -> dict:

@@ -18,6 +18,7 @@ function api(path, options = {}) {
 
 const $ = (id) => document.getElementById(id);
 const fmt = (v, n = 3) => (v === null || v === undefined ? "" : Number(v).toFixed(n));
+const fmtLimit = (v) => String(Number(Number(v).toPrecision(3))); // 0.02, 1e-6 as given
 
 // A point's predicted std has two parts: the press's own (corner noise, tip calibration,
 // flag model: what the operator's limit holds, what a retake changes) and the rig
@@ -91,7 +92,7 @@ function showLive(msg) {
   pose.className = `pose pose-${p.status}`;
   pose.textContent =
     p.status === "ok"
-      ? `pose ok: tip std ${fmt(p.std_press_mm)} mm${limitMm === null ? "" : ` (limit ${fmt(limitMm)})`}, faces ${p.faces.join(",")}`
+      ? `pose ok: tip std ${fmt(p.std_press_mm)} mm${limitMm === null ? "" : ` (limit ${fmtLimit(limitMm)})`}, faces ${p.faces.join(",")}`
       : `${p.status}: ${p.reason}`;
   statusUpdate(msg);
 }
@@ -232,7 +233,7 @@ function refreshRig() {
     } else {
       el.textContent =
         `rig calibration: +- ${fmt(s.rig_std_mm)} mm, one error shared by every point and the scan` +
-        ` (no retake lowers it); the points' std is the press's own (limit ${fmt(limitMm)} mm)`;
+        ` (no retake lowers it); the points' std is the press's own (limit ${fmtLimit(limitMm)} mm)`;
     }
   });
 }
@@ -486,7 +487,7 @@ function showLegend(mode, range) {
     legend.dataset.range = range;
     legend.innerHTML =
       `the press's own std, mm<div class="bar" style="background: linear-gradient(to right, hsl(119,90%,50%), hsl(0,90%,50%))"></div>` +
-      `<div class="ends"><span>0</span><span>${fmt(range)} (the limit)</span></div>`;
+      `<div class="ends"><span>0</span><span>${fmtLimit(range)}${range === limitMm ? " (the limit)" : ""}</span></div>`;
     return;
   }
   const what = mode === "scan" ? "deviation from the scan, mm" : "deviation from the feature's fit, mm";
