@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from probescan.app.inspect import inspect_session
-from probescan.app.probe_session import TipOutcome, _journal_tip, load_measurer
+from probescan.app.probe_session import TipOutcome, journal_tip, load_measurer
 from probescan.app.shared_errors import read_shared_errors
 from probescan.camera.rig_covariance import RigCovariance, rig_parameter_names
 from probescan.flag.model import nominal_flag
@@ -77,7 +77,7 @@ def test_journalled_sensitivities_give_each_point_its_shared_part_and_their_corr
                             limits=MeasureLimits(max_tip_std_mm=np.inf),
                             rig_uncertainty=measurer.rig_uncertainty)  # fmt: skip
             a = s.add_acquisition("probe", FRAMES, calibration_ids=cal_ids.values())
-            tips.append((_journal_tip(s, a.id, TipOutcome("ok", "", m), cal_ids), m))
+            tips.append((journal_tip(s, a.id, TipOutcome("ok", "", m), cal_ids), m))
     shared, warning = read_shared_errors(tmp_path / "s", [i for i, _ in tips])
     assert warning is None
     assert set(shared.sources) == {f"tip#{cal_ids['tip']}:face{first}", f"rig#{cal_ids['rig']}"}

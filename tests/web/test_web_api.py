@@ -90,7 +90,11 @@ def test_a_press_is_accepted_with_its_predicted_uncertainty(client, tmp_path):
     point_meta = conn.execute("SELECT meta FROM point WHERE id = 1").fetchone()[0]
     conn.close()
     assert '"measurement_status": "ok"' in meta and n_frames == 2 and n_cals == 2
-    assert json.loads(point_meta)["std_press_mm"] == pytest.approx(out["std_press_mm"], abs=1e-12)
+    point_meta = json.loads(point_meta)
+    assert point_meta["std_press_mm"] == pytest.approx(out["std_press_mm"], abs=1e-12)
+    # with its sensitivities to the errors it shares (the faces' tip calibrations, the rig)
+    sources = {re.sub(r"#\d+", "", k) for k in point_meta["shared_errors"]}
+    assert {"rig", *(f"tip:face{f}" for f in out["faces"])} <= sources
 
 
 def test_a_press_beyond_the_limits_is_rejected_with_its_reason(tmp_path, probe_files):

@@ -47,7 +47,13 @@ import numpy as np
 from probescan.app.inspect import read_plan
 from probescan.app.operator_scan import Scans
 from probescan.app.point_stds import largest_rig_std_mm, point_stds
-from probescan.app.probe_session import TipMeasurer, load_measurer, open_cameras, open_trigger
+from probescan.app.probe_session import (
+    TipMeasurer,
+    journal_tip,
+    load_measurer,
+    open_cameras,
+    open_trigger,
+)
 from probescan.camera.grey import to_grey
 from probescan.devices.spec import CameraSpec, ProjectorSpec, TriggerSpec
 from probescan.errors import InputError, ProbescanError
@@ -523,16 +529,7 @@ class Operator:
                    "reason": outcome.reason}  # fmt: skip
             m = outcome.measurement
             if m is not None:
-                point_meta = {
-                    "status": outcome.status, "reason": outcome.reason, **_tip_stds(m),
-                    "std_tracking_mm": m.std_tracking_mm, "faces": list(m.face_ids),
-                    "faces_ignored": list(m.faces_ignored), "mode": m.mode,
-                    "tip": m.tip.kind, "tip_radius_mm": m.tip.radius_mm,
-                }  # fmt: skip
-                out["point_id"] = self.session.add_point(
-                    record.id, m.p_world, frame="world", cov_mm2=m.cov,
-                    calibration_id=self._cal_ids.get("tip"), meta=point_meta,
-                )  # fmt: skip
+                out["point_id"] = journal_tip(self.session, record.id, outcome, self._cal_ids)
                 out.update(p_mm=[float(v) for v in m.p_world], **_tip_stds(m),
                            cov_mm2=m.cov.tolist(), faces=[int(f) for f in m.face_ids])  # fmt: skip
             self.version += 1

@@ -524,14 +524,15 @@ def _store(
     record = commit()
     point_id = None
     if outcome is not None and outcome.measurement is not None:
-        point_id = _journal_tip(session, record.id, outcome, cal_ids)
+        point_id = journal_tip(session, record.id, outcome, cal_ids)
     return ProbeAcquisition(record, event, pair, outcome, point_id, item.host_clock)
 
 
-def _journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_ids: dict[str, int]) -> int:
+def journal_tip(session, acquisition_id: int, outcome: TipOutcome, cal_ids: dict[str, int]) -> int:
     """The tip as a point of the session: its covariance, and in its meta the figures and
     its sensitivities to the errors it shares with other presses
-    (:func:`probescan.app.shared_errors.journal_entry`)."""
+    (:func:`probescan.app.shared_errors.journal_entry`); the point's id. The probing loop
+    and the operator's page journal their tips by it."""
     m = outcome.measurement
     meta = {
         "status": outcome.status,
