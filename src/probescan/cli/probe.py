@@ -51,8 +51,9 @@ def register(subcommands: argparse._SubParsersAction) -> None:
                    help="the flag model of the calibration (default: nominal)")  # fmt: skip
     p.add_argument("--max-tip-std-mm", type=positive_float(1e3), metavar="MM",
                    default=MeasureLimits().max_tip_std_mm,
-                   help="refuse a press whose predicted tip std (3-D) exceeds this (default "
-                   "%(default)s mm); the refusal names the faces and angles")  # fmt: skip
+                   help="refuse a press whose own predicted tip std (3-D, the rig calibration's "
+                   "shared part left out) exceeds this (default %(default)s mm); the refusal "
+                   "names the faces and angles")  # fmt: skip
     p.add_argument("--json", action="store_true", help="one JSON object per line instead of text")
     add_debug_option(p)
     p.set_defaults(run=run)

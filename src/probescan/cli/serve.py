@@ -60,7 +60,8 @@ def register(subcommands: argparse._SubParsersAction) -> None:
     p.add_argument("--token", help=f"the token every request needs (default ${TOKEN_ENV})")
     p.add_argument("--max-tip-std-mm", type=positive_float(1e3), metavar="MM",
                    default=MAX_TIP_STD_MM,
-                   help="reject a press whose tip's predicted std is larger (default "
+                   help="reject a press whose tip's own predicted std (3-D, the rig "
+                        "calibration's shared part left out) is larger (default "
                         f"{MAX_TIP_STD_MM:g})")  # fmt: skip
     p.add_argument("--display-width", type=int_range(64, 8192), default=DISPLAY_WIDTH_PX,
                    metavar="PX",
