@@ -80,6 +80,10 @@ def test_the_quick_case_study_figures(quick_demo):
     assert figures["tip_calibration_error_rms_mm"] <= 0.05
     # each point's predicted uncertainty is of the order of its true error
     assert 0.2 <= figures["tip_3d_error_rms_mm"] / figures["predicted_std_mean_mm"] <= 5.0
+    # in its two parts: the press's own and the rig calibration's, each under the whole
+    press, rig = figures["predicted_std_press_mean_mm"], figures["predicted_std_rig_mean_mm"]
+    assert 0 < press < figures["predicted_std_mean_mm"]
+    assert 0 < rig < figures["predicted_std_mean_mm"]
 
 
 def _tutorial_commands() -> list[list[str]]:

@@ -259,6 +259,8 @@ def _case_study(outputs: dict[str, Any], world: dict) -> dict[str, Any]:
         "hidden_error_max_abs_mm": pts["hidden_error_max_abs_mm"],
         "tip_3d_error_rms_mm": pts["tip_3d_error_rms_mm"],
         "predicted_std_mean_mm": pts["predicted_std_mean_mm"],
+        "predicted_std_press_mean_mm": pts["predicted_std_press_mean_mm"],
+        "predicted_std_rig_mean_mm": pts["predicted_std_rig_mean_mm"],
         "acquisitions": len(lines),
         "acquisitions_with_tip_pct": 100.0 * sum("p_world_mm" in line for line in lines)
         / max(1, len(lines)),

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from probescan.app.held_out import triangulate_held_out
+from probescan.app.point_stds import point_stds
 from probescan.camera.model import Camera, StereoRig
 from probescan.devices.virtual import VirtualWorld, world_runtime
 from probescan.errors import EstimationError, InputError
@@ -174,7 +175,7 @@ def _points(session, scan, inspection, truth: VirtualWorld) -> dict[str, Any]:
         rows.append({
             "point_id": point.id, "plan_point": k + 1, "take": int(a.meta.get("take", 0)) + 1,
             "hidden": target.hidden, "feature": getattr(target, "feature", None),
-            "std_mm": point.meta.get("std_mm"),
+            **point_stds(point.meta),
             "error_true_mm": float(truth.distance_mm(p[None])[0]),
             "error_3d_mm": float(np.linalg.norm(p - target.p_contact)),
         })  # fmt: skip
@@ -184,7 +185,10 @@ def _points(session, scan, inspection, truth: VirtualWorld) -> dict[str, Any]:
     e_seen = np.array([r["error_true_mm"] for r in seen])
     e_hid = np.array([r["error_true_mm"] for r in hidden])
     e_3d = np.array([r["error_3d_mm"] for r in seen + hidden])
-    std = [r["std_mm"] for r in seen + hidden if r["std_mm"] is not None]
+    def mean_of(key: str) -> float:
+        v = [r[key] for r in seen + hidden if r[key] is not None]
+        return float(np.mean(v)) if v else math.nan
+
     case = [p for p in plan if getattr(p, "feature", None) is None and p.p_contact is not None]
     out = {
         "n_planned_visible": sum(not p.hidden for p in case),
@@ -196,7 +200,9 @@ def _points(session, scan, inspection, truth: VirtualWorld) -> dict[str, Any]:
         "hidden_error_mean_mm": float(e_hid.mean()) if len(e_hid) else math.nan,
         "hidden_error_max_abs_mm": float(np.abs(e_hid).max()) if len(e_hid) else math.nan,
         "tip_3d_error_rms_mm": _rms(e_3d),
-        "predicted_std_mean_mm": float(np.mean(std)) if std else math.nan,
+        "predicted_std_mean_mm": mean_of("std_mm"),
+        "predicted_std_press_mean_mm": mean_of("std_press_mm"),
+        "predicted_std_rig_mean_mm": mean_of("std_rig_mm"),
         "alignment_rms_mm": fit.rms_mm,
         "points": rows,
     }
